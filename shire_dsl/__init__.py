@@ -1,0 +1,20 @@
+"""shire-dsl: human intuition as text, compiled to a vectorized torch kernel for RL training."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+if TYPE_CHECKING:  # pragma: no cover
+    from shire_dsl.compiler import Intuition
+
+
+def load(path: Any) -> Intuition:
+    """Parse, check and compile an ``.intuit`` file (cached by path and content)."""
+    from shire_dsl.compiler import load as _load
+
+    return _load(path)
+
+
+__all__ = ["__version__", "load"]

@@ -1,0 +1,5 @@
+import sys
+
+from shire_dsl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,84 @@
+"""The ``shire`` command line: one module per command family, imported lazily.
+
+Each command module exposes ``register(subparsers)`` which adds its parsers and sets
+``func`` to a callable ``(args) -> int``. Heavy imports (torch, gymnasium) happen inside
+those callables so that ``shire --help`` and ``shire check`` start fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+# Order is the order shown in ``shire --help``.
+COMMAND_MODULES = (
+    "shire_dsl.cli.lang_cmds",  # check, fmt
+    "shire_dsl.cli.compile_cmds",  # compile, inspect, rollout
+    "shire_dsl.cli.train_cmds",  # train, eval
+    "shire_dsl.cli.explain_cmds",  # explain
+    "shire_dsl.cli.bench_cmds",  # bench
+)
+
+
+class UsageError(Exception):
+    """Bad flags or arguments: exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2 on usage errors already
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from shire_dsl import __version__
+
+    parser = _Parser(
+        prog="shire",
+        description="Write intuition as .intuit text, compile it, and train RL policies with it.",
+    )
+    parser.add_argument("--version", action="version", version=f"shire-dsl {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:  # a command family not built yet
+            if exc.name != name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(f"shire {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        from shire_dsl.lang.errors import ShireError
+
+        if isinstance(exc, ShireError):  # bad user input that reached a command unhandled
+            print(exc.render(), file=sys.stderr)
+            return 1
+        if os.environ.get("SHIRE_DEBUG"):
+            raise
+        print(f"shire {args.command}: internal error: {type(exc).__name__}: {exc}\n"
+              "this is a bug in shire-dsl; rerun with SHIRE_DEBUG=1 for the traceback",
+              file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

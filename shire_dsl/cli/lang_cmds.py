@@ -1,0 +1,125 @@
+"""``shire check`` and ``shire fmt``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from shire_dsl.cli import UsageError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check", help="check .intuit files and print a summary of each",
+                       description="Parse and check .intuit files (directories are searched "
+                                   "for *.intuit). Exit 0 if all are valid, 1 on errors.")
+    p.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    p.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    p.add_argument("--no-warnings", action="store_true", help="do not print warnings")
+    p.set_defaults(func=run_check)
+
+    f = sub.add_parser("fmt", help="print the canonical form of an .intuit file",
+                       description="Print the canonical form; --write rewrites the file in place "
+                                   "(atomically), --check exits 1 if it is not canonical.")
+    f.add_argument("paths", nargs="+", metavar="FILE")
+    mode = f.add_mutually_exclusive_group()
+    mode.add_argument("-w", "--write", action="store_true", help="rewrite the files in place")
+    mode.add_argument("--check", action="store_true",
+                      help="list files that are not in canonical form; exit 1 if any")
+    f.set_defaults(func=run_fmt)
+
+
+def expand_paths(paths: list[str]) -> list[Path]:
+    """Files as given, directories expanded to their *.intuit files (sorted)."""
+    out: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(p.rglob("*.intuit"))
+            if not found:
+                raise UsageError(f"{raw}: no .intuit files in this directory")
+            out += found
+        elif p.exists():
+            out.append(p)
+        else:
+            raise UsageError(f"{raw}: no such file or directory")
+    return out
+
+
+def summary(checked) -> str:
+    hidden = sum(1 for n in checked.nodes if n.role == "hidden")
+    return (f"{checked.file}: ok: intuition {checked.name} for {checked.env.env_id}: "
+            f"{len(checked.nodes) + len(checked.states)} nodes "
+            f"({len(checked.states)} abstract states, {hidden} hidden, "
+            f"{len(checked.action_nodes)} action), "
+            f"{checked.n_evidence} evidence combinations, "
+            f"{checked.n_configs} action configurations")
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from shire_dsl.lang import ShireError, check_file
+
+    failed = 0
+    for path in expand_paths(args.paths):
+        try:
+            checked = check_file(path)
+        except ShireError as exc:
+            failed += 1
+            shown = [d for d in exc.diagnostics if not (args.no_warnings and d.severity != "error")]
+            print("\n".join(d.render() for d in shown), file=sys.stderr)
+            n = len(exc.errors)
+            print(f"{path}: {n} error{'s' if n != 1 else ''}", file=sys.stderr)
+            continue
+        if not args.no_warnings:
+            for w in checked.warnings:
+                print(w.render(), file=sys.stderr)
+        if not args.quiet:
+            print(summary(checked))
+    return 1 if failed else 0
+
+
+def run_fmt(args: argparse.Namespace) -> int:
+    from shire_dsl.lang import ShireError, format_source
+
+    status = 0
+    for path in expand_paths(args.paths):
+        try:
+            text = path.read_text(encoding="utf-8")
+            formatted = format_source(text, str(path))
+        except ShireError as exc:
+            print(exc.render(), file=sys.stderr)
+            status = 1
+            continue
+        except (OSError, UnicodeDecodeError) as exc:
+            print(f"{path}:1:1: error: cannot read file: {exc}", file=sys.stderr)
+            status = 1
+            continue
+        if args.check:
+            if formatted != text:
+                print(f"{path}: not in canonical form (run `shire fmt --write {path}`)")
+                status = 1
+        elif args.write:
+            if formatted != text:
+                write_atomic(path, formatted)
+                print(f"{path}: reformatted", file=sys.stderr)
+        else:
+            sys.stdout.write(formatted)
+    return status
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write beside the target, then rename over it: a crash leaves the old file whole."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if path.exists():
+            os.chmod(tmp, path.stat().st_mode & 0o777)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

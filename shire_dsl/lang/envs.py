@@ -1,0 +1,78 @@
+"""What the checker needs to know about a Gymnasium environment: its two spaces.
+
+Spaces are read from Gymnasium's registry by making the environment once (cached per
+process). Unknown ids become a diagnostic with close matches from the registry.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class EnvSpaces:
+    env_id: str
+    obs_kind: str  # "box" | "discrete"
+    obs_shape: tuple[int, ...]  # box: shape; discrete: ()
+    obs_n: int  # discrete: n; box: number of components
+    action_kind: str  # "discrete" | "box"
+    action_n: int  # discrete: n; box: number of dimensions
+
+    def describe_obs(self) -> str:
+        if self.obs_kind == "discrete":
+            return f"Discrete({self.obs_n})"
+        return f"Box{self.obs_shape}"
+
+    def describe_actions(self) -> str:
+        if self.action_kind == "discrete":
+            return f"Discrete({self.action_n})"
+        return f"Box({self.action_n},)"
+
+
+class UnknownEnv(LookupError):
+    def __init__(self, env_id: str, suggestions: list[str], reason: str = ""):
+        super().__init__(env_id)
+        self.env_id = env_id
+        self.suggestions = suggestions
+        self.reason = reason
+
+
+def registered_ids() -> list[str]:
+    import gymnasium
+
+    return sorted(gymnasium.envs.registry.keys())
+
+
+@functools.cache
+def env_spaces(env_id: str) -> EnvSpaces:
+    """The observation and action spaces of ``env_id``; raises ``UnknownEnv``."""
+    import difflib
+
+    import gymnasium
+    from gymnasium import spaces
+
+    ids = registered_ids()
+    if env_id not in ids:
+        raise UnknownEnv(env_id, difflib.get_close_matches(env_id, ids, n=3, cutoff=0.5))
+    try:
+        env = gymnasium.make(env_id)
+    except Exception as exc:  # a registered env whose extra is missing, for example
+        raise UnknownEnv(env_id, [], f"{type(exc).__name__}: {exc}") from None
+    try:
+        obs, act = env.observation_space, env.action_space
+    finally:
+        env.close()
+    if isinstance(obs, spaces.Discrete):
+        obs_kind, obs_shape, obs_n = "discrete", (), int(obs.n)
+    elif isinstance(obs, spaces.Box) and len(obs.shape) == 1:
+        obs_kind, obs_shape, obs_n = "box", tuple(obs.shape), int(obs.shape[0])
+    else:
+        raise UnknownEnv(env_id, [], f"observation space {obs} is not a Discrete or 1-D Box")
+    if isinstance(act, spaces.Discrete):
+        action_kind, action_n = "discrete", int(act.n)
+    elif isinstance(act, spaces.Box) and len(act.shape) == 1:
+        action_kind, action_n = "box", int(act.shape[0])
+    else:
+        raise UnknownEnv(env_id, [], f"action space {act} is not a Discrete or 1-D Box")
+    return EnvSpaces(env_id, obs_kind, obs_shape, obs_n, action_kind, action_n)

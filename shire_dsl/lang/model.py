@@ -1,0 +1,142 @@
+"""The checked intuition: the AST resolved into plain, validated values.
+
+This is what the checker hands to the compiler. Every name here is known to exist,
+every probability is a float that has passed the checks, and nodes come in topological
+order. Expressions stay as AST nodes (the compiler turns them into torch code), but
+they have been type checked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from shire_dsl.lang import ast
+from shire_dsl.lang.envs import EnvSpaces
+from shire_dsl.lang.errors import NOWHERE, Diagnostic, Span
+
+
+@dataclass(frozen=True)
+class ObsVar:
+    """An observation component: ``obs[index]`` or one digit of a mixed-radix decode."""
+
+    name: str
+    index: int | None = None  # Box component
+    digit: int | None = None  # position in the decode, most significant first
+    radices: tuple[int, ...] = ()
+    span: Span = field(default=NOWHERE, compare=False)
+
+    @property
+    def divisor(self) -> int:
+        """obs // divisor % radix gives this digit."""
+        assert self.digit is not None
+        return math.prod(self.radices[self.digit + 1 :])
+
+    @property
+    def radix(self) -> int:
+        assert self.digit is not None
+        return self.radices[self.digit]
+
+
+@dataclass(frozen=True)
+class LetVar:
+    name: str
+    expr: ast.Expr
+    type: str  # "number" | "bool"
+    span: Span = field(default=NOWHERE, compare=False)
+
+
+@dataclass(frozen=True)
+class AbstractState:
+    """A discrete variable computed from the observation (an evidence node of the net)."""
+
+    name: str
+    states: tuple[str, ...]
+    kind: str  # "threshold" | "bins" | "cases"
+    value: ast.Expr | None  # threshold/bins input
+    edges: tuple[float, ...] = ()  # threshold: (t,); bins: increasing edges
+    cases: tuple[tuple[int, ast.Expr | None], ...] = ()  # (state index, condition or None)
+    softness: float | None = None
+    span: Span = field(default=NOWHERE, compare=False)
+
+
+@dataclass(frozen=True)
+class IntuitionNode:
+    """A node with a CPT. ``table[r]`` is the distribution for parent combination ``r``.
+
+    Parent combinations are enumerated in mixed radix, first parent most significant.
+    ``row_lines[r]`` is the source line of the row (or default) that supplied it.
+    """
+
+    name: str
+    states: tuple[str, ...]
+    parents: tuple[str, ...]
+    table: tuple[tuple[float, ...], ...]
+    role: str  # "action" | "hidden"
+    row_lines: tuple[int, ...] = ()
+    span: Span = field(default=NOWHERE, compare=False)
+
+
+@dataclass(frozen=True)
+class DiscreteActionMap:
+    """Env action ``a`` is the action-node configuration ``assignments[a]`` (state indices)."""
+
+    n: int
+    assignments: tuple[tuple[int, ...], ...]
+    lines: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class BoxActionMap:
+    """Dimension ``d``'s sign is node ``dims[d]``'s state (first state negative); None is free."""
+
+    dims: tuple[str | None, ...]
+    lines: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class LossSpec:
+    kind: str = "hinge"  # "hinge" | "cross_entropy"
+    margin: float = 1.0
+    weights: tuple[tuple[str, float], ...] = ()  # one per action node, in action-node order
+    coef: float = 1.0
+    schedule: str = "constant"  # "constant" | "linear" | "until_reward"
+    schedule_value: float | None = None
+
+
+@dataclass(frozen=True)
+class CheckedIntuition:
+    name: str
+    env: EnvSpaces
+    description: str | None
+    observations: tuple[ObsVar, ...]
+    lets: tuple[LetVar, ...]
+    states: tuple[AbstractState, ...]  # only those the net uses, in declaration order
+    nodes: tuple[IntuitionNode, ...]  # topological order
+    action_nodes: tuple[str, ...]  # declaration order; configurations enumerate these
+    action_map: DiscreteActionMap | BoxActionMap
+    loss: LossSpec
+    file: str = "<input>"
+    source: str = field(default="", repr=False, compare=False)
+    tree: ast.IntuitionFile | None = field(default=None, repr=False, compare=False)
+    warnings: tuple[Diagnostic, ...] = field(default=(), compare=False)
+
+    def state(self, name: str) -> AbstractState:
+        return next(s for s in self.states if s.name == name)
+
+    def node(self, name: str) -> IntuitionNode:
+        return next(n for n in self.nodes if n.name == name)
+
+    def cardinality(self, name: str) -> int:
+        for s in self.states:
+            if s.name == name:
+                return len(s.states)
+        return len(self.node(name).states)
+
+    @property
+    def n_evidence(self) -> int:
+        return math.prod(len(s.states) for s in self.states)
+
+    @property
+    def n_configs(self) -> int:
+        return math.prod(len(self.node(a).states) for a in self.action_nodes)

@@ -1,0 +1,330 @@
+"""Text to typed AST. Syntax errors become ``ShireError`` with a span and a readable message."""
+
+from __future__ import annotations
+
+import functools
+import re
+
+from lark import Lark, Token, Transformer, v_args
+from lark.exceptions import (
+    UnexpectedCharacters,
+    UnexpectedEOF,
+    UnexpectedInput,
+    UnexpectedToken,
+    VisitError,
+)
+
+from shire_dsl.lang import ast
+from shire_dsl.lang.errors import Diagnostic, ShireError, Span
+
+
+@functools.cache
+def _lark() -> Lark:
+    return Lark.open(
+        "grammar.lark",
+        rel_to=__file__,
+        parser="lalr",
+        strict=True,
+        propagate_positions=True,
+        maybe_placeholders=True,
+    )
+
+
+def _tok_span(tok: Token) -> Span:
+    return Span(tok.line, tok.column, tok.end_line, tok.end_column)
+
+
+def _meta_span(meta) -> Span:
+    if getattr(meta, "empty", True):
+        return ast.NOWHERE
+    return Span(meta.line, meta.column, meta.end_line, meta.end_column)
+
+
+def _ident(tok: Token) -> ast.Ident:
+    return ast.Ident(str(tok), _tok_span(tok))
+
+
+def _number(tok: Token) -> ast.Number:
+    return ast.Number(float(str(tok)), str(tok), _tok_span(tok))
+
+
+def _unquote(tok: Token) -> str:
+    body = str(tok)[1:-1]
+    return re.sub(r"\\(.)", lambda m: {"n": "\n", "t": "\t"}.get(m.group(1), m.group(1)), body)
+
+
+@v_args(meta=True)
+class _ToAst(Transformer):
+    """Rule name -> AST node. Positions come from ``meta`` (rules) or the tokens."""
+
+    def start(self, meta, children):
+        return children[0]
+
+    def intuition(self, meta, children):
+        name, env, *items = children
+        end = Span(meta.end_line, meta.end_column - 1, meta.end_line, meta.end_column)
+        return ast.IntuitionFile(
+            _ident(name), _unquote(env), tuple(items), _meta_span(meta), _tok_span(env), end
+        )
+
+    def description(self, meta, children):
+        return ast.Description(_unquote(children[0]), _meta_span(meta))
+
+    def observe_index(self, meta, children):
+        return ast.ObserveIndex(tuple(children), _meta_span(meta))
+
+    def obs_binding(self, meta, children):
+        name, index = children
+        return ast.ObsBinding(_ident(name), _number(index), _meta_span(meta))
+
+    def observe_decode(self, meta, children):
+        names = tuple(_ident(t) for t in children if t.type == "NAME")
+        radices = tuple(_number(t) for t in children if t.type == "NUMBER")
+        return ast.ObserveDecode(names, radices, _meta_span(meta))
+
+    def let_decl(self, meta, children):
+        name, value = children
+        return ast.Let(_ident(name), value, _meta_span(meta))
+
+    def state_decl(self, meta, children):
+        name, states, encoder, softness = children
+        return ast.StateDecl(_ident(name), states, encoder, softness, _meta_span(meta))
+
+    def state_names(self, meta, children):
+        return tuple(_ident(t) for t in children)
+
+    def threshold(self, meta, children):
+        value, at = children
+        return ast.Threshold(value, at, _meta_span(meta))
+
+    def bins(self, meta, children):
+        value, *edges = children
+        return ast.Bins(value, tuple(edges), _meta_span(meta))
+
+    def cases(self, meta, children):
+        return ast.Cases(tuple(children), _meta_span(meta))
+
+    def case_if(self, meta, children):
+        state, cond = children
+        return ast.Case(_ident(state), cond, _meta_span(meta))
+
+    def case_otherwise(self, meta, children):
+        return ast.Case(_ident(children[0]), None, _meta_span(meta))
+
+    def softness(self, meta, children):
+        return children[0]
+
+    def node_decl(self, meta, children):
+        name, states, parents, *rows = children
+        return ast.NodeDecl(_ident(name), states, parents or (), tuple(rows), _meta_span(meta))
+
+    def given(self, meta, children):
+        return tuple(_ident(t) for t in children)
+
+    def row(self, meta, children):
+        (key, is_tuple), *probs = children
+        return ast.Row(key, tuple(probs), _meta_span(meta), is_tuple)
+
+    def key_tuple(self, meta, children):
+        return tuple(_ident(t) for t in children if t is not None), True
+
+    def key_name(self, meta, children):
+        return (_ident(children[0]),), False
+
+    def key_default(self, meta, children):
+        return None, True
+
+    def actions_discrete(self, meta, children):
+        return ast.ActionsDiscrete(tuple(children), _meta_span(meta))
+
+    def action_entry(self, meta, children):
+        index, *assignments = children
+        return ast.ActionEntry(_number(index), tuple(assignments), _meta_span(meta))
+
+    def assignment(self, meta, children):
+        node, state = children
+        return ast.Assignment(_ident(node), _ident(state), _meta_span(meta))
+
+    def actions_box(self, meta, children):
+        return ast.ActionsBox(tuple(children), _meta_span(meta))
+
+    def box_node(self, meta, children):
+        dim, node = children
+        return ast.BoxEntry(_number(dim), _ident(node), _meta_span(meta))
+
+    def box_free(self, meta, children):
+        return ast.BoxEntry(_number(children[0]), None, _meta_span(meta))
+
+    def loss_decl(self, meta, children):
+        kind, *options = children
+        fields: dict[str, object] = {}
+        spans: list[tuple[str, ast.Span]] = []
+        duplicates: list[tuple[str, ast.Span]] = []
+        for key, value, span in options:
+            if key in fields:
+                duplicates.append((key, span))
+                continue
+            spans.append((key, span))
+            if key == "schedule":
+                fields["schedule"], fields["schedule_value"] = value
+            else:
+                fields[key] = value
+        if duplicates:
+            key, span = duplicates[0]
+            raise ShireError([Diagnostic(f"loss option '{key}' is given twice", span,
+                                         "give each loss option at most once")])
+        return ast.LossDecl(str(kind), span=_meta_span(meta), option_spans=tuple(spans), **fields)
+
+    def margin(self, meta, children):
+        return "margin", children[0], _meta_span(meta)
+
+    def weights(self, meta, children):
+        return "weights", tuple(children), _meta_span(meta)
+
+    def weight(self, meta, children):
+        node, value = children
+        return ast.Weight(_ident(node), value, _meta_span(meta))
+
+    def coef(self, meta, children):
+        return "coef", children[0], _meta_span(meta)
+
+    def schedule(self, meta, children):
+        kind, value = children
+        return "schedule", (str(kind), value), _meta_span(meta)
+
+    # expressions
+    def or_op(self, meta, children):
+        return ast.Binary("or", children[0], children[1], _meta_span(meta))
+
+    def and_op(self, meta, children):
+        return ast.Binary("and", children[0], children[1], _meta_span(meta))
+
+    def not_op(self, meta, children):
+        return ast.Unary("not", children[0], _meta_span(meta))
+
+    def compare(self, meta, children):
+        left, op, right = children
+        return ast.Binary(str(op), left, right, _meta_span(meta))
+
+    def binary(self, meta, children):
+        left, op, right = children
+        return ast.Binary(str(op), left, right, _meta_span(meta))
+
+    def neg(self, meta, children):
+        return ast.Unary("-", children[0], _meta_span(meta))
+
+    def pos(self, meta, children):
+        return ast.Unary("+", children[0], _meta_span(meta))
+
+    def number(self, meta, children):
+        return _number(children[0])
+
+    def name(self, meta, children):
+        tok = children[0]
+        return ast.Name(str(tok), _tok_span(tok))
+
+    def call(self, meta, children):
+        func, *args = children
+        if args == [None]:
+            args = []
+        return ast.Call(_ident(func), tuple(args), _meta_span(meta))
+
+
+_TERMINAL_WORDS = {
+    "NAME": "a name",
+    "NUMBER": "a number",
+    "STRING": 'a string such as "CartPole-v1"',
+    "LOSS_KIND": "'hinge' or 'cross_entropy'",
+    "SCHEDULE_KIND": "'constant', 'linear' or 'until_reward'",
+    "COMP_OP": "a comparison",
+    "ADD_OP": "'+' or '-'",
+    "MUL_OP": "'*' or '/'",
+    "$END": "the end of the file",
+}
+
+
+def _describe_terminal(name: str) -> str:
+    if name in _TERMINAL_WORDS:
+        return _TERMINAL_WORDS[name]
+    for term in _lark().terminals:
+        if term.name == name and term.pattern.type == "str":
+            return f"'{term.pattern.value}'"
+    return name.lower()
+
+
+def _expected(expected) -> str:
+    words = sorted({_describe_terminal(t) for t in expected})
+    if len(words) > 8:
+        words = [*words[:8], "..."]
+    if len(words) == 1:
+        return words[0]
+    return ", ".join(words[:-1]) + " or " + words[-1]
+
+
+def _syntax_diagnostic(exc: UnexpectedInput, text: str) -> Diagnostic:
+    line = getattr(exc, "line", None) or 1
+    column = getattr(exc, "column", None) or 1
+    if isinstance(exc, UnexpectedToken):
+        tok = exc.token
+        if tok.type == "$END":
+            lines = text.splitlines() or [""]
+            line, column = len(lines), len(lines[-1]) + 1
+            got = "the end of the file"
+            span = Span.point(line, column)
+        else:
+            got = f"'{tok}'"
+            span = _tok_span(tok) if tok.line is not None else Span.point(line, column)
+        message = f"unexpected {got}; expected {_expected(exc.accepts or exc.expected)}"
+        hint = _syntax_hint(exc)
+        return Diagnostic(message, span, hint)
+    if isinstance(exc, UnexpectedCharacters):
+        char = text[exc.pos_in_stream] if exc.pos_in_stream < len(text) else "?"
+        hint = None
+        if char == '"':
+            hint = "strings are written in double quotes on one line"
+        elif char in "[]":
+            hint = "square brackets appear only in obs[i], decode(...) and bins(...) edge lists"
+        return Diagnostic(f"unexpected character {char!r}", Span.point(line, column), hint)
+    if isinstance(exc, UnexpectedEOF):
+        lines = text.splitlines() or [""]
+        return Diagnostic("unexpected end of file", Span.point(len(lines), len(lines[-1]) + 1),
+                          "is a closing '}' missing?")
+    return Diagnostic(str(exc), Span.point(line, column))
+
+
+def _syntax_hint(exc: UnexpectedToken) -> str | None:
+    expected = set(exc.accepts or exc.expected)
+    tok = exc.token
+    if tok.type == "$END" and "RBRACE" in expected:
+        return "is a closing '}' missing?"
+    if tok.type == "NAME" and "COLON" in expected:
+        return "a CPT row is written `(state, ...): p1, p2, ...`"
+    if (str(tok) == "=" and "COMP_OP" in expected) or (str(tok) == "=" and "RPAR" in expected):
+        return "use '==' to compare"
+    if tok.type == "NUMBER" and "NAME" in expected:
+        return "a name is expected here; names start with a letter or '_'"
+    return None
+
+
+def parse(text: str, file: str = "<input>") -> ast.IntuitionFile:
+    """Parse ``text``; raise ``ShireError`` (with file, line and column) on any syntax error."""
+    if not text.strip() or all(
+        not ln.strip() or ln.strip().startswith("#") for ln in text.splitlines()
+    ):
+        raise ShireError([Diagnostic(
+            "empty file: nothing to check", Span.point(1, 1),
+            'an .intuit file holds one block: intuition NAME for "Env-v1" { ... }',
+            file=file, source=text)])
+    try:
+        tree = _lark().parse(text)
+    except UnexpectedInput as exc:
+        raise ShireError([_syntax_diagnostic(exc, text).with_file(file, text)]) from None
+    try:
+        result = _ToAst().transform(tree)
+    except VisitError as exc:  # errors raised inside the transformer arrive wrapped
+        inner = exc.orig_exc
+        if isinstance(inner, ShireError):
+            raise ShireError([d.with_file(file, text) for d in inner.diagnostics]) from None
+        raise
+    return result
+
