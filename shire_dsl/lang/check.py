@@ -81,7 +81,8 @@ class _Checker:
         self.symbols[ident.name] = symbol
         return True
 
-    def unknown(self, name: str, span: Span, kinds: Iterable[str], what: str = "name") -> None:
+    def unknown(self, name: str, span: Span, kinds: Iterable[str], what: str = "name",
+                context: str = "") -> None:
         kinds = tuple(kinds)
         candidates = [n for n, s in self.symbols.items() if s.kind in kinds]
         if "constant" in kinds:
@@ -90,7 +91,7 @@ class _Checker:
         later = self._declared_later(name)
         if later is not None and hint is None:
             hint = f"'{name}' is declared later, at line {later}; declare names before using them"
-        self.error(f"unknown {what} '{name}'", span, hint)
+        self.error(f"unknown {what} '{name}'{context}", span, hint)
 
     def _declared_later(self, name: str) -> int | None:
         for item in self.tree.items:
@@ -480,8 +481,8 @@ class _Checker:
             parents_ok[d.name.name] = good
             ok = ok and good
         order = self._topological(by_name)
-        if order is None:
-            return None
+        if order is None:  # still check every CPT, in source order, to report all errors
+            order, ok = list(by_name), False
         nodes = []
         for name in order:
             d = by_name[name]
@@ -781,7 +782,7 @@ class _Checker:
             value = self.constant(w.value, f"weight of '{w.node.name}'", nonnegative=True)
             if sym is None or sym.kind != "node":
                 if sym is None:
-                    self.unknown(w.node.name, w.node.span, ("node",), "node in loss weight")
+                    self.unknown(w.node.name, w.node.span, ("node",), "node", " in loss weight")
                 else:
                     self.error(f"loss weight for '{w.node.name}', which is "
                                f"{_kind_word(sym.kind)}", w.node.span,
@@ -838,9 +839,12 @@ class _Checker:
                        self.tree.name.span, "use fewer action nodes")
 
     def _unused(self) -> None:
+        if self.has_errors:  # a statement with an error may be the one that uses the name
+            return
         for name, sym in self.symbols.items():
             if not sym.used and sym.kind in ("obs", "let", "state"):
-                self.warning(f"{_kind_word(sym.kind)} '{name}' is never used", sym.span)
+                what = {"obs": "observation", "let": "let binding", "state": "abstract state"}
+                self.warning(f"{what[sym.kind]} '{name}' is never used", sym.span)
             elif not sym.used and sym.kind == "node":
                 self.warning(f"node '{name}' influences no action node", sym.span,
                              "it is neither an action node nor a parent of one")

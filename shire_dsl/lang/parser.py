@@ -239,7 +239,7 @@ _TERMINAL_WORDS = {
     "COMP_OP": "a comparison",
     "ADD_OP": "'+' or '-'",
     "MUL_OP": "'*' or '/'",
-    "$END": "the end of the file",
+    "$END": "end of file",
 }
 
 
@@ -269,7 +269,7 @@ def _syntax_diagnostic(exc: UnexpectedInput, text: str) -> Diagnostic:
         if tok.type == "$END":
             lines = text.splitlines() or [""]
             line, column = len(lines), len(lines[-1]) + 1
-            got = "the end of the file"
+            got = "end of file"
             span = Span.point(line, column)
         else:
             got = f"'{tok}'"
