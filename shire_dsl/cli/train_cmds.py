@@ -1,0 +1,251 @@
+"""``shire train`` and ``shire eval``: the in-house PPO, with an intuition as one flag."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from shire_dsl.cli import UsageError
+
+# ``--intuition default``: the shipped intuition for each paper environment.
+DEFAULT_INTUITIONS = {
+    "CartPole-v1": "cartpole.intuit",
+    "MountainCar-v0": "mountaincar.intuit",
+    "LunarLander-v3": "lunarlander.intuit",
+    "Swimmer-v5": "swimmer.intuit",
+    "Taxi-v4": "taxi.intuit",
+}
+
+# Flags that change the config; --resume continues with the saved config, so not with these.
+_CONFIG_FLAGS = ("env", "intuition", "intuition_coef", "intuition_schedule", "intuition_detach",
+                 "steps", "seed", "config", "overrides", "num_envs", "vector_async",
+                 "stop_on_solve", "solved_reward", "tensorboard", "out")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    t = sub.add_parser(
+        "train", help="train PPO on an environment, optionally with an intuition",
+        description="Train the in-house PPO. Config layers, lowest first: built-in defaults, "
+                    "the preset for --env, --config FILE, then --set and the named flags. "
+                    "Writes a run directory (config.toml, metrics.csv, result.json, "
+                    "checkpoint.pt).",
+    )
+    t.add_argument("--env", metavar="ENV", help="Gymnasium environment id, e.g. CartPole-v1")
+    t.add_argument("--intuition", metavar="FILE",
+                   help="an .intuit file, or 'default' for the shipped one for ENV")
+    t.add_argument("--intuition-coef", type=float, metavar="X",
+                   help="coefficient of the intuition loss (overrides the file)")
+    t.add_argument("--intuition-schedule", metavar="S",
+                   help="constant | linear:N | until_reward:R (overrides the file)")
+    t.add_argument("--intuition-detach", action="store_true", default=None,
+                   help="add the intuition loss with its gradient cut (a control run)")
+    t.add_argument("--steps", type=int, metavar="N", help="total environment steps")
+    t.add_argument("--seed", type=int, metavar="S")
+    t.add_argument("--config", metavar="FILE", help="a TOML run config")
+    t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="set any config key (repeatable), e.g. --set n_epochs=4")
+    t.add_argument("--num-envs", type=int, metavar="N")
+    t.add_argument("--async", dest="vector_async", action="store_true", default=None,
+                   help="step the envs in subprocesses (gymnasium AsyncVectorEnv)")
+    t.add_argument("--stop-on-solve", action="store_true", default=None,
+                   help="end the run at the confirmed solved state")
+    t.add_argument("--solved-reward", type=float, metavar="R",
+                   help="override the Solved State Reward")
+    t.add_argument("--tensorboard", action="store_true", default=None,
+                   help="also write TensorBoard logs to RUN/tb")
+    t.add_argument("--out", metavar="DIR", help="run directory (default: runs/<env>-<tag>-s<seed>-<time>)")
+    t.add_argument("--resume", metavar="DIR", help="continue a killed run from its checkpoint")
+    t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    t.set_defaults(func=run_train)
+
+    e = sub.add_parser("eval", help="evaluate a trained run's policy",
+                       description="Run evaluation episodes with the saved policy of a run "
+                                   "directory and print the mean and std of the return.")
+    e.add_argument("run_dir", metavar="DIR")
+    e.add_argument("--episodes", type=int, default=100, metavar="N")
+    e.add_argument("--seed", type=int, metavar="S", help="seed of the evaluation envs")
+    e.add_argument("--stochastic", action="store_true",
+                   help="sample actions instead of taking the most likely one")
+    e.set_defaults(func=run_eval)
+
+
+def repo_intuitions_dir() -> Path:
+    import shire_dsl
+
+    return Path(shire_dsl.__file__).resolve().parents[1] / "intuitions"
+
+
+def resolve_intuition_path(value: str, env_id: str | None) -> Path:
+    if value == "default":
+        if env_id is None:
+            raise UsageError("--intuition default needs --env (or env_id in the config)")
+        name = DEFAULT_INTUITIONS.get(env_id)
+        if name is None:
+            known = ", ".join(DEFAULT_INTUITIONS)
+            raise UsageError(f"no default intuition for {env_id!r} (there is one for {known})")
+        path = repo_intuitions_dir() / name
+    else:
+        path = Path(value)
+    if not path.is_file():
+        raise UsageError(f"intuition: {path}: no such file")
+    return path.resolve()
+
+
+def load_intuition(path: str | Path) -> Any:
+    """``shire_dsl.load`` with its errors turned into a usage error (exit 2)."""
+    import shire_dsl
+    from shire_dsl.lang import ShireError
+
+    try:
+        return shire_dsl.load(path)
+    except ShireError as exc:
+        raise UsageError(f"cannot load intuition {path}:\n{exc}") from None
+    except ModuleNotFoundError as exc:
+        if exc.name and exc.name.startswith("shire_dsl"):
+            raise UsageError(
+                f"cannot load intuition {path}: the intuition compiler ({exc.name}) is not "
+                "available in this build"
+            ) from None
+        raise
+
+
+def _check_env(env_id: str) -> None:
+    import gymnasium as gym
+
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as exc:
+        raise UsageError(f"env_id: unknown environment {env_id!r} ({exc})") from None
+
+
+def _gather_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    from shire_dsl.ppo.config import parse_override
+
+    overrides: dict[str, Any] = {}
+    for item in args.overrides:
+        key, value = parse_override(item)
+        overrides[key] = value
+    named = {
+        "env_id": args.env,
+        "total_steps": args.steps,
+        "seed": args.seed,
+        "num_envs": args.num_envs,
+        "vector_env": "async" if args.vector_async else None,
+        "stop_on_solve": args.stop_on_solve,
+        "solved_reward": args.solved_reward,
+        "tensorboard": args.tensorboard,
+        "intuition_coef": args.intuition_coef,
+        "intuition_schedule": args.intuition_schedule,
+        "intuition_detach": args.intuition_detach,
+    }
+    overrides.update({k: v for k, v in named.items() if v is not None})
+    return overrides
+
+
+def _default_run_dir(env_id: str, intuition: str | None, seed: int) -> Path:
+    tag = Path(intuition).stem if intuition else "vanilla"
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{env_id}-{tag}-s{seed}-{stamp}"
+    out, n = base, 1
+    while out.exists():
+        n += 1
+        out = base.with_name(f"{base.name}-{n}")
+    return out
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from shire_dsl.ppo.config import ConfigError, load_saved_config, read_config_file, resolve_config
+
+    try:
+        if args.resume:
+            given = [f for f in _CONFIG_FLAGS if getattr(args, f) not in (None, [], False)]
+            if given:
+                flags = ", ".join("--" + f.replace("_", "-") for f in given)
+                raise UsageError(f"--resume continues with the run's saved config; drop {flags}")
+            run_dir = Path(args.resume)
+            if not (run_dir / "config.toml").is_file():
+                raise UsageError(f"--resume {run_dir}: not a run directory (no config.toml)")
+            config = load_saved_config(run_dir / "config.toml")
+            aux = load_intuition(config.intuition) if config.intuition else None
+            return _train(config, aux, run_dir, resume=True, quiet=args.quiet)
+
+        file_values = read_config_file(args.config) if args.config else {}
+        overrides = _gather_overrides(args)
+        env_id = overrides.get("env_id") or file_values.get("env_id")
+        intuition = args.intuition or overrides.pop("intuition", None) or file_values.pop(
+            "intuition", None
+        )
+        aux = None
+        if intuition:
+            path = resolve_intuition_path(str(intuition), env_id)
+            aux = load_intuition(path)
+            kernel_env = getattr(aux, "env_id", None)
+            if env_id is None:
+                env_id = kernel_env
+            elif kernel_env is not None and kernel_env != env_id:
+                raise UsageError(
+                    f"intuition {path.name} is for {kernel_env!r}, but the env is {env_id!r}"
+                )
+            overrides["intuition"] = str(path)
+        if not env_id:
+            raise UsageError("no environment: give --env ENV (or env_id in --config)")
+        _check_env(env_id)
+        config = resolve_config(env_id, file_values, overrides)
+    except ConfigError as exc:
+        raise UsageError(f"config: {exc}") from None
+
+    run_dir = Path(args.out) if args.out else _default_run_dir(
+        config.env_id, config.intuition, config.seed
+    )
+    if (run_dir / "metrics.csv").exists():
+        raise UsageError(f"--out {run_dir}: already holds a run (use --resume {run_dir})")
+    return _train(config, aux, run_dir, resume=False, quiet=args.quiet)
+
+
+def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
+    from shire_dsl.ppo import train
+
+    try:
+        out = train(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
+    except (ValueError, FileExistsError) as exc:
+        raise UsageError(str(exc)) from None
+    r = out.result
+    print(f"run: {run_dir}")
+    if r["solved_reward"] is None:
+        print("solved: no Solved State Reward for this env (set solved_reward)")
+    elif r["solved"]:
+        ev = r["solve_eval"]
+        print(f"solved: yes, at {r['steps_to_solve']:,} steps ({r['seconds_to_solve']:.1f} s); "
+              f"eval {ev['mean']:.2f} +/- {ev['std']:.2f} over {ev['episodes']} episodes "
+              f">= {r['solved_reward']:g}")
+    else:
+        print(f"solved: no (SSR {r['solved_reward']:g}, {r['solve_checks']} checks) "
+              f"after {r['total_steps']:,} steps")
+    if r["final_eval"]:
+        fe = r["final_eval"]
+        print(f"final eval: {fe['mean']:.2f} +/- {fe['std']:.2f} over {fe['episodes']} episodes")
+    return 0
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from shire_dsl.ppo import load_agent
+    from shire_dsl.ppo.config import ConfigError
+
+    if args.episodes < 1:
+        raise UsageError("--episodes must be >= 1")
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "config.toml").is_file():
+        raise UsageError(f"{run_dir}: not a run directory (no config.toml)")
+    try:
+        agent = load_agent(run_dir)
+    except (ConfigError, FileNotFoundError) as exc:
+        raise UsageError(str(exc)) from None
+    res = agent.evaluate(args.episodes, seed=args.seed, deterministic=not args.stochastic)
+    mode = "stochastic" if args.stochastic else "greedy"
+    print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
+          f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,39 @@
+"""A minimal, fast PPO that takes an auxiliary (intuition) loss through one hook.
+
+This package imports nothing from ``shire_dsl.lang`` or ``shire_dsl.compiler``: any object
+with the :class:`AuxiliaryLoss` methods can be passed as ``aux``.
+
+    from shire_dsl.ppo import resolve_config, train, load_agent
+    out = train(resolve_config("CartPole-v1", overrides={"total_steps": 20_000}), aux=None,
+                run_dir="runs/cp")
+    agent = load_agent("runs/cp"); agent.act(raw_obs); agent.distribution(raw_obs)
+"""
+
+from shire_dsl.ppo.agent import Agent, load_agent
+from shire_dsl.ppo.aux import AuxiliaryLoss, CoefSchedule, parse_schedule
+from shire_dsl.ppo.config import (
+    PRESETS,
+    SOLVED_REWARD,
+    ConfigError,
+    PPOConfig,
+    load_saved_config,
+    resolve_config,
+)
+from shire_dsl.ppo.trainer import PPO, TrainOutput, train
+
+__all__ = [
+    "PPO",
+    "PRESETS",
+    "SOLVED_REWARD",
+    "Agent",
+    "AuxiliaryLoss",
+    "CoefSchedule",
+    "ConfigError",
+    "PPOConfig",
+    "TrainOutput",
+    "load_agent",
+    "load_saved_config",
+    "parse_schedule",
+    "resolve_config",
+    "train",
+]

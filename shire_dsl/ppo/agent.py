@@ -1,0 +1,77 @@
+"""A trained policy loaded from a run directory, for ``shire eval`` and ``shire explain``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.distributions import Distribution
+
+from shire_dsl.ppo import runlog
+from shire_dsl.ppo.config import PPOConfig, load_saved_config
+from shire_dsl.ppo.envs import SpaceInfo, env_space_info
+from shire_dsl.ppo.evaluate import EvalResult, evaluate
+from shire_dsl.ppo.normalize import ObsNormalizer
+from shire_dsl.ppo.policy import ActorCritic
+
+
+@dataclass
+class Agent:
+    """The saved policy of a run, with the observation normaliser it was trained with."""
+
+    config: PPOConfig
+    policy: ActorCritic
+    obs_norm: ObsNormalizer
+    space: SpaceInfo
+    step: int  # environment steps the policy was trained for
+
+    def _inputs(self, raw_obs: torch.Tensor | np.ndarray) -> torch.Tensor:
+        if self.space.discrete_obs:
+            return torch.as_tensor(np.asarray(raw_obs), dtype=torch.int64).reshape(-1)
+        arr = np.asarray(raw_obs, dtype=np.float32).reshape(-1, self.space.obs_dim)
+        return torch.from_numpy(np.ascontiguousarray(self.obs_norm(arr)))
+
+    @torch.no_grad()
+    def distribution(self, raw_obs: torch.Tensor | np.ndarray) -> Distribution:
+        """π(·|s) for a batch of RAW observations (``[B, obs_dim]`` float, or ``[B]`` int
+        for Discrete observations): ``Categorical`` or ``Normal(loc, scale)`` ``[B, D]``.
+        The saved observation normaliser is applied here."""
+        return self.policy.distribution(self.policy.actor_out(self._inputs(raw_obs)))
+
+    @torch.no_grad()
+    def act(self, raw_obs: torch.Tensor | np.ndarray) -> torch.Tensor:
+        """The greedy action for each RAW observation: int64 ``[B]`` or float ``[B, D]``
+        (the Gaussian mean, clipped to the action bounds)."""
+        return self.policy.greedy(self.policy.actor_out(self._inputs(raw_obs)))
+
+    @torch.no_grad()
+    def value(self, raw_obs: torch.Tensor | np.ndarray) -> torch.Tensor:
+        """V(s) ``[B]`` for RAW observations (in the scale of normalised rewards if the run
+        normalised them)."""
+        return self.policy.value(self._inputs(raw_obs))
+
+    def evaluate(self, episodes: int = 100, seed: int | None = None,
+                 deterministic: bool = True) -> EvalResult:
+        """Run ``episodes`` evaluation episodes on freshly seeded envs."""
+        s = self.config.seed + 2_000_000 if seed is None else seed
+        return evaluate(self.policy, self.obs_norm, self.config.env_id, episodes, s,
+                        deterministic=deterministic)
+
+
+def load_agent(run_dir: str | Path) -> Agent:
+    """Load the latest checkpoint of ``run_dir`` (weights only) with its saved config."""
+    run_dir = Path(run_dir)
+    config = load_saved_config(run_dir / runlog.CONFIG_FILE)
+    ckpt_path = run_dir / runlog.CHECKPOINT_FILE
+    if not ckpt_path.exists():
+        raise FileNotFoundError(f"{run_dir}: no {runlog.CHECKPOINT_FILE} (run not started?)")
+    state = runlog.load_checkpoint(ckpt_path)
+    space = env_space_info(config.env_id)
+    policy = ActorCritic(space, config.hidden_sizes, config.log_std_init)
+    policy.load_state_dict(state["policy"])
+    policy.eval()
+    obs_norm = ObsNormalizer(space.obs_shape, config.normalize_obs, config.obs_clip)
+    obs_norm.load_state_dict(state["obs_norm"])
+    return Agent(config, policy, obs_norm, space, int(state["global_step"]))

@@ -1,0 +1,121 @@
+"""The one place an auxiliary loss (the intuition loss) enters PPO.
+
+PPO knows nothing about intuitions: it accepts any object with the three methods of
+:class:`AuxiliaryLoss`. The compiled intuition from ``shire_dsl.load`` satisfies it, and so
+does any small hand-written loss (the tests use one).
+
+The cost model follows DESIGN.md: whatever depends on the observations alone is computed
+once per rollout by ``prepare``; per minibatch only the policy side and the loss are
+computed, by ``loss``, on the *current* policy's distribution, so the term is
+differentiable in the policy's parameters.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal, Protocol, runtime_checkable
+
+import torch
+
+ScheduleKind = Literal["constant", "linear", "until_reward"]
+SCHEDULE_KINDS: tuple[str, ...] = ("constant", "linear", "until_reward")
+
+
+@runtime_checkable
+class AuxiliaryLoss(Protocol):
+    """An auxiliary loss PPO adds to its own, scaled by a coefficient λ(t).
+
+    ``prepare(raw_obs)``
+        Called ONCE per rollout on the whole buffer's RAW (un-normalised) observations:
+        shape ``[N, obs_dim]`` float32 for ``Box`` observations, ``[N]`` int64 for
+        ``Discrete`` ones. Returns a per-sample tensor ``[N, K]`` (for the intuition: the
+        rows of its q table). PPO indexes it with each minibatch's indices.
+    ``loss(prepared, dist)``
+        ``prepared[minibatch_idx]`` and the CURRENT policy's distribution for those
+        observations: ``torch.distributions.Categorical(logits=...)`` for ``Discrete``
+        actions, ``torch.distributions.Normal(loc [B, D], scale [B, D])`` for ``Box``.
+        Returns a differentiable scalar.
+    ``agreement(prepared, dist)``
+        A scalar in [0, 1]: the share of samples where the policy's most likely action
+        equals the intuition's, over the rows where the intuition is confident; nan if
+        there are none. Logged, never differentiated.
+
+    Optional attributes PPO reads when present (the compiled intuition carries them):
+    ``coef: float``, ``schedule: str`` ("constant" | "linear" | "until_reward"),
+    ``schedule_value: float | None`` and ``env_id: str``. Run-config values override them.
+    """
+
+    def prepare(self, raw_obs: torch.Tensor) -> torch.Tensor: ...
+
+    def loss(
+        self, prepared: torch.Tensor, dist: torch.distributions.Distribution
+    ) -> torch.Tensor: ...
+
+    def agreement(
+        self, prepared: torch.Tensor, dist: torch.distributions.Distribution
+    ) -> torch.Tensor: ...
+
+
+def parse_schedule(text: str) -> tuple[ScheduleKind, float | None]:
+    """Parse ``constant``, ``linear:N`` or ``until_reward:R``; raise ValueError with a hint."""
+    name, sep, arg = text.strip().partition(":")
+    name = name.strip()
+    if name == "constant":
+        if sep:
+            raise ValueError(f"schedule 'constant' takes no value (got {text!r})")
+        return "constant", None
+    if name not in ("linear", "until_reward"):
+        raise ValueError(
+            f"unknown schedule {text!r}; expected constant, linear:N or until_reward:R"
+        )
+    if not sep or not arg.strip():
+        expected = "linear:N (steps)" if name == "linear" else "until_reward:R (reward)"
+        raise ValueError(f"schedule {name!r} needs a value: {expected}")
+    try:
+        value = float(arg)
+    except ValueError:
+        raise ValueError(f"schedule {text!r}: {arg.strip()!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ValueError(f"schedule {text!r}: value must be finite")
+    if name == "linear" and value <= 0:
+        raise ValueError(f"schedule {text!r}: the number of steps must be > 0")
+    return name, value  # type: ignore[return-value]
+
+
+def format_schedule(kind: str, value: float | None) -> str:
+    """Inverse of :func:`parse_schedule`."""
+    if kind == "constant" or value is None:
+        return kind
+    shown = int(value) if kind == "linear" and float(value).is_integer() else value
+    return f"{kind}:{shown}"
+
+
+@dataclass
+class CoefSchedule:
+    """λ(t): constant, linear decay to zero over N steps, or on until a reward is reached.
+
+    ``until_reward`` switches the loss off for good (latched) the first time the mean
+    return of the last 100 training episodes reaches R, as the authors' released code does.
+    The latch is part of the checkpoint.
+    """
+
+    coef: float
+    kind: ScheduleKind = "constant"
+    value: float | None = None
+    latched_off: bool = False
+
+    def __call__(self, step: int, recent_return_mean: float | None) -> float:
+        if self.kind == "linear":
+            assert self.value is not None
+            return self.coef * max(0.0, 1.0 - step / self.value)
+        if self.kind == "until_reward":
+            assert self.value is not None
+            if (
+                not self.latched_off
+                and recent_return_mean is not None
+                and recent_return_mean >= self.value
+            ):
+                self.latched_off = True
+            return 0.0 if self.latched_off else self.coef
+        return self.coef

@@ -1,0 +1,298 @@
+"""Every PPO hyperparameter in one pydantic model, with per-environment presets.
+
+Layering, lowest first: the model's defaults (Stable-Baselines3's PPO defaults), the preset
+for the environment, a ``--config run.toml`` file, then command-line overrides. Every
+mistake (unknown key, wrong type, out-of-range value) is a :class:`ConfigError` whose
+message is one line naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from shire_dsl.ppo.aux import parse_schedule
+
+
+class ConfigError(ValueError):
+    """A bad run configuration; the message is one line a person can act on."""
+
+
+# The paper's Solved State Rewards, and its best-baseline rewards for the two unsolved envs.
+SOLVED_REWARD: dict[str, float] = {
+    "CartPole-v1": 500.0,
+    "MountainCar-v0": -110.0,
+    "LunarLander-v3": 200.0,
+    "Swimmer-v5": 110.0,
+    "Taxi-v4": 8.1,
+}
+
+# Per-env presets, starting from RL Baselines3 Zoo's tuned PPO settings where they exist.
+# Zoo's ``normalize: true`` is VecNormalize on both observations and rewards.
+PRESETS: dict[str, dict[str, Any]] = {
+    "CartPole-v1": dict(  # zoo: lin_1e-3 learning rate and lin_0.2 clip range
+        total_steps=100_000, num_envs=8, num_steps=32, batch_size=256, n_epochs=20,
+        gamma=0.98, gae_lambda=0.8, learning_rate=1e-3, anneal_lr=True, anneal_clip=True,
+    ),
+    "MountainCar-v0": dict(
+        total_steps=1_000_000, num_envs=16, num_steps=16, batch_size=64, n_epochs=4,
+        gamma=0.99, gae_lambda=0.98, normalize_obs=True, normalize_reward=True,
+    ),
+    "LunarLander-v3": dict(
+        total_steps=1_000_000, num_envs=16, num_steps=1024, batch_size=64, n_epochs=4,
+        gamma=0.999, gae_lambda=0.98, ent_coef=0.01,
+    ),
+    "Swimmer-v5": dict(
+        total_steps=1_000_000, num_envs=4, num_steps=1024, batch_size=256, n_epochs=10,
+        gamma=0.9999, gae_lambda=0.98, learning_rate=6e-4,
+        normalize_obs=True, normalize_reward=True,
+    ),
+    # Taxi has no Zoo entry. Its observation is one of 500 states (one-hot, so no
+    # normalisation); episodes last up to 200 steps at -1 a step, with +20 for a delivery
+    # and -10 for an illegal pickup/dropoff. 8 envs x 128 steps gives 1024-sample
+    # rollouts holding several whole episodes each, while updates stay frequent. Solving
+    # an episode takes about 13 moves, so gamma 0.99 (horizon ~100) is ample and
+    # lambda 0.95 keeps advantages low-variance. The +20 is found only by exploring, so an
+    # entropy bonus of 0.01 keeps the six-way policy from collapsing onto "move" actions
+    # before the first deliveries; 4 epochs of batch 256 avoid overfitting a rollout whose
+    # one-hot inputs each appear a handful of times. Budget: the paper's vanilla run
+    # needed 1.19M steps, so 2M.
+    "Taxi-v4": dict(
+        total_steps=2_000_000, num_envs=8, num_steps=128, batch_size=256, n_epochs=4,
+        gamma=0.99, gae_lambda=0.95, ent_coef=0.01, learning_rate=3e-4,
+    ),
+}
+
+
+class PPOConfig(BaseModel):
+    """One run's hyperparameters. Defaults are Stable-Baselines3's PPO defaults."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+    env_id: str = Field(min_length=1)
+    total_steps: int = Field(100_000, ge=1, description="rounded up to whole rollouts")
+    seed: int = Field(0, ge=0, lt=2**31)
+
+    # Rollouts
+    num_envs: int = Field(1, ge=1, le=1024)
+    num_steps: int = Field(2048, ge=1, description="steps per env per rollout")
+    vector_env: Literal["sync", "async"] = "sync"
+
+    # Update
+    batch_size: int = Field(64, ge=1, description="minibatch size")
+    n_epochs: int = Field(10, ge=1)
+    learning_rate: float = Field(3e-4, gt=0, le=1)
+    anneal_lr: bool = False
+    adam_eps: float = Field(1e-5, gt=0)
+    gamma: float = Field(0.99, gt=0, le=1)
+    gae_lambda: float = Field(0.95, ge=0, le=1)
+    clip_coef: float = Field(0.2, gt=0)
+    anneal_clip: bool = False
+    value_clip: float | None = Field(None, gt=0, description="None: no value clipping")
+    ent_coef: float = Field(0.0, ge=0)
+    vf_coef: float = Field(0.5, ge=0)
+    max_grad_norm: float = Field(0.5, gt=0)
+    target_kl: float | None = Field(None, gt=0, description="None: no early stop")
+    norm_adv: bool = True
+
+    # Normalisation (the auxiliary loss always reads the raw observations)
+    normalize_obs: bool = False
+    normalize_reward: bool = False
+    obs_clip: float = Field(10.0, gt=0)
+    reward_clip: float = Field(10.0, gt=0)
+
+    # Policy
+    hidden_sizes: tuple[int, ...] = Field((64, 64), min_length=1)
+    log_std_init: float = 0.0
+
+    # Intuition loss (None: take the value from the intuition file)
+    intuition: str | None = None
+    intuition_coef: float | None = Field(None, ge=0)
+    intuition_schedule: str | None = None
+    intuition_detach: bool = False
+
+    # Solved-state protocol
+    solved_reward: float | None = Field(None, description="None: the SSR table's value")
+    solve_window: int = Field(100, ge=1, description="training episodes in the trigger mean")
+    solve_eval_episodes: int = Field(100, ge=1)
+    solve_recheck_episodes: int = Field(
+        10, ge=1, description="new training episodes before re-checking after a failed check"
+    )
+    stop_on_solve: bool = False
+    eval_deterministic: bool = True
+    final_eval_episodes: int = Field(100, ge=0)
+
+    # Outputs
+    checkpoint_every: int = Field(10, ge=0, description="updates; 0: only at the end")
+    tensorboard: bool = False
+
+    @field_validator("hidden_sizes")
+    @classmethod
+    def _positive_layers(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(h < 1 for h in v):
+            raise ValueError("every layer size must be >= 1")
+        return v
+
+    @field_validator("intuition_schedule")
+    @classmethod
+    def _schedule(cls, v: str | None) -> str | None:
+        if v is not None:
+            parse_schedule(v)
+        return v
+
+    @field_validator(
+        "learning_rate", "gamma", "clip_coef", "ent_coef", "vf_coef", "max_grad_norm",
+        "log_std_init", "obs_clip", "reward_clip", "adam_eps",
+    )
+    @classmethod
+    def _finite(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError("must be a finite number")
+        return v
+
+    @model_validator(mode="after")
+    def _batch_fits(self) -> PPOConfig:
+        rollout = self.num_envs * self.num_steps
+        if self.batch_size > rollout:
+            raise ValueError(
+                f"batch_size: {self.batch_size} is larger than a rollout "
+                f"(num_envs * num_steps = {rollout})"
+            )
+        return self
+
+    # -- derived ---------------------------------------------------------------------
+    @property
+    def rollout_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_updates(self) -> int:
+        return -(-self.total_steps // self.rollout_size)
+
+    @property
+    def resolved_solved_reward(self) -> float | None:
+        if self.solved_reward is not None:
+            return self.solved_reward
+        return SOLVED_REWARD.get(self.env_id)
+
+
+FIELDS = frozenset(PPOConfig.model_fields)
+
+
+def _one_line(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(x) for x in err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            parts.append(f"unknown key {loc!r}" + _did_you_mean(str(err["loc"][0])))
+        elif err["type"] == "missing":
+            parts.append(f"{loc}: missing (required)")
+        elif not loc:  # model-level check; its message starts with the key
+            parts.append(msg)
+        else:
+            parts.append(f"{loc}: {msg} (got {err.get('input')!r})")
+    return "; ".join(parts)
+
+
+def _did_you_mean(key: str) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(key, sorted(FIELDS), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def make_config(values: dict[str, Any]) -> PPOConfig:
+    """Validate ``values`` (already layered) into a config, or raise a one-line ConfigError."""
+    try:
+        return PPOConfig(**values)
+    except ValidationError as exc:
+        raise ConfigError(_one_line(exc)) from None
+
+
+def resolve_config(
+    env_id: str | None = None,
+    file_values: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> PPOConfig:
+    """Layer defaults < preset(env) < file values < overrides and validate."""
+    file_values = dict(file_values or {})
+    overrides = dict(overrides or {})
+    env = overrides.get("env_id") or env_id or file_values.get("env_id")
+    if not env:
+        raise ConfigError("env_id: no environment given (use --env or env_id in the config)")
+    for key in (*file_values, *overrides):
+        if key not in FIELDS:
+            raise ConfigError(f"unknown key {key!r}" + _did_you_mean(key))
+    values: dict[str, Any] = {**PRESETS.get(env, {}), **file_values, **overrides, "env_id": env}
+    return make_config(values)
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """Read a flat TOML run config (a ``[ppo]`` table is accepted too)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    if set(data) == {"ppo"} and isinstance(data["ppo"], dict):
+        data = data["ppo"]
+    for key, value in data.items():
+        if isinstance(value, dict):
+            raise ConfigError(f"{path}: {key!r}: tables are not config keys")
+    return data
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``key=value`` with value read as a TOML value (``3``, ``1e-3``, ``true``, ``[64, 64]``);
+    anything that is not valid TOML is a string (``env_id=CartPole-v1``)."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--set {text!r}: expected key=value")
+    if key not in FIELDS:
+        raise ConfigError(f"unknown key {key!r}" + _did_you_mean(key))
+    raw = raw.strip()
+    if raw.lower() in ("none", "null"):
+        return key, None
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def config_to_toml(config: PPOConfig) -> str:
+    """The resolved config as TOML; unset (None) values are written as comments."""
+    lines = ["# Resolved run config written by shire train. Re-run with --config this-file."]
+    for key, value in config.model_dump().items():
+        if value is None:
+            lines.append(f"# {key} = (unset)")
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+def load_saved_config(path: str | Path) -> PPOConfig:
+    """Read a run's saved ``config.toml`` exactly (no preset layering)."""
+    return make_config(read_config_file(path))

@@ -1,0 +1,73 @@
+"""Evaluation episodes on their own, separately seeded environments."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shire_dsl.ppo.envs import make_vec_env
+from shire_dsl.ppo.normalize import ObsNormalizer
+from shire_dsl.ppo.policy import ActorCritic
+
+MAX_EVAL_ENVS = 10
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    mean: float
+    std: float
+    episodes: int
+    returns: tuple[float, ...]
+
+    def as_dict(self) -> dict:
+        return {"mean": self.mean, "std": self.std, "episodes": self.episodes}
+
+
+def evaluate(
+    policy: ActorCritic,
+    obs_norm: ObsNormalizer,
+    env_id: str,
+    episodes: int,
+    seed: int,
+    deterministic: bool = True,
+    num_envs: int | None = None,
+) -> EvalResult:
+    """Return statistics of ``episodes`` full episodes of ``policy``.
+
+    Episodes are spread evenly over the envs in advance (env i runs its own quota), so
+    that short episodes are not over-represented, as SB3's ``evaluate_policy`` does.
+    The observation normaliser is applied frozen (its statistics are not updated).
+    """
+    n = min(episodes, num_envs or MAX_EVAL_ENVS)
+    quota = np.array([(episodes + i) // n for i in range(n)])
+    envs = make_vec_env(env_id, n)
+    rng = np.random.default_rng(seed)
+    actor = policy.numpy_actor()
+    discrete_obs = policy.space.discrete_obs
+    low, high = policy.space.act_low, policy.space.act_high
+    try:
+        obs, _ = envs.reset(seed=seed)
+        done_count = np.zeros(n, np.int64)
+        ep_ret = np.zeros(n, np.float64)
+        returns: list[list[float]] = [[] for _ in range(n)]
+        while (done_count < quota).any():
+            x = obs if discrete_obs else obs_norm(obs.astype(np.float32))
+            if deterministic:
+                act = actor.greedy(x)
+            else:
+                act = actor.sample(x, rng)
+                if low is not None:
+                    act = np.clip(act, low, high)
+            obs, reward, term, trunc, _ = envs.step(act)
+            ep_ret += reward
+            for i in np.flatnonzero(term | trunc):
+                if done_count[i] < quota[i]:
+                    returns[i].append(float(ep_ret[i]))
+                    done_count[i] += 1
+                ep_ret[i] = 0.0
+    finally:
+        envs.close()
+    flat = tuple(r for env_returns in returns for r in env_returns)
+    arr = np.asarray(flat)
+    return EvalResult(float(arr.mean()), float(arr.std()), len(flat), flat)

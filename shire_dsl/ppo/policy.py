@@ -1,0 +1,172 @@
+"""Separate actor and critic MLPs (64-64 tanh, orthogonal init) with a categorical or
+diagonal-Gaussian head.
+
+``Discrete(n)`` observations are one-hot encoded; the first layer applied to a one-hot
+vector is a column of its weight matrix, so it is computed as that lookup
+(``F.embedding``), which is exactly ``one_hot(obs) @ W.T`` without building the vector.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch.distributions import Categorical, Distribution, Normal
+
+from shire_dsl.ppo.envs import SpaceInfo
+
+LOG_2PI = math.log(2 * math.pi)
+
+
+class OneHotLinear(nn.Linear):
+    """``nn.Linear`` applied to ``one_hot(index)``; takes int64 indices ``[B]``."""
+
+    def forward(self, index: torch.Tensor) -> torch.Tensor:
+        return F.embedding(index, self.weight.t()) + self.bias
+
+
+def _mlp(space: SpaceInfo, hidden: tuple[int, ...], out_dim: int, out_gain: float) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    width = space.obs_dim
+    for i, h in enumerate(hidden):
+        linear = OneHotLinear(width, h) if (i == 0 and space.discrete_obs) else nn.Linear(width, h)
+        layers += [linear, nn.Tanh()]
+        width = h
+    layers.append(nn.Linear(width, out_dim))
+    for module in layers:
+        if isinstance(module, nn.Linear):
+            gain = out_gain if module is layers[-1] else math.sqrt(2)
+            nn.init.orthogonal_(module.weight, gain)
+            nn.init.zeros_(module.bias)
+    return nn.Sequential(*layers)
+
+
+class ActorCritic(nn.Module):
+    """π(a|s) and V(s) as two networks that share nothing."""
+
+    def __init__(self, space: SpaceInfo, hidden: tuple[int, ...] = (64, 64),
+                 log_std_init: float = 0.0) -> None:
+        super().__init__()
+        self.space = space
+        self.actor = _mlp(space, hidden, space.act_dim, out_gain=0.01)
+        self.critic = _mlp(space, hidden, 1, out_gain=1.0)
+        if not space.discrete_actions:
+            # State-independent log standard deviation, one per action dimension.
+            self.log_std = nn.Parameter(torch.full((space.act_dim,), float(log_std_init)))
+
+    # -- torch side (updates, evaluation, the public Agent) ---------------------------
+    def actor_out(self, obs: torch.Tensor) -> torch.Tensor:
+        """Logits ``[B, n]`` (Discrete) or the Gaussian mean ``[B, D]`` (Box)."""
+        return self.actor(obs)
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(obs).squeeze(-1)
+
+    def distribution(self, out: torch.Tensor) -> Distribution:
+        """The torch distribution for an ``actor_out``: what an auxiliary loss receives."""
+        if self.space.discrete_actions:
+            return Categorical(logits=out, validate_args=False)
+        return Normal(out, self.log_std.exp().expand_as(out), validate_args=False)
+
+    def log_prob_entropy(
+        self, out: torch.Tensor, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """log π(a|s) ``[B]`` and the entropy ``[B]``, written out (no Distribution objects:
+        they cost more than the arithmetic on these small batches)."""
+        if self.space.discrete_actions:
+            logp = torch.log_softmax(out, dim=-1)
+            log_prob = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+            entropy = -(logp.exp() * logp).sum(-1)
+            return log_prob, entropy
+        log_std = self.log_std
+        z = (actions - out) * torch.exp(-log_std)
+        log_prob = (-0.5 * z.square() - log_std - 0.5 * LOG_2PI).sum(-1)
+        entropy = (0.5 + 0.5 * LOG_2PI + log_std).sum().expand(out.shape[0])
+        return log_prob, entropy
+
+    def greedy(self, out: torch.Tensor) -> torch.Tensor:
+        """The most likely action (argmax, or the mean clipped to the action bounds)."""
+        if self.space.discrete_actions:
+            return out.argmax(-1)
+        low = torch.as_tensor(self.space.act_low)
+        high = torch.as_tensor(self.space.act_high)
+        return torch.clamp(out, low, high)
+
+    def flatten_parameters(self) -> tuple[nn.Parameter, torch.Tensor]:
+        """Move every parameter (and its gradient) into one contiguous buffer.
+
+        The modules keep their parameters, now views into one flat tensor, and autograd
+        accumulates into views of one flat gradient. The optimiser and gradient clipping
+        then work on a single tensor each: at these network sizes that saves ~20 small
+        kernel launches per minibatch. Returns ``(flat_param, flat_grad)``.
+        """
+        params = list(self.parameters())
+        total = sum(p.numel() for p in params)
+        flat = torch.empty(total)
+        grad = torch.zeros(total)
+        offset = 0
+        for p in params:
+            n = p.numel()
+            flat[offset : offset + n].copy_(p.detach().reshape(-1))
+            p.data = flat[offset : offset + n].view_as(p)
+            p.grad = grad[offset : offset + n].view_as(p)
+            offset += n
+        flat_param = nn.Parameter(flat)
+        flat_param.grad = grad
+        return flat_param, grad
+
+    # -- numpy side (rollouts) ---------------------------------------------------------
+    def numpy_actor(self) -> NumpyActor:
+        """The actor as numpy arrays, for stepping environments (see NumpyActor)."""
+        return NumpyActor(self)
+
+
+class NumpyActor:
+    """The current actor evaluated with numpy, for collecting a rollout.
+
+    The policy does not change during a rollout, and at the batch sizes of env stepping
+    (1-16 rows) torch's per-op dispatch costs several times the arithmetic; numpy on the
+    same float32 weights is ~5x cheaper per step. Rollout log-probabilities and values are
+    recomputed afterwards in one batched torch pass, so the update sees torch numbers only.
+    """
+
+    def __init__(self, policy: ActorCritic) -> None:
+        space = policy.space
+        linears = [m for m in policy.actor if isinstance(m, nn.Linear)]
+        with torch.no_grad():
+            # Transposed copies: [in, out] row-major makes ``x @ W`` a plain GEMM.
+            self.weights = [m.weight.t().contiguous().numpy() for m in linears]
+            self.biases = [m.bias.detach().clone().numpy() for m in linears]
+            self.std = (
+                None if space.discrete_actions else policy.log_std.exp().detach().clone().numpy()
+            )
+        self.discrete_obs = space.discrete_obs
+        self.discrete_actions = space.discrete_actions
+        self.low, self.high = space.act_low, space.act_high
+
+    def out(self, obs: np.ndarray) -> np.ndarray:
+        ws, bs = self.weights, self.biases
+        first = ws[0][obs] if self.discrete_obs else obs @ ws[0]  # one-hot: a row lookup
+        h = np.tanh(first + bs[0])
+        for w, b in zip(ws[1:-1], bs[1:-1], strict=True):
+            h = np.tanh(h @ w + b)
+        return h @ ws[-1] + bs[-1]
+
+    def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A sampled action per row: int64 ``[N]``, or unclipped float32 ``[N, D]``."""
+        out = self.out(obs)
+        if self.discrete_actions:
+            # Gumbel-max: argmax(logits + Gumbel noise) is an exact categorical sample.
+            u = rng.random(out.shape, dtype=np.float32)
+            return np.argmax(out - np.log(-np.log(u + 1e-20) + 1e-20), axis=1)
+        noise = rng.standard_normal(out.shape, dtype=np.float32)
+        return out + self.std * noise
+
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        out = self.out(obs)
+        if self.discrete_actions:
+            return np.argmax(out, axis=1)
+        return np.clip(out, self.low, self.high)

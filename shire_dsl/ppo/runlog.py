@@ -1,0 +1,191 @@
+"""A run directory: config, metrics.csv, result.json, checkpoints, TensorBoard, progress.
+
+Layout::
+
+    RUN/config.toml      the resolved config (re-run it with --config)
+    RUN/metrics.csv      one row per update
+    RUN/result.json      solved or not, steps and seconds to solve, final evaluation
+    RUN/checkpoint.pt    the latest checkpoint, replaced atomically
+    RUN/tb/              TensorBoard logs, when enabled
+
+Every update appends its metrics row first and writes the checkpoint after, so a kill
+between the two leaves a row the checkpoint does not know; ``--resume`` drops rows past
+the checkpoint's update and regenerates them, so no row is lost or duplicated.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+METRICS_COLUMNS = (
+    "update", "steps", "wall_s", "episodes", "ep_return_mean", "ep_length_mean",
+    "policy_loss", "value_loss", "entropy", "intuition_loss", "intuition_coef",
+    "agreement", "approx_kl", "clip_frac", "explained_var", "learning_rate", "sps",
+)
+# Columns that depend on the clock; everything else is a function of seed and config.
+TIMING_COLUMNS = ("wall_s", "sps")
+
+CONFIG_FILE = "config.toml"
+METRICS_FILE = "metrics.csv"
+RESULT_FILE = "result.json"
+CHECKPOINT_FILE = "checkpoint.pt"
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        if math.isnan(value):
+            return ""
+        return repr(value)
+    return str(value)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write to a temporary file beside ``path``, fsync, then rename over it."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    write_atomic(path, buf.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict:
+    # weights_only: a checkpoint holds tensors and plain Python values, never code.
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+class MetricsWriter:
+    """Appends rows to metrics.csv, each written whole and flushed."""
+
+    def __init__(self, path: Path, keep_through_update: int | None = None) -> None:
+        self.path = path
+        if keep_through_update is None:
+            with open(path, "w", newline="") as fh:
+                csv.writer(fh).writerow(METRICS_COLUMNS)
+        else:
+            self._truncate(keep_through_update)
+        self._fh = open(path, "a", newline="")  # noqa: SIM115 - closed in close()
+
+    def _truncate(self, last_update: int) -> None:
+        """Keep the header and the rows of updates 1..last_update; drop the rest, including
+        a torn last line left by a kill mid-write."""
+        kept: list[list[str]] = []
+        if self.path.exists():
+            with open(self.path, newline="") as fh:
+                rows = list(csv.reader(fh))
+            for row in rows[1:]:
+                if len(row) != len(METRICS_COLUMNS) or not row[0].isdigit():
+                    continue
+                if int(row[0]) <= last_update:
+                    kept.append(row)
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(METRICS_COLUMNS)
+        writer.writerows(kept)
+        write_atomic(self.path, out.getvalue().encode())
+
+    def write(self, row: dict[str, Any]) -> None:
+        line = ",".join(_fmt(row.get(c)) for c in METRICS_COLUMNS) + "\n"
+        self._fh.write(line)  # one write per row: a kill leaves whole rows (or a torn last)
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def read_metrics(path: str | Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def write_json(path: Path, data: dict) -> None:
+    write_atomic(path, (json.dumps(data, indent=2, sort_keys=False) + "\n").encode())
+
+
+class TensorBoardLog:
+    """Mirror of the metrics rows into TensorBoard (optional dependency)."""
+
+    def __init__(self, log_dir: Path) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        self._writer = SummaryWriter(str(log_dir))
+
+    def write(self, row: dict[str, Any]) -> None:
+        step = int(row["steps"])
+        for key, value in row.items():
+            if key in ("update", "steps") or value is None:
+                continue
+            if isinstance(value, float) and math.isnan(value):
+                continue
+            self._writer.add_scalar(f"train/{key}", float(value), step)
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+class Progress:
+    """A live one-line bar on a terminal; a plain line about every 5% otherwise."""
+
+    def __init__(self, total_steps: int, enabled: bool = True, stream=None) -> None:
+        self.total = total_steps
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last_pct = -1
+        self._last_draw = 0.0
+
+    def update(self, steps: int, sps: float, ret: float | None, note: str = "") -> None:
+        if not self.enabled:
+            return
+        frac = min(1.0, steps / self.total)
+        ret_s = "   n/a" if ret is None or math.isnan(ret) else f"{ret:8.2f}"
+        text = f"{steps:>10,}/{self.total:,} steps | {sps:7,.0f} sps | return {ret_s}"
+        if note:
+            text += f" | {note}"
+        if self.tty:
+            now = time.monotonic()
+            if now - self._last_draw < 0.1 and frac < 1.0 and not note:
+                return
+            self._last_draw = now
+            width = 24
+            filled = int(frac * width)
+            bar = "#" * filled + "-" * (width - filled)
+            self.stream.write(f"\r[{bar}] {frac:4.0%} {text}\x1b[K")
+            self.stream.flush()
+        else:
+            pct = int(frac * 20)
+            if pct != self._last_pct or note:
+                self._last_pct = pct
+                self.stream.write(text + "\n")
+                self.stream.flush()
+
+    def message(self, text: str) -> None:
+        if not self.enabled:
+            return
+        if self.tty:
+            self.stream.write("\r\x1b[K")
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
