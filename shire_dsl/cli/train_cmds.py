@@ -206,12 +206,13 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
-    from shire_dsl.ppo import train
+    from shire_dsl.ppo import PPO
 
-    try:
-        out = train(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
+    try:  # bad combinations of config and env surface here, before any training
+        ppo = PPO(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
     except (ValueError, FileExistsError) as exc:
         raise UsageError(str(exc)) from None
+    out = ppo.run()
     r = out.result
     print(f"run: {run_dir}")
     if r["solved_reward"] is None:

@@ -1,0 +1,195 @@
+"""Runs as a user sees them: run directory, solved protocol, determinism, resume after a
+real kill, loading a trained agent, ``shire eval``."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from shire_dsl.cli import main
+from shire_dsl.ppo import load_agent, resolve_config, train
+from shire_dsl.ppo.evaluate import EvalResult
+from shire_dsl.ppo.runlog import METRICS_COLUMNS, TIMING_COLUMNS, load_checkpoint, read_metrics
+from tests.ppo.helpers import CartPoleLeanAux
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_run_directory_layout(tmp_path):
+    run = tmp_path / "run"
+    cfg = resolve_config("CartPole-v1", overrides=dict(total_steps=2048, final_eval_episodes=3,
+                                                       checkpoint_every=2, tensorboard=True))
+    out = train(cfg, aux=CartPoleLeanAux(coef=0.5), run_dir=run)
+    assert (run / "config.toml").is_file()
+    rows = read_metrics(run / "metrics.csv")
+    assert tuple(rows[0]) == METRICS_COLUMNS
+    assert [int(r["update"]) for r in rows] == list(range(1, 9))
+    assert all(r["agreement"] and r["intuition_loss"] for r in rows)
+    result = json.loads((run / "result.json").read_text())
+    assert result == json.loads(json.dumps(out.result))
+    assert result["final_eval"]["episodes"] == 3 and result["intuition_coef"] == 0.5
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert ckpt["update"] == 8 and ckpt["global_step"] == 2048
+    assert any(p.name.startswith("events.out.tfevents") for p in (run / "tb").iterdir())
+    with pytest.raises(FileExistsError):
+        train(cfg, run_dir=run)
+
+
+def test_solved_protocol_confirms_with_evaluation_and_stops(tmp_path):
+    cfg = resolve_config("CartPole-v1", overrides=dict(
+        total_steps=40_000, solved_reward=60.0, stop_on_solve=True, solve_eval_episodes=20,
+        final_eval_episodes=0))
+    out = train(cfg, run_dir=tmp_path / "run")
+    r = out.result
+    assert r["solved"] and r["stopped_on_solve"]
+    assert r["steps_to_solve"] == out.metrics[-1]["steps"] < 40_000
+    assert r["seconds_to_solve"] > 0
+    assert r["solve_eval"]["episodes"] == 20 and r["solve_eval"]["mean"] >= 60.0
+    assert out.metrics[-1]["ep_return_mean"] >= 60.0  # the training mean triggered the check
+    assert json.loads((tmp_path / "run" / "result.json").read_text())["steps_to_solve"] == r[
+        "steps_to_solve"]
+
+
+def test_failed_checks_are_spaced_and_unreachable_thresholds_never_check(monkeypatch):
+    calls = []
+
+    def failing_eval(policy, obs_norm, env_id, episodes, seed, deterministic=True):
+        calls.append(seed)
+        return EvalResult(0.0, 0.0, episodes, (0.0,) * episodes)
+
+    monkeypatch.setattr("shire_dsl.ppo.trainer.evaluate", failing_eval)
+    cfg = resolve_config("CartPole-v1", overrides=dict(
+        total_steps=4096, solved_reward=10.0, solve_recheck_episodes=30, final_eval_episodes=0))
+    out = train(cfg)
+    assert not out.result["solved"]
+    checks = out.result["solve_checks"]
+    assert checks == len(calls) >= 2
+    assert len(set(calls)) == checks  # each check has its own eval seeds
+    assert checks <= out.metrics[-1]["episodes"] // 30 + 1
+    never = train(cfg.model_copy(update={"solved_reward": 1e9}))
+    assert never.result["solve_checks"] == 0 and not never.result["solved"]
+
+
+def _comparable(rows):
+    def same(v):
+        return None if isinstance(v, float) and math.isnan(v) else v
+
+    return [{k: same(v) for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
+
+
+def test_same_seed_same_metrics_csv(tmp_path):
+    cfg = resolve_config("CartPole-v1", overrides=dict(total_steps=3072, final_eval_episodes=2,
+                                                       seed=11))
+    a = train(cfg, aux=CartPoleLeanAux(coef=0.5), run_dir=tmp_path / "a")
+    b = train(cfg, aux=CartPoleLeanAux(coef=0.5), run_dir=tmp_path / "b")
+    rows_a = read_metrics(tmp_path / "a" / "metrics.csv")
+    rows_b = read_metrics(tmp_path / "b" / "metrics.csv")
+    assert _comparable(rows_a) == _comparable(rows_b)
+    assert a.result["final_eval"] == b.result["final_eval"]
+    other = train(cfg.model_copy(update={"seed": 12}), aux=CartPoleLeanAux(coef=0.5))
+    assert _comparable(other.metrics) != _comparable(a.metrics)
+
+
+def test_same_seed_same_metrics_with_normalisation_and_gaussian_policy():
+    cfg = resolve_config("Pendulum-v1", overrides=dict(
+        num_envs=2, num_steps=128, batch_size=64, n_epochs=2, total_steps=768,
+        normalize_obs=True, normalize_reward=True, final_eval_episodes=0, seed=5))
+    assert _comparable(train(cfg).metrics) == _comparable(train(cfg).metrics)
+
+
+def _rows_in(path: Path) -> int:
+    try:
+        return max(0, len(path.read_text().splitlines()) - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def test_resume_after_sigkill_loses_and_duplicates_no_rows(tmp_path):
+    run = tmp_path / "run"
+    base = [sys.executable, "-m", "shire_dsl", "train"]
+    total_updates = 100
+    proc = subprocess.Popen(
+        [*base, "--env", "CartPole-v1", "--steps", str(256 * total_updates), "--out", str(run),
+         "--set", "checkpoint_every=3", "--set", "final_eval_episodes=5", "-q"],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 120
+    while _rows_in(run / "metrics.csv") < 20:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "training never got going"
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL  # killed mid-run, not finished
+    before = (run / "metrics.csv").read_text().splitlines()
+    assert len(before) - 1 < total_updates
+    checkpointed = load_checkpoint(run / "checkpoint.pt")["update"]
+    assert 0 < checkpointed <= len(before) - 1
+    assert not (run / "result.json").exists()
+
+    done = subprocess.run([*base, "--resume", str(run), "-q"], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = read_metrics(run / "metrics.csv")
+    assert [int(r["update"]) for r in rows] == list(range(1, total_updates + 1))
+    assert [int(r["steps"]) for r in rows] == [256 * u for u in range(1, total_updates + 1)]
+    after = (run / "metrics.csv").read_text().splitlines()
+    assert after[: checkpointed + 1] == before[: checkpointed + 1]  # kept rows untouched
+    episodes = [int(r["episodes"]) for r in rows]
+    assert episodes == sorted(episodes)
+    wall = [float(r["wall_s"]) for r in rows]
+    assert wall == sorted(wall)
+    result = json.loads((run / "result.json").read_text())
+    assert result["total_steps"] == 256 * total_updates and result["updates"] == total_updates
+
+
+def test_load_agent_applies_the_saved_normaliser(tmp_path, capsys):
+    run = tmp_path / "run"
+    cfg = resolve_config("Pendulum-v1", overrides=dict(
+        num_envs=2, num_steps=128, batch_size=64, n_epochs=1, total_steps=512,
+        normalize_obs=True, final_eval_episodes=0))
+    out = train(cfg, run_dir=run)
+    agent = load_agent(run)
+    assert agent.config == out.config and agent.step == 512
+    raw = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -3.0]], np.float32)
+    normed = torch.from_numpy(out.obs_norm(raw))
+    with torch.no_grad():
+        expected_loc = out.policy.actor_out(normed)
+    dist = agent.distribution(raw)
+    assert isinstance(dist, torch.distributions.Normal)
+    torch.testing.assert_close(dist.loc, expected_loc)
+    assert dist.scale.shape == (2, 1)
+    act = agent.act(torch.from_numpy(raw))
+    assert act.shape == (2, 1) and bool(((act >= -2) & (act <= 2)).all())
+    assert agent.value(raw).shape == (2,)
+
+    assert main(["eval", str(run), "--episodes", "3"]) == 0
+    printed = capsys.readouterr().out
+    assert "Pendulum-v1: return" in printed and "over 3 episodes" in printed
+
+
+def test_cli_train_writes_a_run_and_eval_reads_it(tmp_path, capsys):
+    run = tmp_path / "cp"
+    code = main(["train", "--env", "CartPole-v1", "--steps", "1024", "--seed", "3",
+                 "--out", str(run), "--set", "final_eval_episodes=2", "--solved-reward", "9",
+                 "--stop-on-solve", "-q"])
+    out = capsys.readouterr().out
+    assert code == 0 and f"run: {run}" in out
+    saved = (run / "config.toml").read_text()
+    assert "seed = 3" in saved and "solved_reward = 9.0" in saved and "stop_on_solve = true" in saved
+    agent = load_agent(run)
+    probs = agent.distribution(np.zeros((5, 4), np.float32)).probs
+    assert probs.shape == (5, 2) and math.isclose(float(probs.sum()), 5.0, rel_tol=1e-5)
+    assert agent.act(np.zeros((5, 4), np.float32)).dtype == torch.int64
+    assert main(["train", "--env", "CartPole-v1", "--out", str(run), "-q"]) == 2
+    assert "already holds a run" in capsys.readouterr().err
