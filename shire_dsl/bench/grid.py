@@ -1,0 +1,186 @@
+"""The experiment grid: paper rows × variants × seeds, planned as separate ``shire train`` runs.
+
+Every run is one process with its own run directory under ``OUT/runs/``. A finished run is
+appended, as one JSON line, to ``OUT/runs.jsonl``; a grid started again skips what is
+there, resumes runs that were killed mid-way (from their checkpoint), and starts the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+VARIANTS = ("vanilla", "shire", "shire-detached")
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of the paper's Table I: an environment and the intuition SHIRE uses there."""
+
+    label: str
+    env_id: str
+    intuition: str  # file name under intuitions/
+    paper_vanilla_steps: float
+    paper_shire_steps: float
+    paper_vanilla_minutes: float
+    paper_shire_minutes: float
+    paper_overhead_us: float
+    net_size: int
+
+
+PAPER_ROWS: tuple[Row, ...] = (
+    Row("CartPole", "CartPole-v1", "cartpole.intuit", 8192, 5120, 2.07, 2.51, 223, 2),
+    Row("MountainCar", "MountainCar-v0", "mountaincar.intuit", 510e3, 110e3, 150.96, 36.29, 215, 2),
+    Row("LunarLander (w/o anti-parallelism)", "LunarLander-v3", "lunarlander.intuit",
+        120e3, 90e3, 10.81, 6.83, 254, 5),
+    Row("LunarLander (w anti-parallelism)", "LunarLander-v3", "lunarlander_antiparallel.intuit",
+        120e3, 70e3, 10.81, 5.3, 257, 6),
+    Row("Swimmer", "Swimmer-v5", "swimmer.intuit", 3.37e6, 1.395e6, 804, 313.8, 232, 4),
+    Row("Taxi", "Taxi-v4", "taxi.intuit", 1.19e6, 845e3, 104.34, 72, 235, 4),
+)
+
+# Short names for --rows.
+ROW_KEYS = {
+    "cartpole": "CartPole",
+    "mountaincar": "MountainCar",
+    "lunarlander": "LunarLander (w/o anti-parallelism)",
+    "lunarlander_antiparallel": "LunarLander (w anti-parallelism)",
+    "swimmer": "Swimmer",
+    "taxi": "Taxi",
+}
+
+
+def row_by_key(key: str) -> Row:
+    label = ROW_KEYS.get(key, key)
+    for row in PAPER_ROWS:
+        if row.label == label:
+            return row
+    raise KeyError(key)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    key: str  # unique in the grid; also the run directory's name
+    env_id: str
+    variant: str
+    intuition: str | None  # path, None for vanilla
+    seed: int
+    steps: int
+    overrides: tuple[str, ...] = ()  # extra --set KEY=VALUE for train
+    rows: tuple[str, ...] = ()  # the table rows this run counts for
+
+    def command(self, run_dir: Path, resume: bool = False) -> list[str]:
+        if resume:
+            return [sys.executable, "-m", "shire_dsl", "train", "--resume", str(run_dir), "-q"]
+        cmd = [sys.executable, "-m", "shire_dsl", "train", "--env", self.env_id,
+               "--seed", str(self.seed), "--steps", str(self.steps), "--stop-on-solve",
+               "--out", str(run_dir), "-q", "--set", "final_eval_episodes=0"]
+        if self.intuition is not None:
+            cmd += ["--intuition", self.intuition]
+        if self.variant == "shire-detached":
+            cmd += ["--intuition-detach"]
+        for kv in self.overrides:
+            cmd += ["--set", kv]
+        return cmd
+
+
+@dataclass
+class GridPlan:
+    out: Path
+    runs: list[RunSpec]
+    rows: list[Row] = field(default_factory=list)
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.out / "runs"
+
+    @property
+    def records_path(self) -> Path:
+        return self.out / "runs.jsonl"
+
+
+def plan_grid(out: Path, rows: list[Row], variants: list[str], seeds: list[int],
+              steps: dict[str, int], intuitions_dir: Path,
+              overrides: dict[str, tuple[str, ...]] | None = None) -> GridPlan:
+    """The runs for ``rows × variants × seeds``. Vanilla runs are shared between rows of
+    the same environment (both LunarLander rows compare against the same vanilla seeds)."""
+    overrides = overrides or {}
+    runs: dict[str, RunSpec] = {}
+    for row in rows:
+        budget = steps.get(row.env_id) or steps.get(row.label) or default_budget(row)
+        extra = overrides.get(row.env_id, ())
+        for variant in variants:
+            for seed in seeds:
+                if variant == "vanilla":
+                    key = f"{row.env_id}__vanilla__s{seed}"
+                    intuition = None
+                else:
+                    stem = Path(row.intuition).stem
+                    key = f"{row.env_id}__{variant}__{stem}__s{seed}"
+                    intuition = str((intuitions_dir / row.intuition).resolve())
+                prev = runs.get(key)
+                labels = (prev.rows if prev else ()) + (row.label,)
+                runs[key] = RunSpec(key, row.env_id, variant, intuition, seed, budget, extra, labels)
+    return GridPlan(out, list(runs.values()), rows)
+
+
+def default_budget(row: Row) -> int:
+    """Twice the paper's vanilla steps-to-solve, at least 50k."""
+    return int(max(50_000, 2 * row.paper_vanilla_steps))
+
+
+# ------------------------------------------------------------------ records
+
+
+def read_records(path: Path) -> dict[str, dict[str, Any]]:
+    """Finished runs by key. A torn last line (a kill mid-write) is ignored."""
+    out: dict[str, dict[str, Any]] = {}
+    if not path.exists():
+        return out
+    for line in path.read_text(encoding="utf-8").splitlines():
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        out[rec["key"]] = rec
+    return out
+
+
+def append_record(path: Path, record: dict[str, Any]) -> None:
+    """Append one line and fsync it: a record is either wholly there or not at all."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = (json.dumps(record, sort_keys=True) + "\n").encode()
+    # If an earlier writer was killed mid-line, start on a fresh line.
+    if path.exists() and path.stat().st_size:
+        with open(path, "rb") as fh:
+            fh.seek(-1, os.SEEK_END)
+            if fh.read(1) != b"\n":
+                data = b"\n" + data
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, data)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def record_from_result(spec: RunSpec, run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
+    return {
+        **{k: v for k, v in asdict(spec).items() if k != "overrides"},
+        "overrides": list(spec.overrides),
+        "rows": list(spec.rows),
+        "run_dir": str(run_dir),
+        "solved": bool(result.get("solved")),
+        "steps_to_solve": result.get("steps_to_solve"),
+        "seconds_to_solve": result.get("seconds_to_solve"),
+        "total_steps": result.get("total_steps"),
+        "wall_s": result.get("wall_s"),
+        "solved_reward": result.get("solved_reward"),
+    }

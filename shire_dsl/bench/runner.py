@@ -1,0 +1,153 @@
+"""Drive a grid: skip what is recorded, run the rest, record each finished run, show progress,
+then write the tables and the learning curves."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+from shire_dsl.bench.executors import LocalExecutor, Outcome, RayExecutor
+from shire_dsl.bench.grid import GridPlan, append_record, read_records, record_from_result
+from shire_dsl.bench.plots import learning_curves
+from shire_dsl.bench.tables import table1, table2
+
+
+class GridProgress:
+    """``grid: 3/12 done, 2 running, 0 failed, ETA 14m`` — one live line on a terminal,
+    a plain line per event otherwise."""
+
+    def __init__(self, total: int, skipped: int, workers: int, stream: TextIO | None = None):
+        self.total, self.done, self.failed, self.running = total, skipped, 0, 0
+        self.workers = max(1, workers)
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self.start = time.monotonic()
+        self.finished_this_session = 0
+        self._last = 0.0
+
+    def eta(self) -> str:
+        left = self.total - self.done - self.failed
+        if not self.finished_this_session or left <= 0:
+            return "?" if left > 0 else "0s"
+        # Elapsed time per finished run already reflects the pool's parallelism.
+        per_run = (time.monotonic() - self.start) / self.finished_this_session
+        return _duration(per_run * left)
+
+    def line(self) -> str:
+        return (f"grid: {self.done}/{self.total} done, {self.running} running, "
+                f"{self.failed} failed, ETA {self.eta()}")
+
+    def show(self, event: str = "", force: bool = False) -> None:
+        now = time.monotonic()
+        if self.tty:
+            if force or now - self._last > 0.5:
+                self.stream.write("\r\033[K" + self.line())
+                self.stream.flush()
+                self._last = now
+            if event:
+                self.stream.write("\r\033[K" + event + "\n" + self.line())
+                self.stream.flush()
+        elif event:
+            self.stream.write(f"{event}  [{self.line()}]\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(seconds)
+    if seconds >= 3600:
+        return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m"
+    if seconds >= 60:
+        return f"{seconds // 60}m{seconds % 60:02d}s"
+    return f"{seconds}s"
+
+
+def run_grid(plan: GridPlan, executor: LocalExecutor | RayExecutor,
+             stream: TextIO | None = None) -> dict[str, int]:
+    """Run every unrecorded cell; returns counts of done / failed / skipped."""
+    plan.out.mkdir(parents=True, exist_ok=True)
+    done = read_records(plan.records_path)
+    todo = [(s, plan.runs_dir / s.key) for s in plan.runs if s.key not in done]
+    skipped = len(plan.runs) - len(todo)
+    progress = GridProgress(len(plan.runs), skipped, executor.workers, stream)
+    if skipped:
+        progress.show(f"skipping {skipped} finished run(s) recorded in {plan.records_path}")
+    failures = 0
+    submitted = 0
+    for item in executor.run(todo):
+        if isinstance(item, tuple):
+            if item[0] == "started":
+                submitted += 1
+            progress.running = min(submitted - progress.finished_this_session - failures,
+                                   executor.workers)
+            progress.show()
+            continue
+        outcome: Outcome = item
+        if outcome.ok and outcome.result is not None:
+            append_record(plan.records_path,
+                          record_from_result(outcome.spec, outcome.run_dir, outcome.result))
+            progress.done += 1
+            progress.finished_this_session += 1
+            r = outcome.result
+            what = (f"solved at {r.get('steps_to_solve')} steps" if r.get("solved")
+                    else f"not solved in {r.get('total_steps')} steps")
+            event = f"done {outcome.spec.key}: {what} ({_duration(outcome.seconds)})"
+        else:
+            failures += 1
+            progress.failed += 1
+            _log_failure(plan.out, outcome)
+            event = f"FAILED {outcome.spec.key}: {(outcome.error or '').splitlines()[0]}"
+        progress.running = min(submitted - progress.finished_this_session - failures,
+                               executor.workers)
+        progress.show(event, force=True)
+    progress.close()
+    return {"done": progress.done - skipped, "failed": failures, "skipped": skipped}
+
+
+def _log_failure(out: Path, outcome: Outcome) -> None:
+    rec = {"key": outcome.spec.key, "error": outcome.error, "run_dir": str(outcome.run_dir),
+           "at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    with open(out / "failures.jsonl", "a", encoding="utf-8") as fh:
+        fh.write(json.dumps(rec) + "\n")
+
+
+def write_outputs(plan: GridPlan, overhead: dict[str, float] | None) -> list[Path]:
+    """table1.md, table2.md and learning_curves.png from what runs.jsonl holds."""
+    records = list(read_records(plan.records_path).values())
+    written = []
+    t1 = plan.out / "table1.md"
+    _write(t1, "# Table I: steps and minutes to solve\n\n" + table1(records, plan.rows))
+    written.append(t1)
+    if overhead is not None:
+        t2 = plan.out / "table2.md"
+        _write(t2, "# Table II: overhead of the intuition loss per sample\n\n"
+               + table2(overhead, plan.rows))
+        written.append(t2)
+    png = learning_curves(records, plan.rows, plan.out / "learning_curves.png")
+    if png is not None:
+        written.append(png)
+    return written
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def load_overhead(path: Path) -> dict[str, float] | None:
+    """Per-intuition µs/sample at batch 2048 from ``benchmarks/overhead.py --json``."""
+    if not path.exists():
+        return None
+    data: Any = json.loads(path.read_text())
+    if isinstance(data, dict) and "ours_us_per_sample" in data:
+        data = data["ours_us_per_sample"]
+    return {str(k): float(v) for k, v in data.items()}

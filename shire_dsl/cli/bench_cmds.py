@@ -1,0 +1,131 @@
+"""``shire bench``: the experiment grid behind Tables I and II."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from shire_dsl.cli import UsageError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from shire_dsl.bench.grid import ROW_KEYS, VARIANTS
+
+    b = sub.add_parser(
+        "bench", help="run the paper's experiment grid (env x variant x seed) and its tables",
+        description="Run rows x variants x seeds as separate `shire train` processes, each "
+                    "with its own run directory under OUT/runs. Resumable: finished runs "
+                    "(OUT/runs.jsonl) are skipped and killed runs continue from their "
+                    "checkpoint. Writes OUT/table1.md, OUT/table2.md and "
+                    "OUT/learning_curves.png.")
+    b.add_argument("--out", default="bench", metavar="DIR", help="grid directory (default: bench)")
+    b.add_argument("--rows", nargs="+", default=list(ROW_KEYS), choices=list(ROW_KEYS),
+                   metavar="ROW", help=f"paper rows to run (default: all): {', '.join(ROW_KEYS)}")
+    b.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS),
+                   metavar="V", help="vanilla, shire, shire-detached (default: all three)")
+    b.add_argument("--seeds", type=int, default=5, metavar="N", help="seeds 0..N-1 (default 5)")
+    b.add_argument("--seed-list", type=int, nargs="+", metavar="S", help="explicit seeds")
+    b.add_argument("--steps", action="append", default=[], metavar="ENV=N",
+                   help="step budget for an env (repeatable); default twice the paper's vanilla "
+                        "steps-to-solve")
+    b.add_argument("--set", dest="overrides", action="append", default=[], metavar="ENV:KEY=VALUE",
+                   help="train config override for one env's runs (repeatable), "
+                        "e.g. CartPole-v1:n_epochs=10")
+    b.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="runs at once (default: the number of CPUs)")
+    b.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="local process pool (default) or Ray")
+    b.add_argument("--address", metavar="ADDR", help="Ray cluster address (default: a local instance)")
+    b.add_argument("--tables-only", action="store_true",
+                   help="do not run anything; rebuild the tables and plots from runs.jsonl")
+    b.add_argument("--overhead", metavar="FILE",
+                   help="overhead JSON from benchmarks/overhead.py --json (default: OUT/overhead.json, "
+                        "measured if missing)")
+    b.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    b.set_defaults(func=run_bench)
+
+
+def _parse_steps(items: list[str]) -> dict[str, int]:
+    out = {}
+    for item in items:
+        env, sep, value = item.partition("=")
+        try:
+            n = int(float(value))
+        except ValueError:
+            n = 0
+        if not sep or not env or n <= 0:
+            raise UsageError(f"--steps {item!r}: expected ENV=N with N a positive number")
+        out[env] = n
+    return out
+
+
+def _parse_overrides(items: list[str]) -> dict[str, tuple[str, ...]]:
+    out: dict[str, tuple[str, ...]] = {}
+    for item in items:
+        env, sep, kv = item.partition(":")
+        if not sep or "=" not in kv or not env:
+            raise UsageError(f"--set {item!r}: expected ENV:KEY=VALUE, e.g. CartPole-v1:n_epochs=10")
+        out[env] = (*out.get(env, ()), kv)
+    return out
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    from shire_dsl.bench.executors import make_executor
+    from shire_dsl.bench.grid import plan_grid, row_by_key
+    from shire_dsl.bench.runner import load_overhead, run_grid, write_outputs
+    from shire_dsl.cli.train_cmds import repo_intuitions_dir
+
+    seeds = args.seed_list if args.seed_list else list(range(args.seeds))
+    if not seeds or min(seeds) < 0:
+        raise UsageError("--seeds/--seed-list: need at least one non-negative seed")
+    if args.workers < 1:
+        raise UsageError("--workers: must be at least 1")
+    rows = [row_by_key(k) for k in args.rows]
+    steps = _parse_steps(args.steps)
+    known = {r.env_id for r in rows} | {r.label for r in rows}
+    for env in [*steps, *_parse_overrides(args.overrides)]:
+        if env not in known:
+            raise UsageError(f"--steps/--set: {env!r} is not an env of the chosen rows "
+                             f"({', '.join(sorted({r.env_id for r in rows}))})")
+    out = Path(args.out)
+    plan = plan_grid(out, rows, args.variants, seeds, steps, repo_intuitions_dir(),
+                     _parse_overrides(args.overrides))
+    if args.dry_run:
+        for spec in plan.runs:
+            print(f"{spec.key}  steps={spec.steps}  " + " ".join(spec.command(plan.runs_dir / spec.key)))
+        return 0
+    status = 0
+    if not args.tables_only:
+        executor = make_executor(args.executor, args.workers, args.address)
+        try:
+            counts = run_grid(plan, executor)
+        finally:
+            if hasattr(executor, "shutdown"):
+                executor.shutdown()
+        print(f"grid {out}: {counts['done']} run(s) finished now, {counts['skipped']} skipped "
+              f"(already recorded), {counts['failed']} failed"
+              + (f" (see {out / 'failures.jsonl'})" if counts["failed"] else ""))
+        status = 1 if counts["failed"] else 0
+    overhead_path = Path(args.overhead) if args.overhead else out / "overhead.json"
+    if not overhead_path.exists() and not args.overhead and not args.tables_only:
+        _measure_overhead(overhead_path)
+    overhead = load_overhead(overhead_path)
+    for path in write_outputs(plan, overhead):
+        print(f"wrote {path}")
+    return status
+
+
+def _measure_overhead(path: Path) -> None:
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "overhead.py"
+    if not script.exists():
+        print(f"note: {script} not found; table2.md needs --overhead FILE", file=sys.stderr)
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    proc = subprocess.run([sys.executable, str(script), "--json", str(path), "--quick"],
+                          capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        print(f"note: overhead benchmark failed; table2.md skipped:\n{proc.stderr[-1000:]}",
+              file=sys.stderr)

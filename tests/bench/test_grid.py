@@ -1,0 +1,141 @@
+"""The grid machinery on tiny real grids: planning, recording, resuming, tables, Ray."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from shire_dsl.bench.grid import (
+    PAPER_ROWS,
+    append_record,
+    plan_grid,
+    read_records,
+    row_by_key,
+)
+from shire_dsl.bench.tables import bootstrap_gain, summarize, table1, table2
+from shire_dsl.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["--rows", "cartpole", "--variants", "vanilla", "--steps", "CartPole-v1=2048",
+        "--set", "CartPole-v1:n_epochs=2", "--set", "CartPole-v1:checkpoint_every=1"]
+
+
+def test_plan_shares_vanilla_between_rows_of_one_env(tmp_path: Path):
+    rows = [row_by_key("lunarlander"), row_by_key("lunarlander_antiparallel")]
+    plan = plan_grid(tmp_path, rows, ["vanilla", "shire"], [0, 1], {}, ROOT / "intuitions")
+    keys = [r.key for r in plan.runs]
+    assert len(keys) == len(set(keys)) == 2 + 4
+    vanilla = [r for r in plan.runs if r.variant == "vanilla"]
+    assert all(len(r.rows) == 2 for r in vanilla)
+    assert all(r.steps == 240_000 for r in plan.runs)  # twice the paper's vanilla figure
+    cmd = next(r for r in plan.runs if r.variant == "shire").command(tmp_path / "x")
+    assert "--intuition" in cmd and "--stop-on-solve" in cmd
+
+
+def test_records_survive_a_torn_last_line(tmp_path: Path):
+    path = tmp_path / "runs.jsonl"
+    append_record(path, {"key": "a", "v": 1})
+    with open(path, "a") as fh:
+        fh.write('{"key": "b", "v"')  # a writer killed mid-line
+    append_record(path, {"key": "c", "v": 3})
+    assert sorted(read_records(path)) == ["a", "c"]
+
+
+def _rec(variant, seed, steps, solved=True, seconds=60.0, budget=10_000, intuition=None):
+    return {"env_id": "CartPole-v1", "variant": variant, "seed": seed, "solved": solved,
+            "steps_to_solve": steps if solved else None, "seconds_to_solve": seconds if solved else None,
+            "total_steps": steps if solved else budget, "steps": budget, "wall_s": seconds,
+            "intuition": intuition, "solved_reward": 500.0, "key": f"{variant}{seed}"}
+
+
+def test_table1_medians_gain_and_censoring():
+    recs = [_rec("vanilla", s, v) for s, v in enumerate([8000, 9000, 10000])]
+    recs += [_rec("shire", s, v, intuition="/x/cartpole.intuit") for s, v in enumerate([4000, 5000, 6000])]
+    recs += [_rec("shire-detached", 0, 0, solved=False, intuition="/x/cartpole.intuit")]
+    text = table1(recs, [PAPER_ROWS[0]])
+    assert "| CartPole | 500.0 | 9000 [8500–9500] |" in text
+    assert "5000 [4500–5500] | +44.4" in text
+    assert "≥10k" in text  # the detached seed never solved: its budget
+    assert "3/3 · 3/3 · 0/1" in text
+    assert "8192 → 5120" in text
+    s = summarize([_rec("shire", 0, 0, solved=False)], "steps_to_solve")
+    assert s.censored and s.median == 10_000
+
+
+def test_bootstrap_interval_brackets_the_gain():
+    lo, hi = bootstrap_gain([100, 110, 120, 130, 140], [50, 55, 60, 65, 70])
+    assert lo <= 50 <= hi and lo > 30
+
+
+def test_table2_ratio():
+    text = table2({"cartpole.intuit": 0.25}, [PAPER_ROWS[0]])
+    assert "| CartPole | 2 | 0.250 | 223 | 892× |" in text
+
+
+def test_tiny_grid_runs_records_and_skips(tmp_path: Path, capsys):
+    out = tmp_path / "grid"
+    args = ["bench", *TINY, "--seeds", "2", "--out", str(out), "--workers", "2",
+            "--overhead", str(tmp_path / "none.json")]
+    assert main(args) == 0
+    recs = read_records(out / "runs.jsonl")
+    assert sorted(recs) == ["CartPole-v1__vanilla__s0", "CartPole-v1__vanilla__s1"]
+    assert all(r["total_steps"] >= 2048 for r in recs.values())
+    assert (out / "table1.md").exists() and (out / "learning_curves.png").exists()
+    before = (out / "runs.jsonl").read_text()
+    capsys.readouterr()
+    assert main(args) == 0  # everything recorded: nothing runs again
+    assert "0 run(s) finished now, 2 skipped" in capsys.readouterr().out
+    assert (out / "runs.jsonl").read_text() == before
+
+
+def test_killed_grid_resumes_without_losing_finished_runs(tmp_path: Path):
+    out = tmp_path / "grid"
+    cmd = [sys.executable, "-m", "shire_dsl", "bench", "--rows", "cartpole", "--variants",
+           "vanilla", "--steps", "CartPole-v1=20000", "--set", "CartPole-v1:checkpoint_every=1",
+           "--seed-list", "0", "1", "--out", str(out), "--workers", "1",
+           "--overhead", str(tmp_path / "none.json")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first = out / "runs" / "CartPole-v1__vanilla__s0"
+    deadline = time.time() + 120
+    while not (first / "checkpoint.pt").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    assert (first / "checkpoint.pt").exists()
+    os.kill(proc.pid, signal.SIGKILL)  # the grid dies; its child dies with it
+    proc.wait()
+    assert not read_records(out / "runs.jsonl")
+    time.sleep(0.5)
+    rows_before = (first / "metrics.csv").read_text().count("\n")
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    recs = read_records(out / "runs.jsonl")
+    assert sorted(recs) == ["CartPole-v1__vanilla__s0", "CartPole-v1__vanilla__s1"]
+    # The killed run continued from its checkpoint: no update lost or duplicated.
+    with open(first / "metrics.csv") as fh:
+        ups = [int(r["update"]) for r in csv.DictReader(fh)]
+    assert ups == list(range(ups[0], ups[0] + len(ups)))
+    assert len(ups) >= rows_before - 1
+
+
+def test_bad_bench_flags_exit_2(tmp_path: Path):
+    assert main(["bench", "--rows", "cartpole", "--steps", "CartPole-v1=abc",
+                 "--out", str(tmp_path)]) == 2
+    assert main(["bench", "--rows", "cartpole", "--steps", "Taxi-v4=100",
+                 "--out", str(tmp_path)]) == 2
+    assert main(["bench", "--rows", "cartpole", "--set", "n_epochs=3", "--out", str(tmp_path)]) == 2
+
+
+def test_ray_executor_on_a_local_instance(tmp_path: Path):
+    pytest.importorskip("ray")
+    out = tmp_path / "grid"
+    assert main(["bench", *TINY, "--seeds", "1", "--out", str(out), "--executor", "ray",
+                 "--workers", "2", "--overhead", str(tmp_path / "none.json")]) == 0
+    recs = read_records(out / "runs.jsonl")
+    assert list(recs) == ["CartPole-v1__vanilla__s0"]
+    assert Path(recs["CartPole-v1__vanilla__s0"]["run_dir"], "result.json").exists()
