@@ -72,20 +72,38 @@ class ActorCritic(nn.Module):
         return Normal(out, self.log_std.exp().expand_as(out), validate_args=False)
 
     def log_prob_entropy(
-        self, out: torch.Tensor, actions: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """log π(a|s) ``[B]`` and the entropy ``[B]``, written out (no Distribution objects:
-        they cost more than the arithmetic on these small batches)."""
+        self,
+        out: torch.Tensor,
+        actions: torch.Tensor,
+        want_dist: bool = False,
+        entropy_grad: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor, Distribution | None]:
+        """log π(a|s) ``[B]``, the entropy ``[B]``, and (if asked) the distribution.
+
+        Written out rather than through Distribution methods, which cost more than the
+        arithmetic at these batch sizes; the distribution handed to an auxiliary loss is
+        built from the same normalised log-probabilities, so it adds no autograd nodes.
+        ``entropy_grad=False`` computes the entropy outside the graph (for logging only).
+        """
         if self.space.discrete_actions:
             logp = torch.log_softmax(out, dim=-1)
             log_prob = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-            entropy = -(logp.exp() * logp).sum(-1)
-            return log_prob, entropy
+            probs = logp.exp() if (want_dist or entropy_grad) else None
+            if entropy_grad:
+                entropy = -(probs * logp).sum(-1)
+            else:
+                with torch.no_grad():
+                    lp = logp.detach()
+                    entropy = -(lp.exp() * lp).sum(-1)
+            dist = _categorical(logp, probs) if want_dist else None
+            return log_prob, entropy, dist
         log_std = self.log_std
         z = (actions - out) * torch.exp(-log_std)
         log_prob = (-0.5 * z.square() - log_std - 0.5 * LOG_2PI).sum(-1)
         entropy = (0.5 + 0.5 * LOG_2PI + log_std).sum().expand(out.shape[0])
-        return log_prob, entropy
+        if not entropy_grad:
+            entropy = entropy.detach()
+        return log_prob, entropy, (self.distribution(out) if want_dist else None)
 
     def greedy(self, out: torch.Tensor) -> torch.Tensor:
         """The most likely action (argmax, or the mean clipped to the action bounds)."""
@@ -95,13 +113,13 @@ class ActorCritic(nn.Module):
         high = torch.as_tensor(self.space.act_high)
         return torch.clamp(out, low, high)
 
-    def flatten_parameters(self) -> tuple[nn.Parameter, torch.Tensor]:
+    def flatten_parameters(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Move every parameter (and its gradient) into one contiguous buffer.
 
         The modules keep their parameters, now views into one flat tensor, and autograd
-        accumulates into views of one flat gradient. The optimiser and gradient clipping
-        then work on a single tensor each: at these network sizes that saves ~20 small
-        kernel launches per minibatch. Returns ``(flat_param, flat_grad)``.
+        accumulates into views of one flat gradient (in place, as it does whenever a
+        ``.grad`` exists). The optimiser and gradient clipping then work on one tensor
+        each instead of one per layer. Returns ``(flat_param, flat_grad)``.
         """
         params = list(self.parameters())
         total = sum(p.numel() for p in params)
@@ -114,14 +132,24 @@ class ActorCritic(nn.Module):
             p.data = flat[offset : offset + n].view_as(p)
             p.grad = grad[offset : offset + n].view_as(p)
             offset += n
-        flat_param = nn.Parameter(flat)
-        flat_param.grad = grad
-        return flat_param, grad
+        return flat, grad
 
     # -- numpy side (rollouts) ---------------------------------------------------------
     def numpy_actor(self) -> NumpyActor:
         """The actor as numpy arrays, for stepping environments (see NumpyActor)."""
         return NumpyActor(self)
+
+
+def _categorical(logp: torch.Tensor, probs: torch.Tensor) -> Categorical:
+    """``Categorical(logits=logp)`` from log-probabilities that are already normalised and
+    their exponentials, skipping the constructor's second normalisation."""
+    dist = Categorical.__new__(Categorical)
+    dist.logits = logp  # instance attributes shadow Categorical's lazy properties
+    dist.probs = probs
+    dist._param = logp
+    dist._num_events = logp.shape[-1]
+    Distribution.__init__(dist, logp.shape[:-1], validate_args=False)
+    return dist
 
 
 class NumpyActor:

@@ -35,6 +35,7 @@ from shire_dsl.ppo.config import PPOConfig, config_to_toml
 from shire_dsl.ppo.envs import make_vec_env, space_info
 from shire_dsl.ppo.evaluate import evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
+from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
 from shire_dsl.ppo.policy import ActorCritic
 
 CHECKPOINT_FORMAT = 1
@@ -132,9 +133,8 @@ class PPO:
         self.rng = np.random.default_rng(c.seed)
         self.policy = ActorCritic(space, c.hidden_sizes, c.log_std_init)
         self.flat_param, self.flat_grad = self.policy.flatten_parameters()
-        self.optimizer = torch.optim.Adam(
-            [self.flat_param], lr=c.learning_rate, eps=c.adam_eps, fused=True
-        )
+        self.optimizer = FlatAdam(self.flat_param, self.flat_grad, c.learning_rate,
+                                  eps=c.adam_eps)
         self.obs_norm = ObsNormalizer(space.obs_shape, c.normalize_obs, c.obs_clip)
         self.reward_norm = RewardNormalizer(c.num_envs, c.gamma, c.normalize_reward, c.reward_clip)
 
@@ -317,7 +317,7 @@ class PPO:
         b_obs = self._torch_obs(self.obs.reshape(B, *space.obs_shape))
         b_act = torch.from_numpy(self.actions.reshape(B, *space.act_shape))
         out = self.policy.actor_out(b_obs)
-        b_logp, _ = self.policy.log_prob_entropy(out, b_act)
+        b_logp, _, _ = self.policy.log_prob_entropy(out, b_act)
         values = self.policy.value(b_obs).numpy().reshape(T, N)
         last_value = self.policy.value(self._torch_obs(self._normalized(self.next_obs))).numpy()
 
@@ -356,8 +356,7 @@ class PPO:
         policy, optimizer, flat_grad = self.policy, self.optimizer, self.flat_grad
         frac = 1.0 - self.update_idx / c.num_updates  # update_idx: updates done before this
         lr = c.learning_rate * frac if c.anneal_lr else c.learning_rate
-        for group in optimizer.param_groups:
-            group["lr"] = lr
+        optimizer.lr = lr
         clip = c.clip_coef * frac if c.anneal_clip else c.clip_coef
         use_aux = prepared is not None and aux_coef > 0.0
         detach = c.intuition_detach
@@ -366,6 +365,14 @@ class PPO:
         b_adv, b_ret, b_val = batch["advantages"], batch["returns"], batch["values"]
         B = b_obs.shape[0]
         full_batch = c.batch_size >= B  # one minibatch: order is irrelevant, skip the gathers
+        entropy_grad = c.ent_coef > 0.0  # else the entropy is only logged
+
+        def neg_normalized(adv: torch.Tensor) -> torch.Tensor:
+            if c.norm_adv and adv.numel() > 1:  # per-minibatch advantage normalisation
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            return -adv
+
+        full_neg_adv = neg_normalized(b_adv) if full_batch else None
         losses: list[torch.Tensor] = []  # per minibatch: [policy, value, entropy, intuition]
         logratios: list[torch.Tensor] = []
         nan = torch.tensor(math.nan)
@@ -374,14 +381,14 @@ class PPO:
             perm = None if full_batch else torch.from_numpy(self.rng.permutation(B))
             for start in range(0, B, c.batch_size):
                 if perm is None:
-                    obs, act, old_logp, adv, ret = b_obs, b_act, b_logp, b_adv, b_ret
+                    obs, act, old_logp, neg_adv, ret = b_obs, b_act, b_logp, full_neg_adv, b_ret
                     idx = None
                 else:
                     idx = perm[start : start + c.batch_size]
                     obs, act, old_logp = b_obs[idx], b_act[idx], b_logp[idx]
-                    adv, ret = b_adv[idx], b_ret[idx]
+                    neg_adv, ret = neg_normalized(b_adv[idx]), b_ret[idx]
                 out = policy.actor_out(obs)
-                new_logp, entropy = policy.log_prob_entropy(out, act)
+                new_logp, entropy, dist = policy.log_prob_entropy(out, act, use_aux, entropy_grad)
                 logratio = new_logp - old_logp
                 ratio = logratio.exp()
                 if c.target_kl is not None:
@@ -391,9 +398,10 @@ class PPO:
                         stop = True
                         break
 
-                if c.norm_adv and adv.numel() > 1:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean()
+                # the clipped surrogate, as a loss: max(-A r, -A clip(r, 1 - eps, 1 + eps))
+                pg_loss = torch.max(
+                    neg_adv * ratio, neg_adv * ratio.clamp(1.0 - clip, 1.0 + clip)
+                ).mean()
 
                 value = policy.value(obs)
                 if c.value_clip is not None:
@@ -403,20 +411,19 @@ class PPO:
                 else:
                     v_loss = (value - ret).square().mean()
                 ent = entropy.mean()
-                loss = pg_loss - c.ent_coef * ent + c.vf_coef * v_loss
+                loss = pg_loss + c.vf_coef * v_loss
+                if entropy_grad:
+                    loss = loss - c.ent_coef * ent
 
                 aux_loss = nan
                 if use_aux:  # the intuition loss, on the current policy's distribution
                     p_mb = prepared if idx is None else prepared[idx]
-                    aux_loss = self.aux.loss(p_mb, policy.distribution(out))
+                    aux_loss = self.aux.loss(p_mb, dist)
                     loss = loss + aux_coef * (aux_loss.detach() if detach else aux_loss)
 
                 flat_grad.zero_()
                 loss.backward()
-                # clip_grad_norm_ on the one flat gradient (same rule: scale by
-                # max_norm / (norm + 1e-6) when that is below 1)
-                norm = torch.linalg.vector_norm(flat_grad)
-                flat_grad.mul_((c.max_grad_norm / (norm + 1e-6)).clamp(max=1.0))
+                clip_grad_norm_(flat_grad, c.max_grad_norm)
                 optimizer.step()
 
                 losses.append(torch.stack((pg_loss, v_loss, ent, aux_loss)).detach())

@@ -23,22 +23,25 @@ class CartPoleLeanAux:
         self.prepare_calls = 0
 
     def prepare(self, raw_obs: torch.Tensor) -> torch.Tensor:
+        # Columns: q(left), q(right), signed confidence s = 2 q(right) - 1, and |s|;
+        # everything that does not depend on the policy is computed here, once per rollout.
         self.prepare_calls += 1
         right = torch.where(raw_obs[:, 2] > 0, 0.8, 0.2)
-        return torch.stack((1.0 - right, right), dim=1)  # q rows [N, 2]
+        s = 2.0 * right - 1.0
+        return torch.stack((1.0 - right, right, s, s.abs()), dim=1)
 
     def loss(self, prepared: torch.Tensor, dist: torch.distributions.Distribution) -> torch.Tensor:
-        q = prepared[:, 1]
-        y = torch.sign(2.0 * q - 1.0)
+        # |s| * max(0, margin - y z) with y = sign(s), z = 2 p(right) - 1, written as
+        # max(0, margin |s| - s z) since |s| >= 0.
         z = 2.0 * dist.probs[:, 1] - 1.0
-        confidence = (2.0 * q - 1.0).abs()
-        return (confidence * torch.clamp(self.margin - y * z, min=0.0)).mean()
+        s, conf = prepared[:, 2], prepared[:, 3]
+        return torch.clamp(self.margin * conf - s * z, min=0.0).mean()
 
     def agreement(self, prepared: torch.Tensor, dist: torch.distributions.Distribution) -> torch.Tensor:
-        confident = (2.0 * prepared[:, 1] - 1.0).abs() > 0
+        confident = prepared[:, 3] > 0
         if not bool(confident.any()):
             return torch.tensor(float("nan"))
-        same = dist.probs.argmax(-1) == prepared.argmax(-1)
+        same = dist.probs.argmax(-1) == prepared[:, :2].argmax(-1)
         return same[confident].float().mean()
 
 

@@ -179,3 +179,34 @@ def test_one_hot_taxi_trains_a_few_updates():
     assert len(out.metrics) == 2
     assert all(math.isfinite(r["policy_loss"]) for r in out.metrics)
     assert out.result["final_eval"]["episodes"] == 2
+
+
+def test_flat_adam_and_clipping_match_torch():
+    from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
+
+    torch.manual_seed(0)
+    ours = torch.randn(50)
+    ref = torch.nn.Parameter(ours.clone())
+    grad = torch.zeros(50)
+    opt = FlatAdam(ours, grad, lr=1e-2, eps=1e-5)
+    ref_opt = torch.optim.Adam([ref], lr=1e-2, eps=1e-5, foreach=False)
+    for _ in range(5):
+        g = torch.randn(50) * 3
+        grad.copy_(g)
+        ref.grad = g.clone()
+        assert clip_grad_norm_(grad, 0.5) == pytest.approx(
+            float(torch.nn.utils.clip_grad_norm_([ref], 0.5)), rel=1e-6)
+        torch.testing.assert_close(grad, ref.grad)
+        opt.step()
+        ref_opt.step()
+        torch.testing.assert_close(ours, ref.detach(), rtol=1e-6, atol=1e-7)
+
+
+def test_async_vector_env_gives_the_same_run_as_sync():
+    cfg = resolve_config("CartPole-v1", overrides=dict(num_envs=2, num_steps=64, batch_size=64,
+                                                     total_steps=256, final_eval_episodes=0))
+    sync = train(cfg)
+    asynchronous = train(cfg.model_copy(update={"vector_env": "async"}))
+    keys = ("steps", "episodes", "ep_return_mean", "policy_loss", "value_loss", "approx_kl")
+    assert [[r[k] for k in keys] for r in sync.metrics] == [
+        [r[k] for k in keys] for r in asynchronous.metrics]

@@ -1,0 +1,289 @@
+"""Training throughput of our PPO vs Stable-Baselines3's PPO on CartPole-v1, and the cost of
+the intuition loss. ``--parity``: steps-to-solve over seeds, ours vs SB3.
+
+Both run single-threaded torch on CPU with identical hyperparameters, for the same number
+of environment steps, in two settings: SB3's defaults (1 env x 2048 steps, 10 epochs,
+minibatch 64) and RL Baselines3 Zoo's tuned CartPole settings (8 envs x 32 steps,
+minibatch 256, 20 epochs, gamma 0.98, lambda 0.8, linear lr 1e-3 and clip 0.2). Only
+training is timed (models and envs are built first; one untimed warm-up run each).
+Runs alternate between implementations and the median of ``--repeats`` is reported.
+
+Usage::
+
+    python benchmarks/throughput.py                # table, then the summary line
+    python benchmarks/throughput.py --parity       # steps-to-solve, 5 seeds each
+    python benchmarks/throughput.py --json out.json
+
+The last line printed is
+``ours_sps=<..> sb3_sps=<..> ratio=<ours/sb3, defaults> intuition_overhead_pct=<..>``.
+SB3 is a benchmark-only dependency (``pip install -e .[bench]``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from shire_dsl.ppo import PPO, resolve_config  # noqa: E402
+
+ENV = "CartPole-v1"
+
+# name -> (our config keys, SB3 PPO kwargs); the two columns say the same thing.
+SETTINGS = {
+    "sb3-defaults": (
+        dict(num_envs=1, num_steps=2048, batch_size=64, n_epochs=10, gamma=0.99,
+             gae_lambda=0.95, learning_rate=3e-4, anneal_lr=False, clip_coef=0.2,
+             anneal_clip=False, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5),
+        dict(n_envs=1, n_steps=2048, batch_size=64, n_epochs=10, gamma=0.99, gae_lambda=0.95,
+             learning_rate=3e-4, clip_range=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5),
+    ),
+    "zoo-cartpole": (
+        dict(num_envs=8, num_steps=32, batch_size=256, n_epochs=20, gamma=0.98,
+             gae_lambda=0.8, learning_rate=1e-3, anneal_lr=True, clip_coef=0.2,
+             anneal_clip=True, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5),
+        dict(n_envs=8, n_steps=32, batch_size=256, n_epochs=20, gamma=0.98, gae_lambda=0.8,
+             learning_rate="lin_1e-3", clip_range="lin_0.2", ent_coef=0.0, vf_coef=0.5,
+             max_grad_norm=0.5),
+    ),
+}
+
+
+class HandWrittenCartPoleIntuition:
+    """The paper's CartPole intuition, "push the cart toward the pole's lean", written by
+    hand against the AuxiliaryLoss protocol (q(right) = 0.8 if obs[2] > 0 else 0.2, hinge
+    loss margin 1 scaled by the row's confidence, coefficient 0.1). Used only when
+    ``shire_dsl.load('intuitions/cartpole.intuit')`` is not available."""
+
+    coef = 0.1
+    schedule = "constant"
+    schedule_value = None
+    env_id = ENV
+
+    def prepare(self, raw_obs: torch.Tensor) -> torch.Tensor:
+        right = torch.where(raw_obs[:, 2] > 0, 0.8, 0.2)
+        s = 2.0 * right - 1.0
+        return torch.stack((1.0 - right, right, s, s.abs()), dim=1)
+
+    def loss(self, prepared, dist) -> torch.Tensor:
+        z = 2.0 * dist.probs[:, 1] - 1.0
+        return torch.clamp(prepared[:, 3] - prepared[:, 2] * z, min=0.0).mean()
+
+    def agreement(self, prepared, dist) -> torch.Tensor:
+        return (dist.probs.argmax(-1) == prepared[:, :2].argmax(-1)).float().mean()
+
+
+def cartpole_intuition() -> tuple[object, str]:
+    try:
+        import shire_dsl
+
+        intuition = shire_dsl.load(REPO / "intuitions" / "cartpole.intuit")
+        aux = intuition.as_aux_loss() if hasattr(intuition, "as_aux_loss") else intuition
+        return aux, "compiled intuitions/cartpole.intuit"
+    except Exception as exc:  # the compiler may not be built yet
+        return HandWrittenCartPoleIntuition(), f"hand-written ({type(exc).__name__}: {exc})"
+
+
+# -- SB3 ---------------------------------------------------------------------------------
+def _sb3_kwargs(kw: dict) -> dict:
+    out = dict(kw)
+    for key in ("learning_rate", "clip_range"):
+        v = out.get(key)
+        if isinstance(v, str) and v.startswith("lin_"):
+            base = float(v[4:])
+            out[key] = lambda progress, base=base: progress * base
+    return out
+
+
+def make_sb3(setting: str, seed: int, callback_factory=None):
+    from stable_baselines3 import PPO as SB3PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    kw = _sb3_kwargs(SETTINGS[setting][1])
+    env = make_vec_env(ENV, n_envs=kw.pop("n_envs"), seed=seed)
+    return SB3PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kw)
+
+
+def time_sb3(setting: str, steps: int, seed: int) -> float:
+    model = make_sb3(setting, seed)
+    t = time.perf_counter()
+    model.learn(steps)
+    return time.perf_counter() - t
+
+
+# -- ours --------------------------------------------------------------------------------
+def our_config(setting: str, steps: int, seed: int, **extra):
+    return resolve_config(ENV, overrides=dict(
+        SETTINGS[setting][0], total_steps=steps, seed=seed, final_eval_episodes=0, **extra))
+
+
+def time_ours(setting: str, steps: int, seed: int, aux=None) -> float:
+    ppo = PPO(our_config(setting, steps, seed), aux=aux)
+    t = time.perf_counter()
+    ppo.run()
+    return time.perf_counter() - t
+
+
+# -- throughput ----------------------------------------------------------------------------
+def throughput(steps: int, repeats: int) -> dict:
+    torch.set_num_threads(1)
+    aux, aux_name = cartpole_intuition()
+    print(f"intuition: {aux_name}")
+    for setting in SETTINGS:  # untimed warm-up: imports, allocator, env registration
+        time_sb3(setting, 2048, 0)
+        time_ours(setting, 2048, 0)
+        time_ours(setting, 2048, 0, aux)
+    results: dict[str, dict[str, float]] = {}
+    for setting in SETTINGS:
+        times: dict[str, list[float]] = {"sb3": [], "ours": [], "ours+intuition": []}
+        for r in range(repeats):
+            times["sb3"].append(time_sb3(setting, steps, r))
+            times["ours"].append(time_ours(setting, steps, r))
+            times["ours+intuition"].append(time_ours(setting, steps, r, aux))
+        med = {k: statistics.median(v) for k, v in times.items()}
+        ours_cfg = our_config(setting, steps, 0)
+        samples_through_loss = ours_cfg.num_updates * ours_cfg.rollout_size * ours_cfg.n_epochs
+        results[setting] = {
+            "steps": ours_cfg.num_updates * ours_cfg.rollout_size,
+            "sb3_s": med["sb3"], "ours_s": med["ours"], "ours_intuition_s": med["ours+intuition"],
+            "sb3_sps": steps / med["sb3"], "ours_sps": steps / med["ours"],
+            "ours_intuition_sps": steps / med["ours+intuition"],
+            "ratio": med["sb3"] / med["ours"],
+            "intuition_overhead_pct": 100.0 * (med["ours+intuition"] / med["ours"] - 1.0),
+            "intuition_us_per_sample": 1e6 * (med["ours+intuition"] - med["ours"])
+            / samples_through_loss,
+            "runs": times,
+        }
+    print()
+    head = (f"{'setting':<14} {'steps':>7} {'SB3 sps':>9} {'ours sps':>9} {'ratio':>6} "
+            f"{'ours+int sps':>13} {'int. overhead':>14} {'us/sample':>10}")
+    print(head)
+    print("-" * len(head))
+    for setting, r in results.items():
+        print(f"{setting:<14} {r['steps']:>7} {r['sb3_sps']:>9.0f} {r['ours_sps']:>9.0f} "
+              f"{r['ratio']:>5.2f}x {r['ours_intuition_sps']:>13.0f} "
+              f"{r['intuition_overhead_pct']:>13.1f}% {r['intuition_us_per_sample']:>10.2f}")
+    print(f"(median of {repeats} runs each; torch threads = {torch.get_num_threads()}; "
+          "us/sample = added time per sample passed through the loss, epochs included)")
+    d = results["sb3-defaults"]
+    print(f"ours_sps={d['ours_sps']:.0f} sb3_sps={d['sb3_sps']:.0f} ratio={d['ratio']:.2f} "
+          f"intuition_overhead_pct={d['intuition_overhead_pct']:.1f}")
+    return {"intuition": aux_name, "settings": results}
+
+
+# -- learning parity -------------------------------------------------------------------------
+def sb3_steps_to_solve(setting: str, seed: int, budget: int, ssr: float = 500.0,
+                       eval_episodes: int = 100, recheck: int = 10) -> int | None:
+    """SB3 under our solved-state protocol: after each update, if the mean of the last 100
+    training episodes is >= SSR, evaluate 100 greedy episodes on separate envs."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    class SolvedCheck(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.solved_at: int | None = None
+            self.checks = 0
+            self.episodes = 0
+            self.last_check_episodes = -1
+
+        def _check(self) -> None:
+            buf = self.model.ep_info_buffer
+            if self.solved_at is not None or not buf:
+                return
+            if np.mean([e["r"] for e in buf]) < ssr:
+                return
+            if self.checks and self.episodes - self.last_check_episodes < recheck:
+                return
+            eval_env = make_vec_env(ENV, n_envs=10, seed=seed + 1_000_000 * (self.checks + 1))
+            mean, _ = evaluate_policy(self.model, eval_env, n_eval_episodes=eval_episodes,
+                                      deterministic=True)
+            eval_env.close()
+            self.checks += 1
+            self.last_check_episodes = self.episodes
+            if mean >= ssr:
+                self.solved_at = self.model.num_timesteps
+
+        def _on_rollout_start(self) -> None:  # runs after each update
+            self._check()
+
+        def _on_step(self) -> bool:
+            self.episodes += int(np.sum(self.locals["dones"]))
+            return self.solved_at is None
+
+        def _on_training_end(self) -> None:
+            self._check()
+
+    model = make_sb3(setting, seed)
+    cb = SolvedCheck()
+    model.learn(budget, callback=cb)
+    return cb.solved_at
+
+
+def our_steps_to_solve(setting: str, seed: int, budget: int) -> int | None:
+    from shire_dsl.ppo import train
+
+    out = train(our_config(setting, budget, seed, stop_on_solve=True))
+    return out.result["steps_to_solve"]
+
+
+def parity(seeds: int, budget: int, setting: str) -> dict:
+    torch.set_num_threads(1)
+    rows = []
+    for seed in range(seeds):
+        t = time.perf_counter()
+        ours = our_steps_to_solve(setting, seed, budget)
+        t_ours = time.perf_counter() - t
+        t = time.perf_counter()
+        sb3 = sb3_steps_to_solve(setting, seed, budget)
+        t_sb3 = time.perf_counter() - t
+        rows.append({"seed": seed, "ours": ours, "sb3": sb3, "ours_s": t_ours, "sb3_s": t_sb3})
+        print(f"seed {seed}: ours {ours if ours else 'unsolved':>8} ({t_ours:5.1f} s)   "
+              f"sb3 {sb3 if sb3 else 'unsolved':>8} ({t_sb3:5.1f} s)", flush=True)
+
+    def median(key: str) -> float:
+        # an unsolved run counts as the budget (a lower bound on its steps-to-solve)
+        return statistics.median(r[key] if r[key] is not None else budget for r in rows)
+
+    med_ours, med_sb3 = median("ours"), median("sb3")
+    print(f"setting {setting}, {seeds} seeds, budget {budget:,} steps (unsolved counts as budget)")
+    print(f"median steps-to-solve: ours={med_ours:.0f} sb3={med_sb3:.0f}")
+    print(f"ours_median_steps={med_ours:.0f} sb3_median_steps={med_sb3:.0f} "
+          f"ours_no_worse={'yes' if med_ours <= med_sb3 else 'no'}")
+    return {"setting": setting, "budget": budget, "runs": rows,
+            "ours_median": med_ours, "sb3_median": med_sb3}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--steps", type=int, default=32_768, help="training steps per timed run")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--parity", action="store_true", help="steps-to-solve instead of throughput")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--budget", type=int, default=100_000, help="--parity: max steps per run")
+    p.add_argument("--setting", choices=list(SETTINGS), default="zoo-cartpole",
+                   help="--parity: hyperparameters used by both")
+    p.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
+    args = p.parse_args(argv)
+    if args.parity:
+        data = parity(args.seeds, args.budget, args.setting)
+    else:
+        data = throughput(args.steps, args.repeats)
+    if args.json:
+        Path(args.json).write_text(json.dumps(data, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
