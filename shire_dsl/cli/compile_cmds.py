@@ -1,0 +1,241 @@
+"""``shire compile`` and ``shire inspect``."""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import math
+import os
+import re
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from shire_dsl.cli import UsageError
+from shire_dsl.cli.lang_cmds import expand_paths
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    c = sub.add_parser(
+        "compile", help="compile .intuit files to a torch kernel, its table and a BIF net",
+        description="Compile each FILE (directories are searched for *.intuit) into DIR: "
+                    "NAME.py (the generated torch kernel module), NAME.pt (the table q(c|e) "
+                    "and its row and column names, torch.save) and NAME.bif (the net, for pgmpy "
+                    "and other BIF readers). Outputs are written atomically: into a temporary "
+                    "directory beside DIR, then moved into place, so a failed compile leaves "
+                    "nothing half-written. Exit 1 if a file has errors (then nothing is written).")
+    c.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    c.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
+    c.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    c.set_defaults(func=run_compile)
+
+    i = sub.add_parser(
+        "inspect", help="show an intuition's graph, CPTs, compiled table, kernel or a trace",
+        description="Without options: the graph, every CPT with state names and the compiled "
+                    "table (evidence combination -> distribution over action configurations). "
+                    "--dot, --kernel and --obs print those views instead (in that order when "
+                    "combined).")
+    i.add_argument("path", metavar="FILE")
+    i.add_argument("--dot", action="store_true", help="the graph in Graphviz DOT")
+    i.add_argument("--kernel", action="store_true", help="the generated kernel's source")
+    i.add_argument("--obs", metavar="V1,V2,...",
+                   help="trace one observation: comma-separated values of a Box observation, or "
+                        "the integer of a Discrete one (write --obs=-0.1,0,... when the first "
+                        "value is negative)")
+    i.set_defaults(func=run_inspect)
+
+
+def module_stem(path: Path) -> str:
+    """A Python module name for the outputs of ``path``."""
+    stem = re.sub(r"\W", "_", path.stem, flags=re.ASCII) or "intuition"
+    return f"_{stem}" if stem[0].isdigit() else stem
+
+
+def _print_errors(path: Path, exc) -> None:
+    print(exc.render(), file=sys.stderr)
+    n = len(exc.errors)
+    print(f"{path}: {n} error{'s' if n != 1 else ''}", file=sys.stderr)
+
+
+def run_compile(args: argparse.Namespace) -> int:
+    from shire_dsl.compiler import load
+    from shire_dsl.lang import ShireError
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a directory")
+    paths = expand_paths(args.paths)
+    stems: dict[str, Path] = {}
+    for p in paths:
+        stem = module_stem(p)
+        if stem in stems:
+            raise UsageError(f"{p} and {stems[stem]} would both write {stem}.py, .pt and .bif")
+        stems[stem] = p
+
+    compiled = []
+    failed = False
+    for p in paths:
+        try:
+            compiled.append((p, module_stem(p), load(p)))
+        except ShireError as exc:
+            _print_errors(p, exc)
+            failed = True
+    if failed:
+        return 1
+    written = write_outputs(out, compiled)
+    if not args.quiet:
+        for (p, _stem, intuition), names in zip(compiled, written, strict=True):
+            print(f"{p}: compiled {intuition.name} for {intuition.env_id} -> "
+                  + ", ".join(str(out / n) for n in names))
+    return 0
+
+
+def _render_files(tmp: Path, stem: str, intuition) -> list[str]:
+    """Write one intuition's three outputs into ``tmp``; return their names."""
+    import torch
+
+    from shire_dsl.compiler.pgmpy_bridge import write_bif
+
+    ir = intuition.ir
+    names = [f"{stem}.py", f"{stem}.pt", f"{stem}.bif"]
+    _write_text(tmp / names[0], intuition.kernel_source)
+    torch.save({
+        "format": 1,
+        "intuition": intuition.name,
+        "env_id": intuition.env_id,
+        "source_sha256": hashlib.sha256(intuition.source.encode("utf-8")).hexdigest(),
+        "table": intuition.table.clone(),
+        "evidence": [ir.evidence_label(e) for e in range(ir.n_evidence)],
+        "configs": [ir.config_label(c) for c in range(ir.n_configs)],
+        "states": [(s.name, list(s.states)) for s in ir.states],
+        "action_nodes": [(n.name, list(n.states)) for n in ir.action_nodes],
+    }, tmp / names[1])
+    write_bif(ir, tmp / names[2])
+    for n in names:
+        _fsync(tmp / n)
+    return names
+
+
+def write_outputs(out: Path, compiled: list) -> list[list[str]]:
+    """Render every output into a temporary directory beside ``out``, then move them in.
+
+    A new ``out`` is the temporary directory renamed (one atomic step). Into an existing
+    ``out`` each file is moved with ``os.replace`` (atomic per file), only after all of
+    them were written, so that an error while rendering leaves ``out`` as it was.
+    """
+    parent = out.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
+    try:
+        written = [_render_files(tmp, stem, intuition) for _p, stem, intuition in compiled]
+        if not out.exists():
+            os.chmod(tmp, 0o777 & ~_umask())
+            os.rename(tmp, out)
+        else:
+            for names in written:
+                for n in names:
+                    os.replace(tmp / n, out / n)
+            tmp.rmdir()
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return written
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _write_text(path: Path, text: str) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def parse_obs(text: str) -> list[float]:
+    """``"v1,v2,..."`` as floats; a UsageError names the first bad value."""
+    parts = [p.strip() for p in text.split(",")]
+    if not parts or any(p == "" for p in parts):
+        raise UsageError(f"--obs {text!r}: expected comma-separated numbers such as 0.1,0,-0.02,0")
+    values = []
+    for i, p in enumerate(parts, start=1):
+        try:
+            v = float(p)
+        except ValueError:
+            raise UsageError(f"--obs: value {i} ({p!r}) is not a number") from None
+        if not math.isfinite(v):
+            raise UsageError(f"--obs: value {i} ({p!r}) is not a finite number")
+        values.append(v)
+    return values
+
+
+def run_inspect(args: argparse.Namespace) -> int:
+    from shire_dsl.compiler import describe, load
+    from shire_dsl.lang import ShireError
+
+    obs = parse_obs(args.obs) if args.obs is not None else None
+    path = expand_paths([args.path])
+    if len(path) != 1:
+        raise UsageError(f"{args.path}: inspect takes one file, not a directory of {len(path)}")
+    try:
+        intuition = load(path[0])
+    except ShireError as exc:
+        _print_errors(path[0], exc)
+        return 1
+
+    sections = []
+    if not (args.dot or args.kernel or obs is not None):
+        ir = intuition.ir
+        sections += [describe.graph_text(ir), "CPTs:\n" + describe.cpt_text(ir),
+                     describe.table_text(ir, intuition.table)]
+    if args.dot:
+        sections.append(describe.graph_dot(intuition.ir))
+    if args.kernel:
+        sections.append(intuition.kernel_source.rstrip())
+    if obs is not None:
+        row = _obs_row(intuition, obs)
+        try:
+            sections.append(intuition.trace(row).render())
+        except ShireError as exc:
+            print(exc.render(), file=sys.stderr)
+            return 1
+    _emit("\n\n".join(sections))
+    return 0
+
+
+def _emit(text: str) -> None:
+    """Print, and stay quiet if the reader went away (``shire inspect ... | head``)."""
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so that the exit-time flush does not fail
+
+
+def _obs_row(intuition, values: list[float]):
+    env = intuition.checked.env
+    if env.obs_kind == "box":
+        if len(values) != env.obs_n:
+            raise UsageError(f"--obs: {env.env_id} observations have {env.obs_n} components "
+                             f"({env.describe_obs()}); got {len(values)} value"
+                             f"{'s' if len(values) != 1 else ''}")
+        return values
+    if len(values) != 1:
+        raise UsageError(f"--obs: {env.env_id} observations are one integer "
+                         f"({env.describe_obs()}); got {len(values)} values")
+    v = values[0]
+    if v != int(v) or not 0 <= v < env.obs_n:
+        raise UsageError(f"--obs: {env.env_id} observations are integers 0 to {env.obs_n - 1}; "
+                         f"got {v:g}")
+    return int(v)

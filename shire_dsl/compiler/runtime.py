@@ -1,0 +1,176 @@
+"""What every generated kernel shares: input coercion, the slow path of the NaN check,
+and loading a kernel's source into a module.
+
+The hot path stays in the generated module; the functions here run once per call
+(``box_obs``/``discrete_obs``: a few attribute checks) or only when something is wrong.
+"""
+
+from __future__ import annotations
+
+import linecache
+import math
+import types
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from shire_dsl.lang.errors import Diagnostic, ShireError, Span
+
+
+class ObservationError(ShireError, ValueError):
+    """Observations the kernel cannot read: NaN or inf, out of range, or mis-shaped.
+
+    ``component`` names the observation component, let or abstract-state input that went
+    bad (None for a shape error) and ``batch_index`` the first sample where it did.
+    """
+
+    def __init__(self, diagnostic: Diagnostic, component: str | None = None,
+                 batch_index: int | None = None):
+        super().__init__([diagnostic])
+        self.component = component
+        self.batch_index = batch_index
+
+
+def _float_dtype(obs: torch.Tensor, dtype: torch.dtype | None) -> torch.dtype:
+    if dtype is not None:
+        return dtype
+    return obs.dtype if obs.dtype in (torch.float32, torch.float64) else torch.float32
+
+
+def box_obs(obs: Any, dim: int, env_id: str, dtype: torch.dtype | None):
+    """A Box observation batch as a float tensor [B, dim], and the dtype to compute in."""
+    if not isinstance(obs, torch.Tensor):
+        obs = torch.as_tensor(obs)
+    if obs.dim() != 2 or obs.shape[1] != dim:
+        raise ObservationError(Diagnostic(
+            f"{env_id} observations must be a batch of shape [B, {dim}]; got shape "
+            f"{list(obs.shape)}", hint="add the batch dimension with obs.unsqueeze(0)"
+            if obs.dim() == 1 else None))
+    dt = _float_dtype(obs, dtype)
+    return (obs if obs.dtype == dt else obs.to(dt)), dt
+
+
+def discrete_obs(obs: Any, n: int, env_id: str, dtype: torch.dtype | None):
+    """A Discrete observation batch as int64 [B] (from [B] or [B, 1]), range-checked."""
+    if not isinstance(obs, torch.Tensor):
+        obs = torch.as_tensor(obs)
+    if obs.dim() == 2 and obs.shape[1] == 1:
+        obs = obs.reshape(-1)
+    if obs.dim() != 1:
+        raise ObservationError(Diagnostic(
+            f"{env_id} observations must be a batch of integers of shape [B] or [B, 1]; got "
+            f"shape {list(obs.shape)}"))
+    if obs.is_floating_point():
+        bad = ~torch.isfinite(obs) | (obs != torch.floor(obs))
+        if bool(bad.any()):
+            i = int(bad.nonzero()[0, 0])
+            raise ObservationError(Diagnostic(
+                f"{env_id} observation at batch index {i} is {obs[i].item()!r}, not a whole "
+                f"number"), "obs", i)
+        obs = obs.long()
+    elif obs.dtype != torch.long:
+        obs = obs.long()
+    if obs.numel():
+        lo, hi = torch.aminmax(obs)
+        if int(lo) < 0 or int(hi) >= n:
+            bad = (obs < 0) | (obs >= n)
+            i = int(bad.nonzero()[0, 0])
+            raise ObservationError(Diagnostic(
+                f"{env_id} observation at batch index {i} is {int(obs[i])}, outside its "
+                f"Discrete({n}) space (0 to {n - 1})"), "obs", i)
+    dt = dtype if dtype is not None else torch.get_default_dtype()
+    return obs, dt
+
+
+def _first_bad(x: Any) -> int | None:
+    if not isinstance(x, torch.Tensor):
+        return None if math.isfinite(float(x)) else 0
+    if not x.is_floating_point():
+        return None
+    bad = ~torch.isfinite(x)
+    if x.dim() == 0:
+        return 0 if bool(bad) else None
+    hits = bad.nonzero()
+    return int(hits[0, 0]) if hits.numel() else None
+
+
+def _describe(x: Any, i: int) -> str:
+    v = float(x[i]) if isinstance(x, torch.Tensor) and x.dim() else float(x)
+    return "NaN" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+
+
+def check_finite(kernel: dict, obs: torch.Tensor, values: tuple) -> None:
+    """The slow path of the NaN/inf check: find the first bad sample and its origin.
+
+    The kernel calls this only when the sum of its inputs is not finite. It finds the
+    first batch index where an observation component or checked input is NaN or inf, then
+    names the earliest value (observation, let, state input, in evaluation order) that is
+    bad there: that is where the NaN or inf came from. Returns quietly if nothing is (a
+    finite sum that overflowed).
+    """
+    meta = kernel["VALUES"]
+    checked = set(kernel["CHECKED"])
+    candidates = [i for i, m in enumerate(meta) if m[1] == "observation" or i in checked]
+    rows = [r for r in (_first_bad(values[i]) for i in candidates) if r is not None]
+    if not rows:
+        return
+    row = min(rows)
+    for i, (name, kind, label, span, numeric) in enumerate(meta):
+        if not numeric:
+            continue
+        x = values[i]
+        bad_here = (_first_bad(x[row:row + 1]) is not None) if isinstance(x, torch.Tensor) and \
+            x.dim() else (_first_bad(x) is not None)
+        if not bad_here:
+            continue
+        what = _describe(x, row) if isinstance(x, torch.Tensor) and x.dim() else _describe(x, 0)
+        if kind == "observation":
+            message = f"{label} is {what} at batch index {row}"
+            hint = "the environment or a wrapper produced it; the intuition cannot encode it"
+        elif kind == "let":
+            message = f"{label} is {what} at batch index {row}, though its inputs are finite"
+            hint = ("sqrt of a negative number, a division by zero or an overflow give NaN or "
+                    "inf; guard it with where() or clip()")
+        else:
+            message = f"{label} is {what} at batch index {row}"
+            hint = "guard the expression with where() or clip()"
+        shown = name if kind != "input" else name.split("#")[0]
+        raise ObservationError(_diagnostic(kernel, message, span, hint), shown, row)
+
+
+def _diagnostic(kernel: dict, message: str, span: tuple[int, int, int, int],
+                hint: str | None) -> Diagnostic:
+    file = kernel.get("SOURCE_FILE", "<kernel>")
+    source = kernel.get("SOURCE_TEXT")
+    if source is None:
+        try:
+            source = Path(file).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            source = None
+    return Diagnostic(message, Span(*span), hint, "error", file, source)
+
+
+def table_beside(kernel: dict) -> torch.Tensor:
+    """The table of a kernel too large to embed its own: the .pt file beside the module."""
+    here = kernel.get("__file__")
+    if not here:
+        raise RuntimeError(f"kernel {kernel.get('NAME')!r} has no table: call set_table()")
+    path = Path(here).with_suffix(".pt")
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    return data["table"].to(torch.float64)
+
+
+def load_kernel(source: str, name: str, filename: str) -> types.ModuleType:
+    """Run generated kernel ``source`` in a fresh module and return the module.
+
+    ``source`` is ours: produced by ``codegen.generate`` from the checked IR, in which user
+    text appears only as sanitised identifiers and ``repr`` literals (see codegen's
+    docstring). It is registered with ``linecache`` so that tracebacks show its lines.
+    """
+    module = types.ModuleType(name)
+    module.__dict__["__file__"] = None
+    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+    code = compile(source, filename, "exec")
+    exec(code, module.__dict__)  # our generated code: see the docstring
+    return module

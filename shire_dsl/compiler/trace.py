@@ -1,0 +1,215 @@
+"""One observation explained step by step, from the kernel's own intermediate values.
+
+``trace(intuition, obs_row)`` runs the generated kernel's computed path on a batch of one
+(the same code the lookup tables and every training batch go through) and reports each
+observation component and let, the state every abstract state chose (or its
+memberships), the CPT rows that apply, the intuitive distribution over action
+configurations, and the env action it prefers. ``Trace.render()`` is what
+``shire inspect --obs`` prints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from shire_dsl.compiler import runtime
+from shire_dsl.lang.errors import Diagnostic
+
+if TYPE_CHECKING:  # pragma: no cover
+    from shire_dsl.compiler import Intuition
+
+
+@dataclass(frozen=True)
+class StateTrace:
+    name: str
+    kind: str  # threshold | bins | cases
+    line: int
+    memberships: dict[str, float]  # one-hot for a hard state
+    chosen: str  # the state with the largest membership
+    soft: bool
+
+
+@dataclass(frozen=True)
+class CptRow:
+    node: str
+    role: str  # action | hidden
+    line: int  # the row's source line (0: depends on other nodes)
+    key: str  # the parents' states, or why there is no single row
+    probs: dict[str, float]
+
+
+@dataclass(frozen=True)
+class Trace:
+    intuition: str
+    env_id: str
+    observation: Any
+    values: list[tuple[str, str, float]]  # (kind, name, value): observations then lets
+    states: list[StateTrace]
+    evidence: list[tuple[str, float]]  # (evidence combination, weight), weight > 0
+    cpt_rows: list[CptRow]
+    q: dict[str, float]  # action configuration -> probability
+    actions: dict[str, float]  # env action (or dimension) -> intuition's weight for it
+    preferred: Any  # env action (Discrete) or list of signs (Box)
+    preferred_text: str
+    notes: list[str] = field(default_factory=list)
+
+    def render(self) -> str:
+        out = [f"trace of {self.intuition} for {self.env_id} at obs = {self.observation}"]
+        obs = [(n, v) for k, n, v in self.values if k == "observation"]
+        lets = [(n, v) for k, n, v in self.values if k == "let"]
+        if obs:
+            out.append("observations:")
+            out += [f"  {n} = {_num(v)}" for n, v in obs]
+        if lets:
+            out.append("lets:")
+            out += [f"  {n} = {_num(v)}" for n, v in lets]
+        out.append("abstract states:")
+        for s in self.states:
+            if s.soft:
+                members = ", ".join(f"{k} {v:.4f}" for k, v in s.memberships.items())
+                out.append(f"  {s.name} ~ {members}  (soft {s.kind}, line {s.line})")
+            else:
+                out.append(f"  {s.name} = {s.chosen}  ({s.kind}, line {s.line})")
+        if len(self.evidence) == 1:
+            out.append(f"evidence: {self.evidence[0][0]}")
+        else:
+            out.append("evidence (a mixture of table rows):")
+            out += [f"  {w:.4f}  {label}" for label, w in self.evidence]
+        out.append("CPT rows:")
+        for r in self.cpt_rows:
+            probs = ", ".join(f"{k} {v:.4g}" for k, v in r.probs.items())
+            where = f"line {r.line}" if r.line else "marginalised"
+            out.append(f"  {r.node} ({r.role}) {r.key}: {probs}  [{where}]")
+        out.append("intuitive distribution over action configurations:")
+        width = max(len(k) for k in self.q)
+        out += [f"  {k:<{width}}  {v:.4f}" for k, v in self.q.items()]
+        out.append("env actions:" if isinstance(self.preferred, int) else "action dimensions:")
+        width = max(len(k) for k in self.actions)
+        out += [f"  {k:<{width}}  {v:.4f}" for k, v in self.actions.items()]
+        out.append(f"preferred: {self.preferred_text}")
+        out += [f"note: {n}" for n in self.notes]
+        return "\n".join(out)
+
+
+def _num(v: float) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def _as_batch(intuition: Intuition, obs_row: Any) -> torch.Tensor:
+    env = intuition.checked.env
+    if not isinstance(obs_row, torch.Tensor):
+        obs_row = np.asarray(obs_row, dtype=np.float64 if env.obs_kind == "box" else None)
+    x = torch.as_tensor(obs_row)
+    if env.obs_kind == "box":
+        x = x.to(torch.float64).reshape(1, -1) if x.dim() <= 1 else x.to(torch.float64)
+        if x.shape != (1, env.obs_n):
+            raise runtime.ObservationError(Diagnostic(
+                f"{env.env_id} observations have {env.obs_n} components; got "
+                f"{x.numel()}"))
+        return x
+    return x.reshape(-1)[:1] if x.numel() == 1 else x.reshape(-1)
+
+
+def trace(intuition: Intuition, obs_row: Any) -> Trace:
+    """Explain one observation (a Box vector, or a Discrete integer)."""
+    k = intuition.kernel
+    ir = intuition.ir
+    env = intuition.checked.env
+    x = _as_batch(intuition, obs_row)
+    if env.obs_kind == "box":
+        obs, dt = runtime.box_obs(x, env.obs_n, env.env_id, torch.float64)
+    else:
+        obs, dt = runtime.discrete_obs(x, env.obs_n, env.env_id, torch.float64)
+        if obs.numel() != 1:
+            raise runtime.ObservationError(Diagnostic(
+                f"{env.env_id} observations are one integer; got {obs.numel()} values"))
+    evidence_row = k._direct(obs, dt)[0]  # raises the kernel's NaN/inf errors
+    v = k._values(obs, dt)
+    parts = k._states(obs, v, dt)
+
+    values = []
+    for (name, kind, _label, _span, numeric), val in zip(k.VALUES, v, strict=True):
+        if kind == "input":
+            continue
+        t = float(val[0]) if isinstance(val, torch.Tensor) else float(val)
+        values.append((kind, name, t if numeric else bool(t)))
+
+    states = []
+    for s, part in zip(ir.states, parts, strict=True):
+        if part.dim() == 1:
+            m = [0.0] * len(s.states)
+            m[int(part[0])] = 1.0
+        else:
+            m = [float(p) for p in part[0]]
+        best = max(range(len(m)), key=m.__getitem__)
+        states.append(StateTrace(s.name, s.kind, s.span.line, dict(zip(s.states, m, strict=True)),
+                                 s.states[best], s.softness is not None))
+
+    table = intuition.table
+    if evidence_row.dim() == 0:
+        weights = torch.zeros(ir.n_evidence, dtype=torch.float64)
+        weights[int(evidence_row)] = 1.0
+    else:
+        weights = evidence_row.to(torch.float64)
+    q = weights @ table
+    order = sorted(range(ir.n_evidence), key=lambda e: -float(weights[e]))
+    evidence = [(ir.evidence_label(e), float(weights[e])) for e in order if float(weights[e]) > 1e-12]
+    main_e = order[0]
+    digits = dict(zip([s.name for s in ir.states], ir.evidence_digits(main_e), strict=True))
+
+    notes = []
+    if len(evidence) > 1:
+        notes.append(f"CPT rows are those of the heaviest evidence combination ({evidence[0][0]})")
+    rows = []
+    for node in ir.nodes:
+        if all(p in digits for p in node.parents):
+            r = 0
+            for p in node.parents:
+                r = r * ir.checked.cardinality(p) + digits[p]
+            key = ("(" + ", ".join(f"{p}={ir.checked.state(p).states[digits[p]]}"
+                                   for p in node.parents) + ")") if node.parents else "(no parents)"
+            rows.append(CptRow(node.name, node.role, node.row_lines[r] if node.row_lines else 0, key,
+                               dict(zip(node.states, node.table[r], strict=True))))
+        else:
+            others = [p for p in node.parents if p not in digits]
+            rows.append(CptRow(node.name, node.role, 0, f"depends on node(s) {', '.join(others)}",
+                               {}))
+
+    q_named = {ir.config_label(c): float(q[c]) for c in range(ir.n_configs)}
+    if ir.is_box_action:
+        dims = intuition.checked.action_map.dims
+        actions = {}
+        signs = []
+        node_index = {n.name: i for i, n in enumerate(ir.action_nodes)}
+        for d, node_name in enumerate(dims):
+            if node_name is None:
+                actions[f"dim {d} (free)"] = math.nan  # not guided by the intuition
+                signs.append(0)
+                continue
+            kk = node_index[node_name]
+            up = float(sum(q[c] for c in range(ir.n_configs) if ir.config_digits(c)[kk] == 1))
+            node = ir.action_nodes[kk]
+            actions[f"dim {d} ({node_name}={node.states[1]}): P(positive)"] = up
+            signs.append(0 if abs(2 * up - 1) <= 1e-12 else (1 if up > 0.5 else -1))
+        preferred: Any = signs
+        preferred_text = "signs " + ", ".join(
+            f"dim {d}: {'+' if s > 0 else '-' if s < 0 else '0'}" for d, s in enumerate(signs))
+    else:
+        configs = ir.action_configs
+        actions = {ir.action_label(a): float(q[configs[a]]) for a in range(ir.n_actions)}
+        scores = [float(q[configs[a]]) for a in range(ir.n_actions)]
+        preferred = max(range(ir.n_actions), key=scores.__getitem__)
+        preferred_text = f"env action {ir.action_label(preferred)}"
+        unreachable = 1.0 - sum(float(q[c]) for c in set(configs))
+        if unreachable > 1e-9:
+            notes.append(f"{unreachable:.4f} of q is on configurations no env action produces")
+
+    shown_obs: Any = ([float(a) for a in x.reshape(-1)] if env.obs_kind == "box"
+                      else int(obs[0]))
+    return Trace(intuition.name, intuition.env_id, shown_obs, values, states, evidence, rows,
+                 q_named, actions, preferred, preferred_text, notes)
