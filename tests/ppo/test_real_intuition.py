@@ -1,0 +1,101 @@
+"""PPO with the compiled intuitions shipped in intuitions/ (through shire_dsl.load)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import shire_dsl
+from shire_dsl.cli import main
+from shire_dsl.cli.train_cmds import DEFAULT_INTUITIONS, repo_intuitions_dir
+from shire_dsl.ppo import PPO, AuxiliaryLoss, resolve_config, train
+from shire_dsl.ppo.runlog import read_metrics
+
+
+def _aux(name: str):
+    return shire_dsl.load(repo_intuitions_dir() / name).as_aux_loss()
+
+
+def test_every_default_intuition_is_for_its_env_and_satisfies_the_protocol():
+    for env_id, name in DEFAULT_INTUITIONS.items():
+        aux = _aux(name)
+        assert isinstance(aux, AuxiliaryLoss)
+        assert aux.env_id == env_id
+
+
+def test_compiled_cartpole_intuition_pulls_on_the_actor_only():
+    aux = _aux("cartpole.intuit")
+    ppo = PPO(resolve_config("CartPole-v1", overrides=dict(final_eval_episodes=0)), aux=aux)
+    batch = ppo.compute_advantages(ppo.collect_rollout())
+    prepared = aux.prepare(torch.from_numpy(ppo.raw_obs.reshape(-1, 4)))
+    assert prepared.shape == (256, 2)
+    ppo.flat_grad.zero_()
+    out = ppo.policy.actor_out(batch["obs"])
+    # the distribution exactly as the update builds it
+    _, _, dist = ppo.policy.log_prob_entropy(out, batch["actions"], want_dist=True,
+                                             entropy_grad=False)
+    loss = aux.loss(prepared, dist)
+    assert loss.requires_grad and float(loss.detach()) > 0
+    loss.backward()
+    actor_grad = sum(float(p.grad.abs().sum()) for p in ppo.policy.actor.parameters())
+    critic_grad = sum(float(p.grad.abs().sum()) for p in ppo.policy.critic.parameters())
+    assert actor_grad > 0.0 and critic_grad == 0.0
+    ppo.envs.close()
+
+
+def test_compiled_cartpole_intuition_with_a_large_coefficient_drives_agreement_to_one():
+    cfg = resolve_config("CartPole-v1", overrides=dict(
+        total_steps=8192, intuition_coef=50.0, anneal_lr=False, final_eval_episodes=0))
+    out = train(cfg, aux=_aux("cartpole.intuit"))
+    agreement = [r["agreement"] for r in out.metrics]
+    assert agreement[0] < 0.8
+    assert np.mean(agreement[-3:]) > 0.95
+    assert out.config.intuition_schedule == "constant"
+
+
+@pytest.mark.parametrize(("env_id", "name", "extra"), [
+    # Discrete observations: the kernel gets int64 raw observations [N]
+    ("Taxi-v4", "taxi.intuit", dict(num_steps=64, total_steps=1024)),
+    # Box actions: the kernel gets a Normal(loc [B, D], scale [B, D])
+    ("Swimmer-v5", "swimmer.intuit", dict(num_envs=2, num_steps=128, batch_size=64,
+                                          total_steps=512)),
+])
+def test_compiled_intuitions_train_on_one_hot_and_gaussian_paths(env_id, name, extra):
+    cfg = resolve_config(env_id, overrides=dict(n_epochs=2, final_eval_episodes=0, **extra))
+    out = train(cfg, aux=_aux(name))
+    assert len(out.metrics) == 2
+    for row in out.metrics:
+        assert math.isfinite(row["intuition_loss"]) and row["intuition_loss"] >= 0
+        assert 0.0 <= row["agreement"] <= 1.0 or math.isnan(row["agreement"])
+        assert row["intuition_coef"] == out.config.intuition_coef > 0
+
+
+def test_cli_default_intuition_with_overrides_and_resume(tmp_path, capsys):
+    run = tmp_path / "run"
+    code = main(["train", "--env", "CartPole-v1", "--intuition", "default", "--steps", "1024",
+                 "--intuition-coef", "2.5", "--intuition-schedule", "linear:2048",
+                 "--set", "final_eval_episodes=0", "--out", str(run), "-q"])
+    assert code == 0, capsys.readouterr().err
+    result = json.loads((run / "result.json").read_text())
+    assert result["intuition"].endswith("intuitions/cartpole.intuit")
+    assert result["intuition_coef"] == 2.5 and result["intuition_schedule"] == "linear:2048"
+    rows = read_metrics(run / "metrics.csv")
+    assert [float(r["intuition_coef"]) for r in rows] == pytest.approx(
+        [2.5 * (1 - 256 * u / 2048) for u in range(1, 5)])
+    assert all(float(r["intuition_loss"]) > 0 for r in rows)
+    # the file's own coefficient is used when no flag overrides it
+    code = main(["train", "--intuition", "default", "--env", "CartPole-v1", "--steps", "256",
+                 "--set", "final_eval_episodes=0", "--out", str(tmp_path / "b"), "-q"])
+    assert code == 0
+    assert json.loads((tmp_path / "b" / "result.json").read_text())["intuition_coef"] == 0.1
+    # an intuition for another env is refused
+    code = main(["train", "--env", "MountainCar-v0", "--intuition",
+                 str(repo_intuitions_dir() / "cartpole.intuit"), "-q"])
+    assert code == 2 and "is for 'CartPole-v1'" in capsys.readouterr().err
+    # resuming a finished run reloads the intuition and changes nothing
+    assert main(["train", "--resume", str(run), "-q"]) == 0
+    assert read_metrics(run / "metrics.csv") == rows
