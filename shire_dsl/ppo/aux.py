@@ -30,7 +30,9 @@ class AuxiliaryLoss(Protocol):
         Called ONCE per rollout on the whole buffer's RAW (un-normalised) observations:
         shape ``[N, obs_dim]`` float32 for ``Box`` observations, ``[N]`` int64 for
         ``Discrete`` ones. Returns a per-sample tensor ``[N, K]`` (for the intuition: the
-        rows of its q table). PPO indexes it with each minibatch's indices.
+        rows of its q table). PPO indexes it with each minibatch's indices. ``raw_obs``
+        is a view of the rollout buffer: do not keep it past the call (the next rollout
+        overwrites it); the returned tensor is PPO's to keep for the update.
     ``loss(prepared, dist)``
         ``prepared[minibatch_idx]`` and the CURRENT policy's distribution for those
         observations: ``torch.distributions.Categorical(logits=...)`` for ``Discrete``

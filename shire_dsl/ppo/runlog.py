@@ -124,7 +124,13 @@ class TensorBoardLog:
     """Mirror of the metrics rows into TensorBoard (optional dependency)."""
 
     def __init__(self, log_dir: Path) -> None:
-        from torch.utils.tensorboard import SummaryWriter
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise ValueError(
+                "tensorboard: the tensorboard package is not installed "
+                "(pip install 'shire-dsl[tensorboard]')"
+            ) from None
 
         self._writer = SummaryWriter(str(log_dir))
 

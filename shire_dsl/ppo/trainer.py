@@ -159,7 +159,11 @@ class PPO:
         self.solve = _SolveState()
         self.metrics: list[dict[str, Any]] = []
 
-        self._open_run_dir(resume)
+        try:
+            self._open_run_dir(resume)
+        except BaseException:
+            self.envs.close()
+            raise
         # Resumed runs start fresh episodes (env state is not checkpointed), seeded apart.
         reset_seed = c.seed + 100_003 * self.update_idx
         self.next_obs, _ = self.envs.reset(seed=reset_seed)
@@ -385,8 +389,9 @@ class PPO:
                     idx = None
                 else:
                     idx = perm[start : start + c.batch_size]
-                    obs, act, old_logp = b_obs[idx], b_act[idx], b_logp[idx]
-                    neg_adv, ret = neg_normalized(b_adv[idx]), b_ret[idx]
+                    obs, act = b_obs.index_select(0, idx), b_act.index_select(0, idx)
+                    old_logp, ret = b_logp.index_select(0, idx), b_ret.index_select(0, idx)
+                    neg_adv = neg_normalized(b_adv.index_select(0, idx))
                 out = policy.actor_out(obs)
                 new_logp, entropy, dist = policy.log_prob_entropy(out, act, use_aux, entropy_grad)
                 logratio = new_logp - old_logp
@@ -405,7 +410,7 @@ class PPO:
 
                 value = policy.value(obs)
                 if c.value_clip is not None:
-                    old_v = b_val if idx is None else b_val[idx]
+                    old_v = b_val if idx is None else b_val.index_select(0, idx)
                     v_clipped = old_v + (value - old_v).clamp(-c.value_clip, c.value_clip)
                     v_loss = torch.max((value - ret).square(), (v_clipped - ret).square()).mean()
                 else:
@@ -417,9 +422,11 @@ class PPO:
 
                 aux_loss = nan
                 if use_aux:  # the intuition loss, on the current policy's distribution
-                    p_mb = prepared if idx is None else prepared[idx]
+                    p_mb = prepared if idx is None else prepared.index_select(0, idx)
                     aux_loss = self.aux.loss(p_mb, dist)
-                    loss = loss + aux_coef * (aux_loss.detach() if detach else aux_loss)
+                    # loss + λ·aux in one op (each autograd node costs µs here)
+                    loss = torch.add(loss, aux_loss.detach() if detach else aux_loss,
+                                     alpha=aux_coef)
 
                 flat_grad.zero_()
                 loss.backward()

@@ -193,3 +193,14 @@ def test_cli_train_writes_a_run_and_eval_reads_it(tmp_path, capsys):
     assert agent.act(np.zeros((5, 4), np.float32)).dtype == torch.int64
     assert main(["train", "--env", "CartPole-v1", "--out", str(run), "-q"]) == 2
     assert "already holds a run" in capsys.readouterr().err
+
+
+def test_load_agent_on_discrete_observations(tmp_path):
+    run = tmp_path / "taxi"
+    train(resolve_config("Taxi-v4", overrides=dict(num_steps=32, total_steps=256,
+                                                   final_eval_episodes=0)), run_dir=run)
+    agent = load_agent(run)
+    assert agent.space.discrete_obs
+    act = agent.act(np.array([0, 17, 499]))
+    assert act.shape == (3,) and act.dtype == torch.int64
+    assert agent.distribution(torch.tensor([3, 4])).probs.shape == (2, 6)
