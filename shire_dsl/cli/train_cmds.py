@@ -89,6 +89,11 @@ def resolve_intuition_path(value: str, env_id: str | None) -> Path:
         path = repo_intuitions_dir() / name
     else:
         path = Path(value)
+        # A relative path is looked up from the current directory, then from the repo
+        # root, so that the examples' "intuitions/x.intuit" works from anywhere.
+        if not path.is_file() and not path.is_absolute():
+            shipped = repo_intuitions_dir().parent / path
+            path = shipped if shipped.is_file() else path
     if not path.is_file():
         raise UsageError(f"intuition: {path}: no such file")
     return path.resolve()

@@ -137,3 +137,19 @@ def test_cli_usage_errors(tmp_path, capsys):
     code, _, err = _cli(capsys, ["train", "--env", "Taxi-v4", "--set", "normalize_obs=true",
                                  "--out", str(tmp_path / "taxi"), "-q"])
     assert code == 2 and "normalize_obs" in err and "Traceback" not in err
+
+
+def test_example_run_configs_are_valid(monkeypatch, tmp_path):
+    from pathlib import Path
+
+    from shire_dsl.cli.train_cmds import resolve_intuition_path
+    from shire_dsl.ppo.config import read_config_file
+
+    monkeypatch.chdir(tmp_path)  # relative intuition paths fall back to the repo root
+    examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))
+    assert examples
+    for path in examples:
+        values = read_config_file(path)
+        config = resolve_config(None, values)
+        if config.intuition:
+            assert resolve_intuition_path(config.intuition, config.env_id).is_file()
