@@ -83,7 +83,11 @@ def run_compile(args: argparse.Namespace) -> int:
             failed = True
     if failed:
         return 1
-    written = write_outputs(out, compiled)
+    try:
+        written = write_outputs(out, compiled)
+    except OSError as exc:  # nothing was moved into place: see write_outputs
+        print(f"shire compile: error: cannot write {out}: {exc}", file=sys.stderr)
+        return 1
     if not args.quiet:
         for (p, _stem, intuition), names in zip(compiled, written, strict=True):
             print(f"{p}: compiled {intuition.name} for {intuition.env_id} -> "

@@ -37,6 +37,8 @@ EMBED_LIMIT = 4096
 # more than 1/n + CONFIDENCE_MARGIN * (1 - 1/n) of the action-level distribution.
 CONFIDENCE_MARGIN = 0.1
 
+# Row lookups use index_select, several times faster on CPU than t[idx] for these shapes.
+
 # A Discrete observation space up to this size is encoded through a lookup table built
 # once per device and dtype over all its values (the same code computes the table).
 LOOKUP_LIMIT = 1 << 20
@@ -232,7 +234,7 @@ class _Gen:
             idx = f"_select_index({index.code}, {n})"
         if all(o.is_const for o in options):
             self.select_consts.append(tuple(o.const for o in options))
-            code = f"K.select_{len(self.select_consts) - 1}[{idx}]"
+            code = f"K.select_{len(self.select_consts) - 1}.index_select(0, {idx})"
         else:
             stacked = ", ".join(self.tensor(o) for o in options)
             code = (f"torch.stack(torch.broadcast_tensors({stacked}), -1)"
@@ -434,13 +436,21 @@ class _Gen:
         self.w('"""Observation components, lets and abstract-state inputs (see VALUES)."""')
         body_start = len(self.lines)
         box = ir.checked.env.obs_kind == "box"
+        used = sorted({o.index for o in ir.observations}) if box else []
+        lo = used[0] if used else 0
+        if len(used) > 1:
+            # One copy makes every component a contiguous row, which the elementwise ops and
+            # bucketize below run faster on than on strided columns.
+            self.w(f"cols = obs[:, {lo}:{used[-1] + 1}].T.contiguous()")
 
         for o in ir.observations:
             ident = ir.ident(o.name)
             self.comment(o.span.line)
-            if box:
-                self.w(f"{ident} = obs[:, {o.index}]")
-                label = f"observation '{o.name}' (obs[{o.index}])"
+            label = f"observation '{o.name}' (obs[{o.index}])"
+            if box and len(used) > 1:
+                self.w(f"{ident} = cols[{o.index - lo}]  # obs[:, {o.index}]")
+            elif box:
+                self.w(f"{ident} = obs[:, {o.index}].contiguous()")
             else:
                 div, radix = o.divisor, o.radix
                 expr = "obs" if div == 1 else f"torch.div(obs, {div}, rounding_mode='floor')"
@@ -730,7 +740,7 @@ class _Gen:
             w("def _encode(obs, dtype=None):")
             w('    """(evidence, dt). A Discrete observation has only OBS_N values: look it up."""')
             w("    obs, L, dt = _lookup(obs, dtype)")
-            w("    return L.evidence[obs], dt")
+            w("    return L.evidence.index_select(0, obs), dt")
         else:
             w("def _encode(obs, dtype=None):")
             w('    """(evidence, dt): evidence indices [B] or memberships [B, N_EVIDENCE]."""')
@@ -750,11 +760,11 @@ class _Gen:
         w('    """q [B, N_CONFIGS]: the intuitive distribution over action configurations."""')
         if self.lookup:
             w("    obs, L, dt = _lookup(obs, dtype)")
-            w("    return L.q[obs]")
+            w("    return L.q.index_select(0, obs)")
         else:
             w("    e, dt = _encode(obs, dtype)")
             w("    K = _tensors(e.device, dt)")
-            w("    return " + ("e @ K.table" if ir.soft else "K.table[e]"))
+            w("    return " + ("e @ K.table" if ir.soft else "K.table.index_select(0, e)"))
         w()
         w()
         w("def prepare(obs):")
@@ -770,7 +780,8 @@ class _Gen:
             w("    with torch.no_grad():")
             w("        q = intuition(obs)")
             w("        K = _tensors(q.device, q.dtype)")
-            w("        signs = torch.sign(2 * (q @ K.q_cols) - 1)")
+            w("        t = 2 * (q @ K.q_cols) - 1")
+            w("        signs = torch.where(t.abs() > 1e-6, torch.sign(t), 0.0)  # 0: no preference")
             w("        out = torch.zeros(q.shape[0], N_ACTIONS, dtype=q.dtype, device=q.device)")
             w("        out[:, K.box_dims] = signs")
             w("        return out")
@@ -869,13 +880,13 @@ class _Gen:
             w("    K = _tensors(ref.device, ref.dtype)")
             if self.lookup:
                 w("    obs, L, _ = _lookup(obs, ref.dtype)")
-                w("    return _hinge(L.hinge[obs], dist, K)")
+                w("    return _hinge(L.hinge.index_select(0, obs), dist, K)")
             else:
                 w("    e, _ = _encode(obs, ref.dtype)")
                 if ir.soft:
                     w("    return _hinge(K.targets(e @ K.table), dist, K)")
                 else:
-                    w("    return _hinge(K.hinge_table[e], dist, K)")
+                    w("    return _hinge(K.hinge_table.index_select(0, e), dist, K)")
             w()
             w()
             w("def loss_from_prepared(q, dist):")
@@ -896,13 +907,13 @@ class _Gen:
             w("    K = _tensors(ref.device, ref.dtype)")
             if self.lookup:
                 w("    obs, L, _ = _lookup(obs, ref.dtype)")
-                w("    return _cross_entropy(L.ce[obs], dist)")
+                w("    return _cross_entropy(L.ce.index_select(0, obs), dist)")
             else:
                 w("    e, _ = _encode(obs, ref.dtype)")
                 if ir.soft:
                     w("    return _cross_entropy(K.renormalise(e @ K.table), dist)")
                 else:
-                    w("    return _cross_entropy(K.ce_table[e], dist)")
+                    w("    return _cross_entropy(K.ce_table.index_select(0, e), dist)")
             w()
             w()
             w("def loss_from_prepared(q, dist):")
@@ -1019,7 +1030,7 @@ class _Gen:
             w("            bad |= ~torch.isfinite(torch.as_tensor(v[i], device=device))")
             w("        self.bad = bad if bool(bad.any()) else None  # values that make an input NaN/inf")
             w("        self.evidence = _combine(every, _states(every, v, dtype), dtype)")
-            q = "self.evidence @ K.table" if ir.soft else "K.table[self.evidence]"
+            q = "self.evidence @ K.table" if ir.soft else "K.table.index_select(0, self.evidence)"
             w(f"        self.q = {q}")
             if hinge:
                 w("        self.hinge = K.targets(self.q)")

@@ -195,7 +195,7 @@ def trace(intuition: Intuition, obs_row: Any) -> Trace:
             up = float(sum(q[c] for c in range(ir.n_configs) if ir.config_digits(c)[kk] == 1))
             node = ir.action_nodes[kk]
             actions[f"dim {d} ({node_name}={node.states[1]}): P(positive)"] = up
-            signs.append(0 if abs(2 * up - 1) <= 1e-12 else (1 if up > 0.5 else -1))
+            signs.append(0 if abs(2 * up - 1) <= 1e-6 else (1 if up > 0.5 else -1))
         preferred: Any = signs
         preferred_text = "signs " + ", ".join(
             f"dim {d}: {'+' if s > 0 else '-' if s < 0 else '0'}" for d, s in enumerate(signs))

@@ -1,0 +1,85 @@
+"""Shared helpers for the compiler tests: shipped intuitions, env observations, policies."""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = sorted((ROOT / "intuitions").glob("*.intuit"))
+NETS = Path(__file__).resolve().parent / "nets"
+TEST_NETS = sorted(NETS.glob("*.intuit"))
+
+
+@functools.cache
+def env_observations(env_id: str, n: int = 400, seed: int = 0) -> np.ndarray:
+    """Observations from a random policy's rollouts (seeded), as a numpy array."""
+    import gymnasium as gym
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = gym.make(env_id)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    out = []
+    while len(out) < n:
+        out.append(obs)
+        obs, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            obs, _ = env.reset()
+    env.close()
+    return np.asarray(out)
+
+
+def obs_tensor(intuition, n: int = 400, seed: int = 0, dtype=torch.float32) -> torch.Tensor:
+    x = torch.as_tensor(env_observations(intuition.env_id, n, seed))
+    return x.long() if intuition.checked.env.obs_kind == "discrete" else x.to(dtype)
+
+
+def random_obs(intuition, n: int, seed: int = 0, scale: float = 2.0,
+               dtype=torch.float64) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    env = intuition.checked.env
+    if env.obs_kind == "discrete":
+        return torch.randint(0, env.obs_n, (n,), generator=g)
+    return (torch.randn(n, env.obs_n, generator=g, dtype=torch.float64) * scale).to(dtype)
+
+
+def policy_dist(intuition, n: int, seed: int = 0, dtype=torch.float32, requires_grad=True):
+    """(dist, leaf): a random policy output for n samples, as the leaf tensor and the dist."""
+    g = torch.Generator().manual_seed(seed)
+    k = intuition.ir.n_actions
+    out = torch.randn(n, k, generator=g, dtype=torch.float64).to(dtype)
+    out.requires_grad_(requires_grad)
+    if intuition.ir.is_box_action:
+        scale = torch.full_like(out, 0.7)
+        return torch.distributions.Normal(out, scale), out
+    return torch.distributions.Categorical(logits=out), out
+
+
+class MLPPolicy(torch.nn.Module):
+    """A small real policy: MLP -> Categorical, or MLP -> Normal with a learned log-std."""
+
+    def __init__(self, intuition, hidden: int = 32, seed: int = 0):
+        super().__init__()
+        torch.manual_seed(seed)
+        env = intuition.checked.env
+        self.discrete_obs = env.obs_kind == "discrete"
+        self.n_obs = env.obs_n
+        self.box = intuition.ir.is_box_action
+        n_in = env.obs_n
+        self.net = torch.nn.Sequential(torch.nn.Linear(n_in, hidden), torch.nn.Tanh(),
+                                       torch.nn.Linear(hidden, intuition.ir.n_actions))
+        self.log_std = torch.nn.Parameter(torch.zeros(intuition.ir.n_actions))
+
+    def forward(self, obs: torch.Tensor):
+        x = (torch.nn.functional.one_hot(obs.long().reshape(-1), self.n_obs).float()
+             if self.discrete_obs else obs.float())
+        out = self.net(x)
+        if self.box:
+            return torch.distributions.Normal(out, self.log_std.exp().expand_as(out))
+        return torch.distributions.Categorical(logits=out)

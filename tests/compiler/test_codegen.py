@@ -1,0 +1,79 @@
+"""The generated module: readable, sanitised, pointing back to the source; and load()'s cache."""
+
+from __future__ import annotations
+
+import ast as pyast
+import re
+
+import torch
+
+from shire_dsl.compiler import compile_source, load
+from tests.compiler.helpers import SHIPPED
+
+
+def test_comments_point_back_to_the_source_lines():
+    it = load(next(p for p in SHIPPED if p.stem == "cartpole"))
+    src = it.kernel_source
+    lines = it.source.splitlines()
+    n = next(i for i, line in enumerate(lines, 1) if line.strip().startswith("state lean"))
+    assert f"# cartpole.intuit:{n}  state lean {{left, right}} = threshold(theta, 0.0)" in src
+    for ref in re.findall(r"# cartpole\.intuit:(\d+)  (.*)", src):
+        assert lines[int(ref[0]) - 1].strip() == ref[1]
+
+
+def test_user_names_are_sanitised_and_user_text_never_becomes_code(tmp_path):
+    # Names that are Python keywords or the kernel's own locals; a description and a file
+    # name full of quotes, backslashes and a would-be code injection.
+    text = '''intuition lambda for "CartPole-v1" {
+      description "\\"\\"\\" ; import os; os.system('echo pwned') #"
+      observe class = obs[0], torch = obs[1], obs_ = obs[2], dt = obs[3]
+      let K = class + torch
+      let v = where(K > 0 and not (dt < 0), obs_, -obs_)
+      let cols = select(dt, v, K, 1)
+      state def {lo, hi} = threshold(cols, 0.0)
+      state return {a, b, c} = cases { a if v < -1  b if K != 0 or dt == 1  c otherwise }
+      node import {no, yes} given def, return { default: 0.5, 0.5  (hi, a): 0.1, 0.9 }
+      actions discrete { 0: import=no  1: import=yes }
+    }'''
+    path = tmp_path / "we'ird \"name\"\\.intuit"
+    path.write_text(text)
+    it = load(path)
+    src = it.kernel_source
+    tree = pyast.parse(src)
+    assert "os.system" not in src and "pwned" not in src  # the description is not in the kernel
+    names = {n.id for n in pyast.walk(tree) if isinstance(n, pyast.Name)}
+    assert {"o_class", "o_torch", "l_K", "l_v", "l_cols", "s_def", "s_return"} <= names
+    assert "class" not in names and "lambda" not in names
+    for node in pyast.walk(tree):  # strings only as literals, never as calls of eval/exec
+        if isinstance(node, pyast.Call) and isinstance(node.func, pyast.Name):
+            assert node.func.id not in ("eval", "exec", "compile", "__import__", "open")
+    assert str(path) == it.kernel.SOURCE_FILE
+    obs = torch.randn(64, 4)
+    obs[0] = torch.tensor([1.0, 1.0, 0.0, 1.0])
+    q = it.intuition(obs)
+    assert q.shape == (64, 2)
+
+
+def test_load_caches_by_path_and_content(tmp_path):
+    path = tmp_path / "c.intuit"
+    text = SHIPPED[0].read_text()
+    path.write_text(text)
+    a = load(path)
+    assert load(str(path)) is a
+    assert load(tmp_path / "." / "c.intuit") is a
+    path.write_text(text.replace("0.8, 0.2", "0.7, 0.3"))
+    b = load(path)
+    assert b is not a and float(b.table[0, 0]) == 0.7
+    path.write_text(text)
+    assert load(path) is a
+
+
+def test_compile_source_exposes_the_api():
+    it = compile_source(SHIPPED[0].read_text(), "cartpole.intuit")
+    assert it.source.startswith("#")
+    assert it.table.dtype == torch.float64 and it.table.shape == (2, 2)
+    assert (it.name, it.env_id, it.coef, it.schedule, it.schedule_value) == (
+        "cartpole", "CartPole-v1", 0.1, "constant", None)
+    assert it.checked.name == "cartpole"
+    assert callable(it.kernel.encode) and callable(it.kernel.loss)
+    assert "def intuition(obs" in it.kernel_source
