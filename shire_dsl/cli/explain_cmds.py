@@ -1,0 +1,102 @@
+"""``shire rollout`` (an intuition as a policy) and ``shire explain`` (a policy against it)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from shire_dsl.cli import UsageError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser(
+        "rollout", help="act greedily on an intuition alone and compare with a random policy",
+        description="Roll out the intuition as a policy (the argmax of its action distribution "
+                    "mapped to an env action) and a uniformly random policy on the same seeds; "
+                    "print both mean returns.")
+    r.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    r.add_argument("--episodes", type=int, default=10, metavar="N")
+    r.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode")
+    r.add_argument("--max-steps", type=int, metavar="N", help="cut episodes at N steps")
+    r.add_argument("--json", action="store_true", help="one JSON object per file")
+    r.set_defaults(func=run_rollout)
+
+    e = sub.add_parser(
+        "explain", help="compare a trained policy with its intuition, by abstract state",
+        description="Roll out a run's greedy policy; for every abstract-state combination print "
+                    "how often it was visited, the intuition's action distribution and the "
+                    "policy's, then the agreement rate on confident rows. Two run directories "
+                    "(e.g. vanilla and SHIRE) are shown side by side.")
+    e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
+    e.add_argument("--episodes", type=int, default=10, metavar="N")
+    e.add_argument("--seed", type=int, default=10_000, metavar="S")
+    e.add_argument("--intuition", metavar="FILE",
+                   help="the intuition to compare with (default: the run's, or the shipped one)")
+    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
+    e.set_defaults(func=run_explain)
+
+
+def _positive(name: str, value: int | None) -> None:
+    if value is not None and value < 1:
+        raise UsageError(f"{name}: must be at least 1 (got {value})")
+
+
+def run_rollout(args: argparse.Namespace) -> int:
+    import shire_dsl
+    from shire_dsl.cli.lang_cmds import expand_paths
+    from shire_dsl.explain import rollout_intuition
+    from shire_dsl.lang import ShireError
+
+    _positive("--episodes", args.episodes)
+    _positive("--max-steps", args.max_steps)
+    status = 0
+    for path in expand_paths(args.paths):
+        try:
+            intuition = shire_dsl.load(path)
+        except ShireError as exc:
+            print(exc.render())
+            status = 1
+            continue
+        res = rollout_intuition(intuition, args.episodes, args.seed, args.max_steps)
+        if args.json:
+            print(json.dumps({"file": str(path), **res.as_dict()}))
+        else:
+            print(f"{path}: {res.env_id}: intuition {res.intuition_mean:.1f} "
+                  f"(± {res.as_dict()['intuition_std']:.1f}), random {res.random_mean:.1f} "
+                  f"(± {res.as_dict()['random_std']:.1f}) over {res.episodes} episodes")
+    return status
+
+
+def run_explain(args: argparse.Namespace) -> int:
+    from shire_dsl.explain import explain_run, plot, render
+
+    _positive("--episodes", args.episodes)
+    if len(args.run_dirs) > 2:
+        raise UsageError("explain takes one or two run directories")
+    for d in args.run_dirs:
+        if not (Path(d) / "config.toml").is_file():
+            raise UsageError(f"{d}: not a run directory (no config.toml)")
+        if not (Path(d) / "checkpoint.pt").is_file():
+            raise UsageError(f"{d}: the run has no checkpoint yet")
+    if args.intuition and not Path(args.intuition).is_file():
+        raise UsageError(f"--intuition {args.intuition}: no such file")
+    intuition = args.intuition
+    explanations = []
+    for d in args.run_dirs:
+        try:
+            ex = explain_run(d, args.episodes, args.seed, intuition)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        intuition = intuition or ex.intuition_file  # compare both runs with one intuition
+        explanations.append(ex)
+    if len({ex.env_id for ex in explanations}) > 1:
+        raise UsageError("the two runs trained different environments")
+    if args.json:
+        print(json.dumps([ex.as_dict() for ex in explanations], indent=2))
+    else:
+        print(render(explanations))
+    if args.plot:
+        print(f"wrote {plot(explanations, Path(args.plot))}")
+    return 0

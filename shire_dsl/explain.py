@@ -1,0 +1,345 @@
+"""Intuitions as policies, and trained policies against their intuitions.
+
+``rollout_intuition`` acts greedily on an intuition alone (the argmax of q mapped to an
+env action) next to a uniformly random policy: a sanity check before training with it.
+``explain_run`` rolls out a trained policy and, for every abstract-state combination it
+visits, compares the policy's action distribution with the intuition's: the paper's
+claim that a SHIRE policy learns the encoded elementary behaviour, made measurable.
+
+This module wires the compiler and the PPO package together, like the CLI does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    env_id: str
+    episodes: int
+    seed: int
+    intuition_returns: tuple[float, ...]
+    random_returns: tuple[float, ...]
+
+    @property
+    def intuition_mean(self) -> float:
+        return float(np.mean(self.intuition_returns))
+
+    @property
+    def random_mean(self) -> float:
+        return float(np.mean(self.random_returns))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "env_id": self.env_id, "episodes": self.episodes, "seed": self.seed,
+            "intuition_mean": self.intuition_mean,
+            "intuition_std": float(np.std(self.intuition_returns)),
+            "random_mean": self.random_mean, "random_std": float(np.std(self.random_returns)),
+        }
+
+
+def _env_action(intuition, obs: np.ndarray, space) -> Any:
+    """The intuition's preferred env action for one observation."""
+    from gymnasium import spaces
+
+    x = torch.as_tensor(np.asarray(obs)[None])
+    pref = intuition.preferred_action(x)
+    if isinstance(space, spaces.Discrete):
+        return int(pref[0])
+    signs = pref[0].detach().cpu().numpy().astype(np.float64)
+    # Full torque in the preferred direction; free dimensions stay at the middle.
+    mid, half = (space.high + space.low) / 2, (space.high - space.low) / 2
+    return (mid + signs * half).astype(space.dtype)
+
+
+def _episode(env, act, seed: int, max_steps: int | None) -> float:
+    obs, _ = env.reset(seed=seed)
+    total, steps, done = 0.0, 0, False
+    while not done:
+        obs, reward, term, trunc, _ = env.step(act(obs))
+        total += float(reward)
+        steps += 1
+        done = term or trunc or (max_steps is not None and steps >= max_steps)
+    return total
+
+
+def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
+                      max_steps: int | None = None) -> RolloutResult:
+    """Mean return of acting greedily on ``intuition`` alone, and of a random policy."""
+    import gymnasium as gym
+
+    env = gym.make(intuition.env_id)
+    try:
+        ours = [_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
+                         max_steps) for i in range(episodes)]
+        env.action_space.seed(seed)
+        rand = [_episode(env, lambda o: env.action_space.sample(), seed + i, max_steps)
+                for i in range(episodes)]
+    finally:
+        env.close()
+    return RolloutResult(intuition.env_id, episodes, seed, tuple(ours), tuple(rand))
+
+
+# ---------------------------------------------------------------- explain
+
+
+@dataclass
+class ComboStats:
+    """What happened in one abstract-state combination during the rollouts."""
+
+    names: tuple[str, ...]
+    visits: int = 0
+    intuition: np.ndarray | None = None  # mean intuitive distribution over env actions / P(+)
+    policy: np.ndarray | None = None  # mean policy distribution, same layout
+    agree: int = 0  # greedy policy action == the intuition's preferred one
+    confident: int = 0
+
+
+@dataclass
+class Explanation:
+    run_dir: str
+    env_id: str
+    intuition_file: str
+    episodes: int
+    mean_return: float
+    labels: tuple[str, ...]  # columns of the distributions
+    combos: list[ComboStats] = field(default_factory=list)
+    steps: int = 0
+
+    @property
+    def agreement(self) -> float:
+        conf = sum(c.confident for c in self.combos)
+        return sum(c.agree for c in self.combos) / conf if conf else math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "run_dir": self.run_dir, "env_id": self.env_id, "intuition": self.intuition_file,
+            "episodes": self.episodes, "steps": self.steps, "mean_return": self.mean_return,
+            "agreement": None if math.isnan(self.agreement) else self.agreement,
+            "labels": list(self.labels),
+            "combos": [
+                {"states": list(c.names), "visits": c.visits,
+                 "share": c.visits / self.steps if self.steps else 0.0,
+                 "intuition": None if c.intuition is None else [round(float(v), 6) for v in c.intuition],
+                 "policy": None if c.policy is None else [round(float(v), 6) for v in c.policy],
+                 "agreement": c.agree / c.confident if c.confident else None}
+                for c in self.combos
+            ],
+        }
+
+
+def evidence_names(checked) -> list[tuple[str, ...]]:
+    """Names of every evidence combination, in the table's (mixed-radix) order."""
+    return [tuple(combo) for combo in product(*[s.states for s in checked.states])]
+
+
+def action_labels(intuition) -> tuple[str, ...]:
+    checked = intuition.checked
+    amap = checked.action_map
+    if hasattr(amap, "assignments"):
+        labels = []
+        for a, assign in enumerate(amap.assignments):
+            parts = [f"{n}={intuition.checked.node(n).states[s]}"
+                     for n, s in zip(checked.action_nodes, assign, strict=True)]
+            labels.append(f"{a}:" + ",".join(parts))
+        return tuple(labels)
+    return tuple(f"{d}:{n}+" for d, n in enumerate(amap.dims) if n is not None)
+
+
+def _config_index(checked, states: tuple[int, ...]) -> int:
+    """Mixed-radix index of an action-node configuration (first node most significant)."""
+    idx = 0
+    for name, st in zip(checked.action_nodes, states, strict=True):
+        idx = idx * len(checked.node(name).states) + st
+    return idx
+
+
+def _action_matrix(checked) -> torch.Tensor:
+    """M[a, c] = 1 where env action a is configuration c (Discrete action maps)."""
+    amap = checked.action_map
+    m = torch.zeros(len(amap.assignments), checked.n_configs, dtype=torch.float64)
+    for a, assign in enumerate(amap.assignments):
+        m[a, _config_index(checked, assign)] = 1.0
+    return m
+
+
+def _positive_bits(checked) -> tuple[torch.Tensor, list[int]]:
+    """B[c, k] = 1 where configuration c puts bound dimension k's node in its positive
+    (second) state; and the bound dimensions, in order (Box action maps)."""
+    dims = [d for d, n in enumerate(checked.action_map.dims) if n is not None]
+    cards = [len(checked.node(n).states) for n in checked.action_nodes]
+    bits = torch.zeros(checked.n_configs, len(dims), dtype=torch.float64)
+    for c, combo in enumerate(product(*[range(k) for k in cards])):
+        for k, d in enumerate(dims):
+            node = checked.action_map.dims[d]
+            bits[c, k] = float(combo[checked.action_nodes.index(node)] == 1)
+    return bits, dims
+
+
+def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray, np.ndarray]:
+    """Per sample: the intuition's and the policy's distribution (over env actions for
+    Discrete, P(positive) per bound dimension for Box), and agreement / confidence flags
+    with the same definitions as the kernel's ``agreement``."""
+    from shire_dsl.compiler.codegen import CONFIDENCE_MARGIN
+
+    checked = intuition.checked
+    q = intuition.intuition(obs).double()
+    pref = intuition.preferred_action(obs)
+    if isinstance(dist, torch.distributions.Categorical):
+        m = _action_matrix(checked)
+        qa = q @ m.T
+        qa = qa / qa.sum(-1, keepdim=True).clamp_min(1e-12)
+        pa = dist.probs.double()
+        n = qa.shape[-1]
+        conf = qa.max(-1).values > 1 / n + CONFIDENCE_MARGIN * (1 - 1 / n)
+        agree = pa.argmax(-1) == pref
+        return qa.numpy(), pa.numpy(), agree.numpy(), conf.numpy()
+    bits, dims = _positive_bits(checked)
+    p = intuition.policy_probs(dist).double()
+    qpos, ppos = q @ bits, p @ bits
+    conf = ((2 * qpos - 1).abs() > 1e-6).all(-1)
+    agree = (torch.sign(dist.loc[:, dims]) == pref[:, dims].to(dist.loc.dtype)).all(-1)
+    return qpos.numpy(), ppos.numpy(), agree.numpy(), conf.numpy()
+
+
+def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
+                intuition_path: str | Path | None = None) -> Explanation:
+    """Roll out a run's greedy policy and tabulate it by abstract-state combination."""
+    import gymnasium as gym
+
+    import shire_dsl
+    from shire_dsl.ppo import load_agent
+
+    agent = load_agent(run_dir)
+    config = agent.config
+    path = intuition_path or config.intuition
+    if path is None:
+        from shire_dsl.cli.train_cmds import DEFAULT_INTUITIONS, repo_intuitions_dir
+
+        name = DEFAULT_INTUITIONS.get(config.env_id)
+        if name is None:
+            raise ValueError(f"{run_dir}: a vanilla run of {config.env_id}, and no shipped "
+                             "intuition for it; pass --intuition FILE")
+        path = repo_intuitions_dir() / name
+    intuition = shire_dsl.load(path)
+    if intuition.env_id != config.env_id:
+        raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
+    names = evidence_names(intuition.checked)
+    combos = [ComboStats(n) for n in names]
+    env = gym.make(config.env_id)
+    returns, steps = [], 0
+    try:
+        for ep in range(episodes):
+            obs, _ = env.reset(seed=seed + ep)
+            seen: list[np.ndarray] = []
+            total, done = 0.0, False
+            while not done:
+                seen.append(np.asarray(obs))
+                act = agent.act(np.asarray(obs)[None])[0]
+                action = int(act) if act.dim() == 0 else act.numpy()
+                obs, reward, term, trunc, _ = env.step(action)
+                total += float(reward)
+                done = term or trunc
+            returns.append(total)
+            x = torch.as_tensor(np.stack(seen))
+            with torch.no_grad():
+                dist = agent.distribution(x)
+                evidence = intuition.encode(x)
+                if evidence.dim() > 1:  # soft memberships: count the most likely combination
+                    evidence = evidence.argmax(-1)
+                qd, pd, agree, conf = _distributions(intuition, x, dist)
+            for i, e in enumerate(evidence.cpu().numpy()):
+                c = combos[int(e)]
+                c.visits += 1
+                c.intuition = qd[i] if c.intuition is None else c.intuition + qd[i]
+                c.policy = pd[i] if c.policy is None else c.policy + pd[i]
+                c.confident += int(conf[i])
+                c.agree += int(agree[i] and conf[i])
+            steps += len(seen)
+    finally:
+        env.close()
+    for c in combos:
+        if c.visits:
+            c.intuition = c.intuition / c.visits
+            c.policy = c.policy / c.visits
+    return Explanation(str(run_dir), config.env_id, str(path), episodes, float(np.mean(returns)),
+                       action_labels(intuition), combos, steps)
+
+
+def _fmt_dist(v: np.ndarray | None) -> str:
+    return "–" if v is None else " ".join(f"{x:.2f}" for x in v)
+
+
+def render(explanations: list[Explanation]) -> str:
+    """A text table; two explanations (vanilla and SHIRE) go side by side."""
+    first = explanations[0]
+    lines = []
+    for ex in explanations:
+        agr = "n/a" if math.isnan(ex.agreement) else f"{ex.agreement:.1%}"
+        lines.append(f"{ex.run_dir}: {ex.env_id}, {ex.episodes} episodes, {ex.steps} steps, "
+                     f"mean return {ex.mean_return:.1f}, agreement on confident rows {agr}")
+    lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
+    state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
+    head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"
+    for i, _ in enumerate(explanations):
+        tag = f"[{i + 1}] " if len(explanations) > 1 else ""
+        head += f"  {tag + 'visits':>12}  {tag + 'policy':<{6 * len(first.labels)}}"
+    lines.append(head)
+    for k, combo in enumerate(first.combos):
+        cols = [ex.combos[k] for ex in explanations]
+        if not any(c.visits for c in cols):
+            continue
+        intu = next((c.intuition for c in cols if c.intuition is not None), None)
+        line = f"{', '.join(combo.names):<{state_w}}  {_fmt_dist(intu):<{6 * len(first.labels)}}"
+        for ex, c in zip(explanations, cols, strict=True):
+            share = f"{c.visits} ({c.visits / ex.steps:.0%})" if ex.steps else "0"
+            line += f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def plot(explanations: list[Explanation], out: Path) -> Path:
+    """Bar chart: per visited combination, the probability of the intuition's preferred
+    action under the intuition and under each policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    first = explanations[0]
+    idx = [k for k, c in enumerate(first.combos)
+           if any(ex.combos[k].visits for ex in explanations)]
+    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(idx) + 2), 4))
+    width = 0.8 / (1 + len(explanations))
+    xs = np.arange(len(idx))
+    intu_vals, pols = [], [[] for _ in explanations]
+    for k in idx:
+        intu = next(ex.combos[k].intuition for ex in explanations if ex.combos[k].intuition is not None)
+        j = int(np.argmax(intu))
+        intu_vals.append(intu[j])
+        for e, ex in enumerate(explanations):
+            pol = ex.combos[k].policy
+            pols[e].append(float(pol[j]) if pol is not None else 0.0)
+    ax.bar(xs, intu_vals, width, label="intuition", color="#888888")
+    for e, ex in enumerate(explanations):
+        ax.bar(xs + (e + 1) * width, pols[e], width, label=f"policy: {Path(ex.run_dir).name}")
+    ax.set_xticks(xs + width * len(explanations) / 2)
+    ax.set_xticklabels([", ".join(first.combos[k].names) for k in idx], rotation=30, ha="right",
+                       fontsize=8)
+    ax.set_ylabel("P(intuition's preferred action)")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{first.env_id}: policy vs intuition by abstract state")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
