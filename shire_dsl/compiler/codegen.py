@@ -109,6 +109,8 @@ class _Gen:
         self.bins_edges: dict[str, tuple[float, ...]] = {}
         self.needs_dt_dev = False
         self.last_line = 0
+        self.n_tmp = 0
+        self.tmp_prefix = "t"
 
     # ------------------------------------------------------------ output
     def w(self, text: str = "") -> None:
@@ -261,11 +263,13 @@ class _Gen:
                 if e.op == "and":
                     return other if const.const == 1.0 else (
                         _c(0.0) if const.const == 0.0 else _E(f"({lit(const.const)} * {other.code})"))
-                return _c(1.0) if const.const == 1.0 else (
-                    other if const.const == 0.0 else
-                    _E(f"({lit(const.const)} + {other.code} - {lit(const.const)} * {other.code})"))
+                if const.const == 1.0 or const.const == 0.0:
+                    return _c(1.0) if const.const == 1.0 else other
+                other = self.bind(other)
+                return _E(f"({lit(const.const)} + {other.code} - {lit(const.const)} * {other.code})")
             if e.op == "and":
                 return _E(f"({a.code} * {b.code})")
+            a, b = self.bind(a), self.bind(b)  # `or` reads each side twice
             return _E(f"({a.code} + {b.code} - {a.code} * {b.code})")
         if isinstance(e, ast.Binary) and e.op in ("<", "<=", ">", ">="):
             a, b = self.emit(e.left), self.emit(e.right)
@@ -278,6 +282,15 @@ class _Gen:
         if x.is_const:
             return _c(float(bool(x.const)))
         return _E(f"{x.code}.to(dt)")
+
+    def bind(self, e: _E) -> _E:
+        """``e`` in a temporary of the soft condition being written, unless it is a name."""
+        if e.is_const or e.code.isidentifier():
+            return e
+        self.n_tmp += 1
+        name = f"{self.tmp_prefix}_t{self.n_tmp}"
+        self.w(f"{name} = {e.code}")
+        return _E(name, kind=e.kind)
 
     # ------------------------------------------------------------ hoisting
     def has_hoistable(self, cond: ast.Expr) -> bool:
@@ -660,6 +673,7 @@ class _Gen:
             if cond is None:
                 w(f"{name} = {ident}_left  # {s.states[state_idx]} otherwise")
             else:
+                self.tmp_prefix = f"{ident}_c{k}"
                 c = self.soft(cond, inv_t)
                 w(f"{ident}_c{k} = {c.code}  # {_clean(expr_text(cond))}")
                 w(f"{name} = {ident}_c{k} * {ident}_left  # {s.states[state_idx]}")
@@ -976,7 +990,8 @@ class _Gen:
             w("self.reachable = torch.ones(N_CONFIGS, **f)")
         else:
             w("self.action_to_config = torch.zeros(N_ACTIONS, N_CONFIGS, **f)")
-            w("self.action_to_config[torch.arange(N_ACTIONS), torch.tensor(ACTION_CONFIG)] = 1")
+            w("self.action_to_config[torch.arange(N_ACTIONS, device=device), "
+              "torch.tensor(ACTION_CONFIG, device=device)] = 1")
             w("self.config_to_action = self.action_to_config.T.contiguous()")
             w("self.score_cols = 2 * (self.action_to_config @ self.q_cols) - 1  # [N_ACTIONS, J]")
             w("self.reachable = self.action_to_config.amax(0)")

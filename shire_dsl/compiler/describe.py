@@ -109,7 +109,7 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
             *[fmt(r).rstrip() for r in rows]]
 
 
-def cpt_text(ir: IntuitionIR) -> str:
+def cpt_text(ir: IntuitionIR, max_rows: int = 512) -> str:
     ck = ir.checked
     out = []
     for n in ir.nodes:
@@ -118,7 +118,7 @@ def cpt_text(ir: IntuitionIR) -> str:
         cards = [ck.cardinality(p) for p in n.parents]
         header = [*n.parents, *n.states, "line"]
         rows = []
-        for r, probs in enumerate(n.table):
+        for r, probs in enumerate(n.table[:max_rows]):
             digits = []
             x = r
             for c in reversed(cards):
@@ -130,6 +130,8 @@ def cpt_text(ir: IntuitionIR) -> str:
             line = str(n.row_lines[r]) if n.row_lines else ""
             rows.append([*names, *(f"{p:.4g}" for p in probs), line])
         out += _table(header, rows)
+        if len(n.table) > max_rows:
+            out.append(f"  ... {len(n.table) - max_rows} more rows")
         out.append("")
     return "\n".join(out).rstrip()
 

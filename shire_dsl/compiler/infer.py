@@ -48,11 +48,17 @@ def _merged_size(h: str, factors: list[_Factor], cards: dict[str, int]) -> int:
 
 def exact_table(ir: IntuitionIR) -> np.ndarray:
     """q(c | e) as float64 ``[n_evidence, n_configs]``; each row sums to 1."""
+    return posterior(ir, tuple(n.name for n in ir.action_nodes))
+
+
+def posterior(ir: IntuitionIR, query: tuple[str, ...]) -> np.ndarray:
+    """P(query nodes | evidence) as float64 ``[n_evidence, prod of their cardinalities]``,
+    every other node marginalised; the query's joint states in mixed radix, first most
+    significant."""
     cards = {s.name: len(s.states) for s in ir.states}
     cards.update({n.name: len(n.states) for n in ir.nodes})
     factors: list[_Factor] = [(cpt_array(n, cards), (*n.parents, n.name)) for n in ir.nodes]
-    action = {n.name for n in ir.action_nodes}
-    hidden = [n.name for n in ir.nodes if n.name not in action]
+    hidden = [n.name for n in ir.nodes if n.name not in query]
 
     while hidden:
         # Min-size heuristic: eliminate the hidden node whose merged factor is smallest.
@@ -64,9 +70,8 @@ def exact_table(ir: IntuitionIR) -> np.ndarray:
         factors = [*rest, (_multiply(touching, scope, cards), scope)]
 
     evidence = tuple(s.name for s in ir.states)
-    actions = tuple(n.name for n in ir.action_nodes)
-    joint = _multiply(factors, evidence + actions, cards)
-    table = np.ascontiguousarray(joint).reshape(ir.n_evidence, ir.n_configs)
+    joint = _multiply(factors, evidence + query, cards)
+    table = np.ascontiguousarray(joint).reshape(ir.n_evidence, -1)
     # The product is already normalised (the evidence nodes are roots); dividing removes
     # the rounding of the sums, and keeps rows exact if a net ever violates that.
     return table / table.sum(axis=1, keepdims=True)

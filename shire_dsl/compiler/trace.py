@@ -175,10 +175,14 @@ def trace(intuition: Intuition, obs_row: Any) -> Trace:
                                    for p in node.parents) + ")") if node.parents else "(no parents)"
             rows.append(CptRow(node.name, node.role, node.row_lines[r] if node.row_lines else 0, key,
                                dict(zip(node.states, node.table[r], strict=True))))
-        else:
+        else:  # a parent is a node: show the node's marginal given the evidence instead
+            from shire_dsl.compiler.infer import posterior
+
             others = [p for p in node.parents if p not in digits]
-            rows.append(CptRow(node.name, node.role, 0, f"depends on node(s) {', '.join(others)}",
-                               {}))
+            marginal = weights.numpy() @ posterior(ir, (node.name,))
+            rows.append(CptRow(node.name, node.role, 0,
+                               f"marginal over its parent node(s) {', '.join(others)}",
+                               dict(zip(node.states, marginal.tolist(), strict=True))))
 
     q_named = {ir.config_label(c): float(q[c]) for c in range(ir.n_configs)}
     if ir.is_box_action:

@@ -252,3 +252,37 @@ def test_aux_loss_protocol():
     prepared = aux.prepare(obs)
     assert prepared.shape == (len(obs), it.ir.n_configs) and prepared.dtype == torch.float32
     assert not prepared.requires_grad
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("path", [*SHIPPED, NET["soft_cases"], NET["cross_entropy"],
+                                  NET["box_free"]], ids=lambda p: p.stem)
+def test_cuda_matches_cpu(path):
+    it = load(path)
+    obs = obs_tensor(it, 256)
+    dist, leaf = policy_dist(it, 256, seed=3)
+    cpu_loss = it.loss(obs, dist)
+    cpu_loss.backward()
+    cpu_grad = leaf.grad.clone()
+    gdist, gleaf = policy_dist(it, 256, seed=3)
+    gleaf = gleaf.detach().cuda().requires_grad_()
+    gdist = (torch.distributions.Normal(gleaf, torch.full_like(gleaf, 0.7))
+             if it.ir.is_box_action else torch.distributions.Categorical(logits=gleaf))
+    gobs = obs.cuda()
+    gpu_loss = it.loss(gobs, gdist)
+    gpu_loss.backward()
+    assert gpu_loss.device.type == "cuda"
+    torch.testing.assert_close(gpu_loss.detach().cpu(), cpu_loss.detach(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(gleaf.grad.cpu(), cpu_grad, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(it.intuition(gobs).cpu(), it.intuition(obs))
+    torch.testing.assert_close(it.preferred_action(gobs).cpu(), it.preferred_action(obs))
+    prepared = it.prepare(gobs)
+    assert float(it.agreement(prepared, gdist)) == pytest.approx(
+        float(it.agreement(it.prepare(obs), dist)), nan_ok=True)
+    if it.checked.env.obs_kind == "box":
+        bad = gobs.clone()
+        bad[7, it.ir.observations[0].index] = float("nan")
+        from shire_dsl.compiler import ObservationError
+
+        with pytest.raises(ObservationError, match="batch index 7"):
+            it.encode(bad)
