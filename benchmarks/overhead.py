@@ -13,8 +13,8 @@ ours     forward + backward of ``Intuition.loss(obs, dist)`` at batch sizes 64, 
 pgmpy    per sample: encode the observation in Python (shire_dsl.compiler.reference, a
          plain-float evaluator) and run one ``VariableElimination.query`` for the joint of the
          action nodes given the abstract states. The inference object is built once. This
-         does not depend on the batch size, so a subset of samples is timed and reported
-         per sample.
+         does not depend on the batch size, so a subset of samples is timed (in five
+         chunks; the median chunk) and reported per sample.
 
 The table is printed, then, as the last line,
 ``overhead_us_per_sample=<ours at 2048, worst intuition> pgmpy_us_per_sample=<pgmpy for that
@@ -127,13 +127,17 @@ def time_pgmpy(intuition, obs: np.ndarray, n: int) -> tuple[float, float]:
     inference = VariableElimination(to_pgmpy(ir))
     rows = obs[:n]
     results = []
-    t0 = time.perf_counter()
-    for row in rows:
-        sample = encode_sample(checked, row.tolist() if np.ndim(row) else int(row))
-        picks = sample.indices or tuple(int(np.argmax(m)) for m in sample.memberships)
-        evidence = {s.name: s.states[i] for s, i in zip(ir.states, picks, strict=True)}
-        results.append(query_row(ir, inference, evidence))
-    per_sample = (time.perf_counter() - t0) / len(rows)
+    chunk_times = []  # per-sample seconds of each chunk: the median resists load bursts
+    chunk = max(1, len(rows) // 5)
+    for start in range(0, len(rows), chunk):
+        t0 = time.perf_counter()
+        for row in rows[start:start + chunk]:
+            sample = encode_sample(checked, row.tolist() if np.ndim(row) else int(row))
+            picks = sample.indices or tuple(int(np.argmax(m)) for m in sample.memberships)
+            evidence = {s.name: s.states[i] for s, i in zip(ir.states, picks, strict=True)}
+            results.append(query_row(ir, inference, evidence))
+        chunk_times.append((time.perf_counter() - t0) / len(rows[start:start + chunk]))
+    per_sample = statistics.median(chunk_times)
     ours = intuition.intuition(torch.as_tensor(rows), torch.float64).numpy()
     return per_sample, float(np.abs(np.stack(results) - ours).max())
 
@@ -163,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     print(header)
     print("-" * len(header))
     worst: tuple[float, float, str] | None = None
+    ratios: list[tuple[float, str]] = []
     for path in paths:
         it = load(path)
         raw = rollout_observations(it.env_id, max(batch_sizes), args.seed)
@@ -177,11 +182,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path.stem:<28} {it.env_id:<15} {b:>6} {ours_s * 1e6:>13.1f} {ours_us:>15.4f} "
                   f"{mlp_s / b * 1e6:>14.4f} {pgmpy_us:>16.1f} {pgmpy_us / ours_us:>8.0f}",
                   flush=True)
-            if b == max(batch_sizes) and (worst is None or ours_us > worst[0]):
-                worst = (ours_us, pgmpy_us, path.stem)
+            if b == max(batch_sizes):
+                if worst is None or ours_us > worst[0]:
+                    worst = (ours_us, pgmpy_us, path.stem)
+                ratios.append((pgmpy_us / ours_us, path.stem))
     assert worst is not None
     ours_us, pgmpy_us, name = worst
-    print(f"# worst at batch {max(batch_sizes)}: {name}")
+    low, low_name = min(ratios)
+    print(f"# batch {max(batch_sizes)}: slowest kernel {name}; smallest ratio {low:.0f} ({low_name})")
     print(f"overhead_us_per_sample={ours_us:.4f} pgmpy_us_per_sample={pgmpy_us:.1f} "
           f"ratio={pgmpy_us / ours_us:.0f}")
     return 0
