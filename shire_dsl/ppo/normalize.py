@@ -20,9 +20,10 @@ class RunningMeanStd:
         b_count = batch.shape[0]
         delta = b_mean - self.mean
         total = self.count + b_count
-        self.mean = self.mean + delta * (b_count / total)
+        # asarray: a batch of scalars (rewards) gives numpy scalars, not 0-d arrays.
+        self.mean = np.asarray(self.mean + delta * (b_count / total), np.float64)
         m2 = self.var * self.count + b_var * b_count + delta**2 * (self.count * b_count / total)
-        self.var = m2 / total
+        self.var = np.asarray(m2 / total, np.float64)
         self.count = total
 
     def state_dict(self) -> dict[str, torch.Tensor | float]:

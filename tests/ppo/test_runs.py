@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
-from shire_dsl.ppo import load_agent, resolve_config, train
+from shire_dsl.ppo import load_agent, load_saved_config, resolve_config, train
 from shire_dsl.ppo.evaluate import EvalResult
 from shire_dsl.ppo.runlog import METRICS_COLUMNS, TIMING_COLUMNS, load_checkpoint, read_metrics
 from tests.ppo.helpers import CartPoleLeanAux
@@ -204,3 +204,18 @@ def test_load_agent_on_discrete_observations(tmp_path):
     act = agent.act(np.array([0, 17, 499]))
     assert act.shape == (3,) and act.dtype == torch.int64
     assert agent.distribution(torch.tensor([3, 4])).probs.shape == (2, 6)
+
+
+def test_reward_normaliser_survives_a_checkpoint_and_resume(tmp_path):
+    # The reward statistics are scalars; they must save and load like the observation ones.
+    run = tmp_path / "mc"
+    over = dict(num_envs=2, num_steps=64, batch_size=64, n_epochs=1, total_steps=256,
+                normalize_obs=True, normalize_reward=True, final_eval_episodes=0,
+                checkpoint_every=1)
+    train(resolve_config("MountainCar-v0", overrides=over), run_dir=run)
+    agent = load_agent(run)
+    assert agent.step == 256
+    cfg = load_saved_config(run / "config.toml").model_copy(update={"total_steps": 512})
+    (run / "result.json").unlink()
+    out = train(cfg, run_dir=run, resume=True)
+    assert out.result["total_steps"] == 512
