@@ -93,8 +93,9 @@ class Intuition:
         self.table: torch.Tensor = torch.from_numpy(table)
         self.kernel_source: str = codegen.generate(self.ir, table)
         module_name = "shire_kernel_" + re.sub(r"\W", "_", checked.name)
-        self.kernel: ModuleType = runtime.load_kernel(
-            self.kernel_source, module_name, f"<shire kernel {checked.name}>")
+        digest = hashlib.sha256(self.kernel_source.encode("utf-8")).hexdigest()[:12]
+        self.kernel: ModuleType = runtime.load_kernel(  # a distinct name per source: linecache
+            self.kernel_source, module_name, f"<shire kernel {checked.name} {digest}>")
         self.kernel.SOURCE_TEXT = checked.source
         self.kernel.set_table(self.table)
 

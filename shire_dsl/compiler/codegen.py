@@ -273,9 +273,11 @@ class _Gen:
             return _E(f"({a.code} + {b.code} - {a.code} * {b.code})")
         if isinstance(e, ast.Binary) and e.op in ("<", "<=", ">", ">="):
             a, b = self.emit(e.left), self.emit(e.right)
-            if a.is_const and b.is_const:
-                return _c(self.fold_node(ast.Binary(e.op, _num(a.const), _num(b.const))))
             lo, hi = (a, b) if e.op in ("<", "<=") else (b, a)
+            if a.is_const and b.is_const:  # softened like any comparison, folded now
+                z = (hi.const - lo.const) * inv_t
+                return _c(math.nan if math.isnan(z) else 1 / (1 + math.exp(-z)) if z >= 0
+                          else math.exp(z) / (1 + math.exp(z)))
             return _E(f"torch.sigmoid(({hi.code} - {lo.code}) * {lit(inv_t)})")
         # == and != stay hard; so does anything already constant.
         x = self.emit(e)
@@ -534,7 +536,7 @@ class _Gen:
                 self.hoist_all(cond, s.name, f"state '{s.name}'", sp)
             return
         assert s.value is not None
-        if isinstance(s.value, ast.Name) and s.value.id not in CONSTANTS:
+        if isinstance(s.value, ast.Name) and not self.emit(s.value).is_const:
             self.state_inputs[s.name] = self.env[s.value.id].code
             return
         ident = f"x_{ir.ident(s.name)[2:]}"
