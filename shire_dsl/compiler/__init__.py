@@ -128,6 +128,11 @@ class Intuition:
     def soft(self) -> bool:
         return self.ir.soft
 
+    def __reduce__(self):
+        # The kernel is a module made at run time: pickle the source and recompile (for
+        # process pools and Ray, which ship the auxiliary loss to their workers).
+        return (compile_source, (self.source, self.checked.file))
+
     def __repr__(self) -> str:
         return (f"Intuition({self.name!r} for {self.env_id!r}: {self.ir.n_evidence} evidence "
                 f"combinations x {self.ir.n_configs} action configurations)")

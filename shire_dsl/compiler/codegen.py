@@ -895,10 +895,10 @@ class _Gen:
             w(f"    ref = {pd}")
             w("    K = _tensors(ref.device, ref.dtype)")
             if self.lookup:
-                w("    obs, L, _ = _lookup(obs, ref.dtype)")
+                w("    obs, L, _ = _lookup(_rt.on_device(obs, ref.device), ref.dtype)")
                 w("    return _hinge(L.hinge.index_select(0, obs), dist, K)")
             else:
-                w("    e, _ = _encode(obs, ref.dtype)")
+                w("    e, _ = _encode(_rt.on_device(obs, ref.device), ref.dtype)")
                 if ir.soft:
                     w("    return _hinge(K.targets(e @ K.table), dist, K)")
                 else:
@@ -909,7 +909,7 @@ class _Gen:
             w('    """The intuition loss from q (see prepare) and the current policy\'s distribution."""')
             w(f"    ref = {pd}")
             w("    K = _tensors(ref.device, ref.dtype)")
-            w("    return _hinge(K.targets(q.to(ref.dtype)), dist, K)")
+            w("    return _hinge(K.targets(q.to(ref.device, ref.dtype)), dist, K)")
         else:
             w("def _cross_entropy(target, dist):")
             w('    """-sum_c q~(c) log p(c), q~ being q renormalised onto reachable configurations."""')
@@ -922,10 +922,10 @@ class _Gen:
             w(f"    ref = {pd}")
             w("    K = _tensors(ref.device, ref.dtype)")
             if self.lookup:
-                w("    obs, L, _ = _lookup(obs, ref.dtype)")
+                w("    obs, L, _ = _lookup(_rt.on_device(obs, ref.device), ref.dtype)")
                 w("    return _cross_entropy(L.ce.index_select(0, obs), dist)")
             else:
-                w("    e, _ = _encode(obs, ref.dtype)")
+                w("    e, _ = _encode(_rt.on_device(obs, ref.device), ref.dtype)")
                 if ir.soft:
                     w("    return _cross_entropy(K.renormalise(e @ K.table), dist)")
                 else:
@@ -936,7 +936,7 @@ class _Gen:
             w('    """The intuition loss from q (see prepare) and the current policy\'s distribution."""')
             w(f"    ref = {pd}")
             w("    K = _tensors(ref.device, ref.dtype)")
-            w("    return _cross_entropy(K.renormalise(q.to(ref.dtype)), dist)")
+            w("    return _cross_entropy(K.renormalise(q.to(ref.device, ref.dtype)), dist)")
         w()
         w()
         w("def agreement(q, dist):")
@@ -946,7 +946,7 @@ class _Gen:
             w("    with torch.no_grad():")
             w("        loc, _ = _normal(dist)")
             w("        K = _tensors(loc.device, loc.dtype)")
-            w("        t = 2 * (q.to(loc.dtype) @ K.q_cols) - 1")
+            w("        t = 2 * (q.to(loc.device, loc.dtype) @ K.q_cols) - 1")
             w("        confident = (t.abs() > 1e-6).all(-1)")
             w("        agree = (torch.sign(loc[:, K.box_dims]) == torch.sign(t)).all(-1)")
         else:
@@ -957,7 +957,7 @@ class _Gen:
             w("    with torch.no_grad():")
             w("        probs = _probs(dist)")
             w("        K = _tensors(probs.device, probs.dtype)")
-            w("        qa = q.to(probs.dtype) @ K.config_to_action")
+            w("        qa = q.to(probs.device, probs.dtype) @ K.config_to_action")
             w("        top = qa.max(-1).values")
             w("        share = top / qa.sum(-1).clamp_min(1e-30)")
             w("        confident = share > 1 / N_ACTIONS + CONFIDENCE_MARGIN * (1 - 1 / N_ACTIONS)")
