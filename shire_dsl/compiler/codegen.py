@@ -26,7 +26,7 @@ from shire_dsl import __version__
 from shire_dsl.compiler.ir import IntuitionIR
 from shire_dsl.lang import ast
 from shire_dsl.lang.format import expr_text
-from shire_dsl.lang.functions import CONSTANTS, fold
+from shire_dsl.lang.functions import CONSTANTS, NotConstant, fold
 from shire_dsl.lang.model import AbstractState
 
 # Tables up to this many entries are written into the module as literals; larger ones
@@ -107,6 +107,8 @@ class _Gen:
         self.bool_lets: dict[str, ast.Expr] = {}  # bool let -> hoisted expression
         self.select_consts: list[tuple[float, ...]] = []
         self.bins_edges: dict[str, tuple[float, ...]] = {}
+        self.state_inputs: dict[str, str] = {}  # threshold/bins state -> the code of its input
+        self.checked_positions: tuple[int, ...] = ()
         self.needs_dt_dev = False
         self.last_line = 0
         self.n_tmp = 0
@@ -312,11 +314,8 @@ class _Gen:
             for side in (cond.left, cond.right):
                 if isinstance(side, ast.Name):
                     continue
-                try:
-                    fold(side)
-                    continue  # constant
-                except Exception:  # NotConstant: a run-time value
-                    pass
+                if _is_constant(side):
+                    continue
                 out.append((side, f"{label}: operand {expr_text(side)}", line_span))
 
     # ------------------------------------------------------------ the module
@@ -336,6 +335,10 @@ class _Gen:
         self.policy_functions()
         self.loss_functions()
         self.tensors_class()
+        mark = self.lines.index(_PREAMBLE_MARK)
+        rest = "\n".join(self.lines[mark + 1:])
+        helpers = [code for name, code in _HELPERS.items() if f"{name}(" in rest]
+        self.lines[mark:mark + 1] = ["\n\n".join(helpers), ""] if helpers else []
         text = "\n".join(line.rstrip() for line in self.lines).strip() + "\n"
         while "\n\n\n\n" in text:  # at most two blank lines between blocks
             text = text.replace("\n\n\n\n", "\n\n\n")
@@ -348,7 +351,7 @@ class _Gen:
                "    state is soft\n"
                "intuition(obs) -> q [B, N_CONFIGS], the intuitive distribution over action\n"
                "    configurations\n"
-               "policy_probs(dist) -> p [B, N_CONFIGS], the policy's (differentiable)\n"
+               "policy_probs(dist) -> p [B, N_CONFIGS], induced by the policy (differentiable)\n"
                "loss(obs, dist) -> the intuition loss, a scalar\n"
                "prepare(obs) / loss_from_prepared(q, dist) / agreement(q, dist) /\n"
                "    preferred_action(obs): the same, split for PPO (q once per rollout)\n")
@@ -396,9 +399,8 @@ class _Gen:
         else:
             w("# Discrete: env action a is configuration ACTION_CONFIG[a].")
             w(f"ACTION_CONFIG = {ir.action_configs!r}")
-            for a, line in enumerate(ir.checked.action_map.lines):
+            for line in ir.checked.action_map.lines:
                 self.comment(line)
-                del a
         w()
         loss = ck.loss
         w(f"LOSS = {loss.kind!r}")
@@ -436,8 +438,7 @@ class _Gen:
         w()
 
     def preamble(self) -> None:
-        self.lines += _PREAMBLE.splitlines()
-        self.w()
+        self.w(_PREAMBLE_MARK)  # replaced by the helpers the module turns out to use
 
     # ------------------------------------------------------------ values
     def values_function(self) -> None:
@@ -496,16 +497,16 @@ class _Gen:
             self.values.append(_Value(ident, let.name, "let", f"let '{let.name}'", _span(let.span),
                                       let.type != "bool"))
 
-        self.state_inputs = {}
         for s in ir.states:
             self.state_input(s)
 
-        self.w("return (" + "".join(f"{v.ident}, " for v in self.values) + ")")
+        self.w(f"return {_tuple([v.ident for v in self.values])}")
         if self.needs_dt_dev:
             self.lines.insert(body_start, "    dev = obs.device")
         if self.select_consts:
             self.lines.insert(body_start, "    K = _tensors(obs.device, dt)")
         self.depth = 0
+        self.w()
         self.w()
         self.values_meta()
 
@@ -613,7 +614,7 @@ class _Gen:
         w('"""Per abstract state: its index [B] (hard) or memberships [B, S] (soft)."""')
         names = [v.ident for v in self.values]
         if names:
-            w("(" + "".join(f"{n}, " for n in names) + ") = v")
+            w(f"{_tuple(names)} = v")
         if any(s.kind == "bins" for s in ir.states):
             w("K = _tensors(obs.device, dt)")
         outs = []
@@ -643,7 +644,7 @@ class _Gen:
             else:
                 self.cases_code(s, ident, soft, inv_t)
             outs.append(ident)
-        w("return (" + "".join(f"{o}, " for o in outs) + ")")
+        w(f"return {_tuple(outs)}")
         self.depth = 0
         w()
 
@@ -705,7 +706,9 @@ class _Gen:
         w('"""Evidence computed from the observations: checked values, then the states."""')
         w("v = _values(obs, dt)")
         sums = []
-        if box and ir.observations:
+        if box and len(ir.observations) == 1:
+            sums.append("v[0].sum()")  # the one component, already a contiguous copy
+        elif box and ir.observations:
             cols = sorted({o.index for o in ir.observations})
             if cols == list(range(ir.checked.env.obs_n)):
                 sums.append("obs.sum()")
@@ -992,8 +995,8 @@ class _Gen:
             w("self.reachable = torch.ones(N_CONFIGS, **f)")
         else:
             w("self.action_to_config = torch.zeros(N_ACTIONS, N_CONFIGS, **f)")
-            w("self.action_to_config[torch.arange(N_ACTIONS, device=device), "
-              "torch.tensor(ACTION_CONFIG, device=device)] = 1")
+            w("actions = torch.arange(N_ACTIONS, device=device)")
+            w("self.action_to_config[actions, torch.tensor(ACTION_CONFIG, device=device)] = 1")
             w("self.config_to_action = self.action_to_config.T.contiguous()")
             w("self.score_cols = 2 * (self.action_to_config @ self.q_cols) - 1  # [N_ACTIONS, J]")
             w("self.reachable = self.action_to_config.amax(0)")
@@ -1085,6 +1088,18 @@ class _Gen:
         w("    return _TABLE64")
 
 
+def _tuple(items: list[str]) -> str:
+    return f"({items[0]},)" if len(items) == 1 else f"({', '.join(items)})"
+
+
+def _is_constant(e: ast.Expr) -> bool:
+    try:
+        fold(e)
+    except NotConstant:
+        return False
+    return True
+
+
 def _as_members(s: AbstractState, part: str) -> str:
     if s.softness is not None:
         return part
@@ -1099,30 +1114,30 @@ def _clean(text: str) -> str:
     return "".join(ch if ch.isprintable() else " " for ch in text)
 
 
-_PREAMBLE = '''
+_PREAMBLE_MARK = "# <helpers>"
 
+_HELPERS = {
+    "_wrap": '''
 def _wrap(x):
     """Angle into [-pi, pi): (x + pi) mod 2 pi - pi, the mod taking the divisor's sign."""
-    return torch.remainder(x + math.pi, 2 * math.pi) - math.pi
-
-
+    return torch.remainder(x + math.pi, 2 * math.pi) - math.pi''',
+    "_select_index": '''
 def _select_index(i, n):
     """round(i) (half to even), clamped to [0, n - 1], as int64; NaN/inf are masked later."""
-    return torch.nan_to_num(torch.round(i), nan=0.0).clamp(0, n - 1).long()
-
-
+    return torch.nan_to_num(torch.round(i), nan=0.0).clamp(0, n - 1).long()''',
+    "_soft_bins": '''
 def _soft_bins(x, edges, inv_t):
     """Membership of bin i: sigmoid((x - e_(i-1)) / T) - sigmoid((x - e_i) / T)."""
     up = torch.sigmoid((x.unsqueeze(-1) - edges) * inv_t)
     ones = torch.ones_like(up[:, :1])
     cdf = torch.cat([ones, up, torch.zeros_like(ones)], -1)
-    return cdf[:, :-1] - cdf[:, 1:]
-
-
+    return cdf[:, :-1] - cdf[:, 1:]''',
+    "_stack_probs": '''
 def _stack_probs(columns, n, dt, dev):
     """Stack per-state memberships into [B, S]; a folded constant fills its column."""
     return torch.stack([c if isinstance(c, torch.Tensor) else torch.full((n,), float(c), dtype=dt,
-                        device=dev) for c in columns], -1)'''
+                        device=dev) for c in columns], -1)''',
+}
 
 
 def generate(ir: IntuitionIR, table: np.ndarray) -> str:
