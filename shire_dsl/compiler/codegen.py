@@ -1119,8 +1119,10 @@ _PREAMBLE_MARK = "# <helpers>"
 _HELPERS = {
     "_wrap": '''
 def _wrap(x):
-    """Angle into [-pi, pi): (x + pi) mod 2 pi - pi, the mod taking the divisor's sign."""
-    return torch.remainder(x + math.pi, 2 * math.pi) - math.pi''',
+    """Angle into [-pi, pi): (x + pi) mod 2 pi - pi, the mod taking the divisor's sign.
+    Rounding can land the remainder on 2 pi itself; that case is folded back to -pi."""
+    r = torch.remainder(x + math.pi, 2 * math.pi) - math.pi
+    return torch.where(r >= math.pi, r - 2 * math.pi, r)''',
     "_select_index": '''
 def _select_index(i, n):
     """round(i) (half to even), clamped to [0, n - 1], as int64; NaN/inf are masked later."""

@@ -56,7 +56,8 @@ CONSTANTS: dict[str, float] = {"pi": math.pi}
 
 
 def _wrap(x: float) -> float:
-    return (x + math.pi) % (2 * math.pi) - math.pi
+    r = (x + math.pi) % (2 * math.pi) - math.pi
+    return r - 2 * math.pi if r >= math.pi else r  # rounding can give exactly +pi
 
 
 def _sign(x: float) -> float:
