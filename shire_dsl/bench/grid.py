@@ -34,6 +34,8 @@ class Row:
 
 PAPER_ROWS: tuple[Row, ...] = (
     Row("CartPole", "CartPole-v1", "cartpole.intuit", 8192, 5120, 2.07, 2.51, 223, 2),
+    Row("CartPole (w angular velocity)", "CartPole-v1", "cartpole_angvel.intuit",
+        8192, 5120, 2.07, 2.51, 223, 2),
     Row("MountainCar", "MountainCar-v0", "mountaincar.intuit", 510e3, 110e3, 150.96, 36.29, 215, 2),
     Row("LunarLander (w/o anti-parallelism)", "LunarLander-v3", "lunarlander.intuit",
         120e3, 90e3, 10.81, 6.83, 254, 5),
@@ -46,12 +48,21 @@ PAPER_ROWS: tuple[Row, ...] = (
 # Short names for --rows.
 ROW_KEYS = {
     "cartpole": "CartPole",
+    "cartpole_angvel": "CartPole (w angular velocity)",
     "mountaincar": "MountainCar",
     "lunarlander": "LunarLander (w/o anti-parallelism)",
     "lunarlander_antiparallel": "LunarLander (w anti-parallelism)",
     "swimmer": "Swimmer",
     "taxi": "Taxi",
 }
+
+
+# Train overrides every grid run of an env gets (before the user's --set ones).
+# CartPole: the solve check is triggered by the mean of the last training episodes reaching
+# 500, and a 100-episode window of 500-step episodes cannot fill before 50k steps, far past
+# the paper's 8192; a 10-episode trigger window lets the confirming 100-episode
+# evaluation (which alone decides "solved") run as early as the policy allows.
+GRID_OVERRIDES: dict[str, tuple[str, ...]] = {"CartPole-v1": ("solve_window=10",)}
 
 
 def row_by_key(key: str) -> Row:
@@ -112,7 +123,7 @@ def plan_grid(out: Path, rows: list[Row], variants: list[str], seeds: list[int],
     runs: dict[str, RunSpec] = {}
     for row in rows:
         budget = steps.get(row.env_id) or steps.get(row.label) or default_budget(row)
-        extra = overrides.get(row.env_id, ())
+        extra = GRID_OVERRIDES.get(row.env_id, ()) + overrides.get(row.env_id, ())
         for variant in variants:
             for seed in seeds:
                 if variant == "vanilla":

@@ -11,6 +11,7 @@ import math
 import random
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from shire_dsl.bench.grid import Row
@@ -106,7 +107,7 @@ def records_for(records: list[dict[str, Any]], row: Row, variant: str) -> list[d
     for r in records:
         if r["env_id"] != row.env_id or r["variant"] != variant:
             continue
-        if variant != "vanilla" and not str(r.get("intuition") or "").endswith(row.intuition):
+        if variant != "vanilla" and Path(str(r.get("intuition") or "")).name != row.intuition:
             continue
         out.append(r)
     return sorted(out, key=lambda r: r["seed"])
