@@ -24,6 +24,7 @@ intuition> ratio=<pgmpy/ours>``. Run: ``python benchmarks/overhead.py [--threads
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import statistics
 import sys
@@ -151,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--min-time", type=float, default=0.5, help="seconds timed per cell")
     parser.add_argument("--min-reps", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", metavar="FILE",
+                        help="also write µs/sample at the largest batch, per intuition file, as JSON "
+                             "(what `shire bench` turns into table2.md)")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -168,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     print("-" * len(header))
     worst: tuple[float, float, str] | None = None
     ratios: list[tuple[float, str]] = []
+    record: dict[str, dict[str, float]] = {"ours_us_per_sample": {}, "pgmpy_us_per_sample": {}}
     for path in paths:
         it = load(path)
         raw = rollout_observations(it.env_id, max(batch_sizes), args.seed)
@@ -186,12 +191,17 @@ def main(argv: list[str] | None = None) -> int:
                 if worst is None or ours_us > worst[0]:
                     worst = (ours_us, pgmpy_us, path.stem)
                 ratios.append((pgmpy_us / ours_us, path.stem))
+                record["ours_us_per_sample"][path.name] = ours_us
+                record["pgmpy_us_per_sample"][path.name] = pgmpy_us
     assert worst is not None
     ours_us, pgmpy_us, name = worst
     low, low_name = min(ratios)
     print(f"# batch {max(batch_sizes)}: slowest kernel {name}; smallest ratio {low:.0f} ({low_name})")
     print(f"overhead_us_per_sample={ours_us:.4f} pgmpy_us_per_sample={pgmpy_us:.1f} "
           f"ratio={pgmpy_us / ours_us:.0f}")
+    if args.json:
+        record["batch"] = max(batch_sizes)
+        Path(args.json).write_text(json.dumps(record, indent=2) + "\n")
     return 0
 
 

@@ -150,4 +150,4 @@ def load_overhead(path: Path) -> dict[str, float] | None:
     data: Any = json.loads(path.read_text())
     if isinstance(data, dict) and "ours_us_per_sample" in data:
         data = data["ours_us_per_sample"]
-    return {str(k): float(v) for k, v in data.items()}
+    return {str(k): float(v) for k, v in data.items() if isinstance(v, int | float)}

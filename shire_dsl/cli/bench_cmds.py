@@ -124,7 +124,8 @@ def _measure_overhead(path: Path) -> None:
         print(f"note: {script} not found; table2.md needs --overhead FILE", file=sys.stderr)
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run([sys.executable, str(script), "--json", str(path), "--quick"],
+    proc = subprocess.run([sys.executable, str(script), "--json", str(path), "--batch-sizes", "2048",
+                           "--min-time", "0.2", "--pgmpy-samples", "100"],
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         print(f"note: overhead benchmark failed; table2.md skipped:\n{proc.stderr[-1000:]}",
