@@ -77,7 +77,7 @@ def test_explain_json_accounts_for_every_step(two_runs, capsys):
     _, shire = two_runs
     assert main(["explain", str(shire), "--episodes", "3", "--json"]) == 0
     (ex,) = json.loads(capsys.readouterr().out)
-    names = evidence_names(shire_dsl.load(INTUITIONS / "cartpole.intuit").checked)
+    names = evidence_names(shire_dsl.load(INTUITIONS / "cartpole_angvel.intuit").checked)
     assert [tuple(c["states"]) for c in ex["combos"]] == names
     assert sum(c["visits"] for c in ex["combos"]) == ex["steps"] > 0
     for c in ex["combos"]:

@@ -83,7 +83,8 @@ def programs(draw) -> str:
                 items.append(f"{head}bins({draw(expressions())}, [{edges}]){soft}")
             else:
                 cases = [f"{st_} if {draw(expressions())}" for st_ in states[:-1]]
-                items.append(f"{head}cases {{{s()}" + s().join(cases) + f"{s()}{states[-1]} otherwise }}{soft}")
+                body = s().join(cases) + f"{s()}{states[-1]} otherwise }}{soft}"
+                items.append(f"{head}cases {{{s()}" + body)
         elif kind == "node":
             parents = [draw(names) for _ in range(draw(st.integers(0, 2)))]
             given = f" given {', '.join(parents)}" if parents else ""

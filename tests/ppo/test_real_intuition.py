@@ -81,7 +81,7 @@ def test_cli_default_intuition_with_overrides_and_resume(tmp_path, capsys):
                  "--set", "final_eval_episodes=0", "--out", str(run), "-q"])
     assert code == 0, capsys.readouterr().err
     result = json.loads((run / "result.json").read_text())
-    assert result["intuition"].endswith("intuitions/cartpole.intuit")
+    assert result["intuition"].endswith("intuitions/cartpole_angvel.intuit")
     assert result["intuition_coef"] == 2.5 and result["intuition_schedule"] == "linear:2048"
     rows = read_metrics(run / "metrics.csv")
     assert [float(r["intuition_coef"]) for r in rows] == pytest.approx(
@@ -91,7 +91,8 @@ def test_cli_default_intuition_with_overrides_and_resume(tmp_path, capsys):
     code = main(["train", "--intuition", "default", "--env", "CartPole-v1", "--steps", "256",
                  "--set", "final_eval_episodes=0", "--out", str(tmp_path / "b"), "-q"])
     assert code == 0
-    assert json.loads((tmp_path / "b" / "result.json").read_text())["intuition_coef"] == 0.1
+    file_coef = shire_dsl.load(repo_intuitions_dir() / DEFAULT_INTUITIONS["CartPole-v1"]).coef
+    assert json.loads((tmp_path / "b" / "result.json").read_text())["intuition_coef"] == file_coef
     # an intuition for another env is refused
     code = main(["train", "--env", "MountainCar-v0", "--intuition",
                  str(repo_intuitions_dir() / "cartpole.intuit"), "-q"])
