@@ -22,6 +22,8 @@ ROLLOUTS = {
     # MountainCar: reaching the flag ends the episode before the 200-step limit.
     "mountaincar.intuit": (10, lambda r: sum(x > -200 for x in r.intuition_returns) >= 8
                            and r.random_mean == -200.0),
+    "mountaincar_swing.intuit": (10, lambda r: sum(x > -200 for x in r.intuition_returns) >= 9
+                                 and r.intuition_mean > -125),
     "lunarlander.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 50),
     "lunarlander_antiparallel.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 100),
     "swimmer.intuit": (3, lambda r: r.intuition_mean > r.random_mean + 100),
