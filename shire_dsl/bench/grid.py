@@ -65,7 +65,16 @@ ROW_KEYS = {
 # 500, and a 100-episode window of 500-step episodes cannot fill before 50k steps, far past
 # the paper's 8192; a 10-episode trigger window lets the confirming 100-episode
 # evaluation (which alone decides "solved") run as early as the policy allows.
-GRID_OVERRIDES: dict[str, tuple[str, ...]] = {"CartPole-v1": ("solve_window=10",)}
+# LunarLander: the Zoo preset (16 envs x 1024 steps, 4 epochs) makes only 15 updates in
+# 240k steps and solves around 1M; 8 x 128 steps, batch 128, 10 epochs, lr 5e-4 solved 3 of 3
+# seeds by 500k (median 234k), so the grid's vanilla (and every variant) runs with that.
+GRID_OVERRIDES: dict[str, tuple[str, ...]] = {
+    "CartPole-v1": ("solve_window=10",),
+    "LunarLander-v3": ("num_envs=8", "num_steps=128", "batch_size=128", "n_epochs=10",
+                       "learning_rate=0.0005"),
+}
+# Step budgets where twice the paper's vanilla figure would cut our tuned vanilla short.
+GRID_BUDGETS: dict[str, int] = {"LunarLander-v3": 500_000}
 
 
 def row_by_key(key: str) -> Row:
@@ -125,7 +134,8 @@ def plan_grid(out: Path, rows: list[Row], variants: list[str], seeds: list[int],
     overrides = overrides or {}
     runs: dict[str, RunSpec] = {}
     for row in rows:
-        budget = steps.get(row.env_id) or steps.get(row.label) or default_budget(row)
+        budget = (steps.get(row.env_id) or steps.get(row.label) or GRID_BUDGETS.get(row.env_id)
+                  or default_budget(row))
         extra = GRID_OVERRIDES.get(row.env_id, ()) + overrides.get(row.env_id, ())
         for variant in variants:
             for seed in seeds:

@@ -34,7 +34,7 @@ def test_plan_shares_vanilla_between_rows_of_one_env(tmp_path: Path):
     assert len(keys) == len(set(keys)) == 2 + 4
     vanilla = [r for r in plan.runs if r.variant == "vanilla"]
     assert all(len(r.rows) == 2 for r in vanilla)
-    assert all(r.steps == 240_000 for r in plan.runs)  # twice the paper's vanilla figure
+    assert all(r.steps == 500_000 for r in plan.runs)  # twice the paper's vanilla figure would cut ours
     cmd = next(r for r in plan.runs if r.variant == "shire").command(tmp_path / "x")
     assert "--intuition" in cmd and "--stop-on-solve" in cmd
 
