@@ -7,6 +7,7 @@ there, resumes runs that were killed mid-way (from their checkpoint), and starts
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -195,7 +196,13 @@ def append_record(path: Path, record: dict[str, Any]) -> None:
         os.close(fd)
 
 
-def record_from_result(spec: RunSpec, run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
+def record_from_result(spec: RunSpec, run_dir: Path, result: dict[str, Any],
+                       out: Path | None = None) -> dict[str, Any]:
+    """One runs.jsonl line; ``run_dir`` is stored relative to the grid directory ``out``
+    (when inside it) so that a committed grid reads back from any checkout."""
+    if out is not None:
+        with contextlib.suppress(ValueError):
+            run_dir = Path(run_dir).resolve().relative_to(Path(out).resolve())
     return {
         **{k: v for k, v in asdict(spec).items() if k != "overrides"},
         "overrides": list(spec.overrides),

@@ -37,7 +37,7 @@ def _curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def learning_curves(records: list[dict[str, Any]], rows: Sequence[Row], out: Path,
-                    points: int = 100) -> Path | None:
+                    grid_dir: Path | None = None, points: int = 100) -> Path | None:
     """One panel per row, one line per variant; returns the PNG path (None if no data)."""
     import matplotlib
 
@@ -54,7 +54,10 @@ def learning_curves(records: list[dict[str, Any]], rows: Sequence[Row], out: Pat
     for ax, row in zip(axes.flat, panels, strict=False):
         for variant, color in COLORS.items():
             recs = records_for(records, row, variant)
-            curves = [c for r in recs if (c := _curve(Path(r["run_dir"]))) is not None]
+            dirs = [Path(r["run_dir"]) for r in recs]
+            if grid_dir is not None:  # relative run dirs live under the grid directory
+                dirs = [d if d.is_absolute() else grid_dir / d for d in dirs]
+            curves = [c for d in dirs if (c := _curve(d)) is not None]
             if not curves:
                 continue
             budget = max(float(r["steps"]) for r in recs)

@@ -93,7 +93,8 @@ def run_grid(plan: GridPlan, executor: LocalExecutor | RayExecutor,
         outcome: Outcome = item
         if outcome.ok and outcome.result is not None:
             append_record(plan.records_path,
-                          record_from_result(outcome.spec, outcome.run_dir, outcome.result))
+                          record_from_result(outcome.spec, outcome.run_dir, outcome.result,
+                                             plan.out))
             progress.done += 1
             progress.finished_this_session += 1
             r = outcome.result
@@ -131,7 +132,7 @@ def write_outputs(plan: GridPlan, overhead: dict[str, float] | None) -> list[Pat
         _write(t2, "# Table II: overhead of the intuition loss per sample\n\n"
                + table2(overhead, plan.rows))
         written.append(t2)
-    png = learning_curves(records, plan.rows, plan.out / "learning_curves.png")
+    png = learning_curves(records, plan.rows, plan.out / "learning_curves.png", plan.out)
     if png is not None:
         written.append(png)
     return written
