@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from shire_dsl.bench.executors import LocalExecutor, Outcome, RayExecutor
-from shire_dsl.bench.grid import GridPlan, append_record, read_records, record_from_result
+from shire_dsl.bench.grid import PAPER_ROWS, GridPlan, append_record, read_records, record_from_result
 from shire_dsl.bench.plots import learning_curves
 from shire_dsl.bench.tables import table1, table2
 
@@ -121,18 +121,21 @@ def _log_failure(out: Path, outcome: Outcome) -> None:
 
 
 def write_outputs(plan: GridPlan, overhead: dict[str, float] | None) -> list[Path]:
-    """table1.md, table2.md and learning_curves.png from what runs.jsonl holds."""
+    """table1.md, table2.md and learning_curves.png from what runs.jsonl holds: every paper
+    row with records, not only this invocation's rows (a grid can be grown row by row)."""
     records = list(read_records(plan.records_path).values())
+    rows = [r for r in PAPER_ROWS if r in plan.rows or any(
+        rec["env_id"] == r.env_id for rec in records)]
     written = []
     t1 = plan.out / "table1.md"
-    _write(t1, "# Table I: steps and minutes to solve\n\n" + table1(records, plan.rows))
+    _write(t1, "# Table I: steps and minutes to solve\n\n" + table1(records, rows))
     written.append(t1)
     if overhead is not None:
         t2 = plan.out / "table2.md"
         _write(t2, "# Table II: overhead of the intuition loss per sample\n\n"
-               + table2(overhead, plan.rows))
+               + table2(overhead, rows))
         written.append(t2)
-    png = learning_curves(records, plan.rows, plan.out / "learning_curves.png", plan.out)
+    png = learning_curves(records, rows, plan.out / "learning_curves.png", plan.out)
     if png is not None:
         written.append(png)
     return written
