@@ -15,6 +15,9 @@ from shire_dsl.bench.grid import Row
 from shire_dsl.bench.tables import records_for
 
 COLORS = {"vanilla": "#444444", "shire": "#d1495b", "shire-detached": "#00798c"}
+# Detached runs train exactly like vanilla (their loss term has no gradient), so their
+# curve lies on vanilla's: dashes keep both visible.
+STYLES = {"vanilla": "-", "shire": "-", "shire-detached": "--"}
 
 
 def _curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:
@@ -54,21 +57,31 @@ def learning_curves(records: list[dict[str, Any]], rows: Sequence[Row], out: Pat
     for ax, row in zip(axes.flat, panels, strict=False):
         for variant, color in COLORS.items():
             recs = records_for(records, row, variant)
-            dirs = [Path(r["run_dir"]) for r in recs]
-            if grid_dir is not None:  # relative run dirs live under the grid directory
-                dirs = [d if d.is_absolute() else grid_dir / d for d in dirs]
-            curves = [c for d in dirs if (c := _curve(d)) is not None]
-            if not curves:
-                continue
             budget = max(float(r["steps"]) for r in recs)
             grid = np.linspace(0, budget, points)
-            # A run that stopped on solving holds its last value to the end of the budget.
-            ys = np.stack([np.interp(grid, s, y, left=np.nan, right=y[-1]) for s, y in curves])
+            ys = []
+            for r in recs:
+                d = Path(r["run_dir"])
+                if grid_dir is not None and not d.is_absolute():  # relative to the grid dir
+                    d = grid_dir / d
+                c = _curve(d)
+                if c is None:
+                    continue
+                # A run that stopped at its confirmed solve counts at the SSR from then on
+                # (its evaluation reached it); an unsolved one holds its last value.
+                tail = r["solved_reward"] if r.get("solved") and r.get("solved_reward") is not None \
+                    else c[1][-1]
+                ys.append(np.interp(grid, c[0], c[1], left=np.nan, right=tail))
+            if not ys:
+                continue
+            curves = ys
+            ys = np.stack(ys)
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # columns before a run's first row
                 med = np.nanmedian(ys, axis=0)
                 lo, hi = np.nanpercentile(ys, 25, axis=0), np.nanpercentile(ys, 75, axis=0)
-            ax.plot(grid, med, color=color, label=f"{variant} (n={len(curves)})")
+            ax.plot(grid, med, color=color, linestyle=STYLES[variant],
+                    label=f"{variant} (n={len(curves)})")
             ax.fill_between(grid, lo, hi, color=color, alpha=0.2, linewidth=0)
         ssr = next((r.get("solved_reward") for r in records_for(records, row, "vanilla")
                     if r.get("solved_reward") is not None), None)

@@ -98,6 +98,8 @@ def run_bench(args: argparse.Namespace) -> int:
             print(f"{spec.key}  steps={spec.steps}  " + " ".join(spec.command(plan.runs_dir / spec.key)))
         return 0
     status = 0
+    if args.tables_only and not plan.records_path.exists():
+        raise UsageError(f"--tables-only: {plan.records_path} does not exist; run the grid first")
     if not args.tables_only:
         executor = make_executor(args.executor, args.workers, args.address)
         try:

@@ -139,3 +139,7 @@ def test_ray_executor_on_a_local_instance(tmp_path: Path):
     recs = read_records(out / "runs.jsonl")
     assert list(recs) == ["CartPole-v1__vanilla__s0"]
     assert Path(recs["CartPole-v1__vanilla__s0"]["run_dir"], "result.json").exists()
+
+
+def test_tables_only_without_a_grid_is_a_usage_error(tmp_path: Path):
+    assert main(["bench", "--rows", "cartpole", "--out", str(tmp_path / "none"), "--tables-only"]) == 2
