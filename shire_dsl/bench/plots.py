@@ -57,6 +57,8 @@ def learning_curves(records: list[dict[str, Any]], rows: Sequence[Row], out: Pat
     for ax, row in zip(axes.flat, panels, strict=False):
         for variant, color in COLORS.items():
             recs = records_for(records, row, variant)
+            if not recs:
+                continue
             budget = max(float(r["steps"]) for r in recs)
             grid = np.linspace(0, budget, points)
             ys = []
