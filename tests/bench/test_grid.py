@@ -138,7 +138,8 @@ def test_ray_executor_on_a_local_instance(tmp_path: Path):
                  "--workers", "2", "--overhead", str(tmp_path / "none.json")]) == 0
     recs = read_records(out / "runs.jsonl")
     assert list(recs) == ["CartPole-v1__vanilla__s0"]
-    assert Path(recs["CartPole-v1__vanilla__s0"]["run_dir"], "result.json").exists()
+    assert recs["CartPole-v1__vanilla__s0"]["run_dir"] == "runs/CartPole-v1__vanilla__s0"
+    assert (out / "runs" / "CartPole-v1__vanilla__s0" / "result.json").exists()
 
 
 def test_tables_only_without_a_grid_is_a_usage_error(tmp_path: Path):
