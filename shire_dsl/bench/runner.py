@@ -133,7 +133,7 @@ def write_outputs(plan: GridPlan, overhead: dict[str, float] | None) -> list[Pat
     if overhead is not None:
         t2 = plan.out / "table2.md"
         _write(t2, "# Table II: overhead of the intuition loss per sample\n\n"
-               + table2(overhead, rows))
+               + table2(overhead, PAPER_ROWS))  # overhead needs no runs: every row
         written.append(t2)
     png = learning_curves(records, rows, plan.out / "learning_curves.png", plan.out)
     if png is not None:
