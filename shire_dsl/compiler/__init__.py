@@ -40,22 +40,40 @@ __all__ = [
 class AuxLoss:
     """The auxiliary-loss protocol of ``shire_dsl.ppo.aux.AuxiliaryLoss``, for one intuition.
 
-    ``prepare`` once per rollout on the raw observations (q [N, n_configs], float32);
-    ``loss`` and ``agreement`` per minibatch on ``prepared[idx]`` and the current policy's
-    distribution.
+    ``prepare`` once per rollout on the raw observations: the kernel's rows [N, ROW_WIDTH]
+    (float32), every per-sample constant of the loss and the agreement (see the kernel's
+    ``LOSS_COLUMNS``); ``loss`` and ``agreement`` per minibatch on ``prepared[idx]`` and the
+    current policy's distribution. ``loss_from_log_probs`` (Discrete actions) and
+    ``loss_from_normal`` (Box) are the same loss from the policy's outputs, unchecked: the
+    hot path PPO takes.
     """
 
     intuition: Intuition = field(repr=False)
 
     def prepare(self, raw_obs: torch.Tensor) -> torch.Tensor:
-        return self.intuition.prepare(raw_obs)
+        return self.intuition.kernel.aux_rows(raw_obs)
 
     def loss(self, prepared: torch.Tensor, dist: torch.distributions.Distribution) -> torch.Tensor:
-        return self.intuition.loss_from_prepared(prepared, dist)
+        return self.intuition.kernel.loss_from_rows(prepared, dist)
+
+    def loss_from_log_probs(self, prepared: torch.Tensor, log_probs: torch.Tensor) -> torch.Tensor:
+        """``loss`` for ``Categorical(logits=log_probs)``, log_probs normalised [B, n]."""
+        return self._entry("loss_from_log_probs", "Discrete")(prepared, log_probs)
+
+    def loss_from_normal(self, prepared: torch.Tensor, loc: torch.Tensor,
+                         scale: torch.Tensor) -> torch.Tensor:
+        """``loss`` for ``Normal(loc [B, D], scale [B, D] or [D])``."""
+        return self._entry("loss_from_normal", "Box")(prepared, loc, scale)
 
     def agreement(self, prepared: torch.Tensor,
                   dist: torch.distributions.Distribution) -> torch.Tensor:
-        return self.intuition.agreement(prepared, dist)
+        return self.intuition.kernel.agreement_from_rows(prepared, dist)
+
+    def _entry(self, name: str, action_kind: str):
+        fn = getattr(self.intuition.kernel, name, None)
+        if fn is None:
+            raise TypeError(f"{name}: {self.intuition.env_id} does not have {action_kind} actions")
+        return fn
 
     @property
     def coef(self) -> float:

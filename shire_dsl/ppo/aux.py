@@ -6,8 +6,8 @@ does any small hand-written loss (the tests use one).
 
 The cost model follows DESIGN.md: whatever depends on the observations alone is computed
 once per rollout by ``prepare``; per minibatch only the policy side and the loss are
-computed, by ``loss``, on the *current* policy's distribution, so the term is
-differentiable in the policy's parameters.
+computed, by ``loss`` (or its optional entry points on the policy's outputs), on the
+*current* policy, so the term is differentiable in the policy's parameters.
 """
 
 from __future__ import annotations
@@ -29,10 +29,12 @@ class AuxiliaryLoss(Protocol):
     ``prepare(raw_obs)``
         Called ONCE per rollout on the whole buffer's RAW (un-normalised) observations:
         shape ``[N, obs_dim]`` float32 for ``Box`` observations, ``[N]`` int64 for
-        ``Discrete`` ones. Returns a per-sample tensor ``[N, K]`` (for the intuition: the
-        rows of its q table). PPO indexes it with each minibatch's indices. ``raw_obs``
-        is a view of the rollout buffer: do not keep it past the call (the next rollout
-        overwrites it); the returned tensor is PPO's to keep for the update.
+        ``Discrete`` ones. Returns a per-sample tensor ``[N, K]``: whatever the loss needs
+        per sample that depends on the observations alone (for the compiled intuition:
+        the loss's per-sample weights and the agreement's targets), so that a minibatch
+        costs only the policy side. PPO indexes it with each minibatch's indices.
+        ``raw_obs`` is a view of the rollout buffer: do not keep it past the call (the
+        next rollout overwrites it); the returned tensor is PPO's to keep for the update.
     ``loss(prepared, dist)``
         ``prepared[minibatch_idx]`` and the CURRENT policy's distribution for those
         observations: ``torch.distributions.Categorical(logits=...)`` for ``Discrete``
@@ -42,6 +44,13 @@ class AuxiliaryLoss(Protocol):
         A scalar in [0, 1]: the share of samples where the policy's most likely action
         equals the intuition's, over the rows where the intuition is confident; nan if
         there are none. Logged, never differentiated.
+
+    Optional methods PPO calls instead of ``loss`` when present, with the same value and
+    gradient but no distribution object built per minibatch (each costs µs here):
+    ``loss_from_log_probs(prepared, log_probs)`` for ``Discrete`` actions, ``log_probs``
+    being the normalised log-probabilities of every action ``[B, n]`` (the distribution
+    is ``Categorical(logits=log_probs)``); ``loss_from_normal(prepared, loc, scale)`` for
+    ``Box``, ``loc [B, D]`` and ``scale [D]`` or ``[B, D]``.
 
     Optional attributes PPO reads when present (the compiled intuition carries them):
     ``coef: float``, ``schedule: str`` ("constant" | "linear" | "until_reward"),

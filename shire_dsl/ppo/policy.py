@@ -75,35 +75,41 @@ class ActorCritic(nn.Module):
         self,
         out: torch.Tensor,
         actions: torch.Tensor,
-        want_dist: bool = False,
         entropy_grad: bool = True,
-    ) -> tuple[torch.Tensor, torch.Tensor, Distribution | None]:
-        """log π(a|s) ``[B]``, the entropy ``[B]``, and (if asked) the distribution.
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """log π(a|s) ``[B]``, the entropy ``[B]``, and for ``Discrete`` actions the
+        normalised log-probabilities of every action ``[B, n]`` (None for ``Box``).
 
         Written out rather than through Distribution methods, which cost more than the
-        arithmetic at these batch sizes; the distribution handed to an auxiliary loss is
-        built from the same normalised log-probabilities, so it adds no autograd nodes.
+        arithmetic at these batch sizes; an auxiliary loss takes the log-probabilities (or
+        :meth:`aux_distribution` built from them), so it adds no second softmax.
         ``entropy_grad=False`` computes the entropy outside the graph (for logging only).
         """
         if self.space.discrete_actions:
             logp = torch.log_softmax(out, dim=-1)
             log_prob = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-            probs = logp.exp() if (want_dist or entropy_grad) else None
             if entropy_grad:
-                entropy = -(probs * logp).sum(-1)
+                entropy = -(logp.exp() * logp).sum(-1)
             else:
                 with torch.no_grad():
                     lp = logp.detach()
                     entropy = -(lp.exp() * lp).sum(-1)
-            dist = _categorical(logp, probs) if want_dist else None
-            return log_prob, entropy, dist
+            return log_prob, entropy, logp
         log_std = self.log_std
         z = (actions - out) * torch.exp(-log_std)
         log_prob = (-0.5 * z.square() - log_std - 0.5 * LOG_2PI).sum(-1)
         entropy = (0.5 + 0.5 * LOG_2PI + log_std).sum().expand(out.shape[0])
         if not entropy_grad:
             entropy = entropy.detach()
-        return log_prob, entropy, (self.distribution(out) if want_dist else None)
+        return log_prob, entropy, None
+
+    def aux_distribution(self, out: torch.Tensor, log_probs: torch.Tensor | None) -> Distribution:
+        """The distribution an auxiliary loss receives, from :meth:`log_prob_entropy`'s
+        outputs: ``Categorical(logits=log_probs)`` without a second normalisation, or
+        :meth:`distribution` for ``Box``."""
+        if log_probs is None:
+            return self.distribution(out)
+        return _categorical(log_probs, log_probs.exp())
 
     def greedy(self, out: torch.Tensor) -> torch.Tensor:
         """The most likely action (argmax, or the mean clipped to the action bounds)."""

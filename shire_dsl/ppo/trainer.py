@@ -377,9 +377,13 @@ class PPO:
             return -adv
 
         full_neg_adv = neg_normalized(b_adv) if full_batch else None
-        losses: list[torch.Tensor] = []  # per minibatch: [policy, value, entropy, intuition]
+        aux_loss_of = self._aux_loss_fn() if use_aux else None
+        # loss = policy + vf·value − ent·entropy (+ λ·intuition) = terms @ coefs: one op for the
+        # whole sum (each autograd node costs µs here), on the stack the metrics log anyway.
+        coefs = torch.tensor([1.0, c.vf_coef, -c.ent_coef if entropy_grad else 0.0]
+                             + ([aux_coef] if use_aux else []))
+        losses: list[torch.Tensor] = []  # per minibatch: [policy, value, entropy(, intuition)]
         logratios: list[torch.Tensor] = []
-        nan = torch.tensor(math.nan)
         stop = False
         for _epoch in range(c.n_epochs):
             perm = None if full_batch else torch.from_numpy(self.rng.permutation(B))
@@ -393,7 +397,7 @@ class PPO:
                     old_logp, ret = b_logp.index_select(0, idx), b_ret.index_select(0, idx)
                     neg_adv = neg_normalized(b_adv.index_select(0, idx))
                 out = policy.actor_out(obs)
-                new_logp, entropy, dist = policy.log_prob_entropy(out, act, use_aux, entropy_grad)
+                new_logp, entropy, log_probs = policy.log_prob_entropy(out, act, entropy_grad)
                 logratio = new_logp - old_logp
                 ratio = logratio.exp()
                 if c.target_kl is not None:
@@ -415,36 +419,36 @@ class PPO:
                     v_loss = torch.max((value - ret).square(), (v_clipped - ret).square()).mean()
                 else:
                     v_loss = (value - ret).square().mean()
-                ent = entropy.mean()
-                loss = pg_loss + c.vf_coef * v_loss
-                if entropy_grad:
-                    loss = loss - c.ent_coef * ent
-
-                aux_loss = nan
-                if use_aux:  # the intuition loss, on the current policy's distribution
-                    p_mb = prepared if idx is None else prepared.index_select(0, idx)
-                    aux_loss = self.aux.loss(p_mb, dist)
-                    # loss + λ·aux in one op (each autograd node costs µs here)
-                    loss = torch.add(loss, aux_loss.detach() if detach else aux_loss,
-                                     alpha=aux_coef)
+                terms = [pg_loss, v_loss, entropy.mean()]
+                if use_aux:  # the intuition loss, on the current policy's outputs
+                    rows = prepared if idx is None else prepared.index_select(0, idx)
+                    if detach:  # the same value added, no gradient
+                        with torch.no_grad():
+                            terms.append(aux_loss_of(rows, out, log_probs))
+                    else:
+                        terms.append(aux_loss_of(rows, out, log_probs))
+                stacked = torch.stack(terms)
+                loss = stacked @ coefs
 
                 flat_grad.zero_()
                 loss.backward()
                 clip_grad_norm_(flat_grad, c.max_grad_norm)
                 optimizer.step()
 
-                losses.append(torch.stack((pg_loss, v_loss, ent, aux_loss)).detach())
+                losses.append(stacked.detach())
                 logratios.append(logratio.detach())
             if stop:
                 break
 
         row: dict[str, float] = {}
         if losses:
-            pg, vl, en, al = torch.stack(losses).mean(0).tolist()
+            # one contiguous row per term: the same sums with or without the intuition term
+            pg, vl, en, *al = torch.stack(losses, dim=1).mean(1).tolist()
             lr_all = torch.cat(logratios)
             ratio_all = lr_all.exp()
             row.update(
-                policy_loss=pg, value_loss=vl, entropy=en, intuition_loss=al,
+                policy_loss=pg, value_loss=vl, entropy=en,
+                intuition_loss=al[0] if al else math.nan,
                 approx_kl=float(((ratio_all - 1.0) - lr_all).mean()),
                 clip_frac=float(((ratio_all - 1.0).abs() > clip).float().mean()),
             )
@@ -457,6 +461,21 @@ class PPO:
                 dist = policy.distribution(policy.actor_out(b_obs))
                 row["agreement"] = float(self.aux.agreement(prepared, dist))
         return row
+
+    def _aux_loss_fn(self):
+        """(prepared rows, actor output, log-probabilities) -> the auxiliary loss.
+
+        Through the loss's entry point for this action space when it has one
+        (``loss_from_log_probs`` / ``loss_from_normal``: no distribution object per
+        minibatch), else through ``loss`` on the torch distribution."""
+        aux, policy = self.aux, self.policy
+        if self.space.discrete_actions and hasattr(aux, "loss_from_log_probs"):
+            return lambda rows, out, log_probs: aux.loss_from_log_probs(rows, log_probs)
+        if not self.space.discrete_actions and hasattr(aux, "loss_from_normal"):
+            return lambda rows, out, log_probs: aux.loss_from_normal(rows, out,
+                                                                     policy.log_std.exp())
+        return lambda rows, out, log_probs: aux.loss(
+            rows, policy.aux_distribution(out, log_probs))
 
     # -- 4. solved-state protocol ---------------------------------------------------------
     def check_solved(self) -> str:

@@ -87,4 +87,4 @@ def test_intuitions_and_their_aux_loss_pickle():
     torch.testing.assert_close(again.table, it.table)
     aux = pickle.loads(pickle.dumps(it.as_aux_loss()))
     obs = torch.randn(10, 4)
-    torch.testing.assert_close(aux.prepare(obs), it.prepare(obs))
+    torch.testing.assert_close(aux.prepare(obs), it.as_aux_loss().prepare(obs))

@@ -250,7 +250,7 @@ def test_aux_loss_protocol():
     assert (soft.coef, soft.schedule, soft.schedule_value) == (0.5, "until_reward", -120.0)
     obs = obs_tensor(it)
     prepared = aux.prepare(obs)
-    assert prepared.shape == (len(obs), it.ir.n_configs) and prepared.dtype == torch.float32
+    assert prepared.shape == (len(obs), it.kernel.ROW_WIDTH) and prepared.dtype == torch.float32
     assert not prepared.requires_grad
 
 

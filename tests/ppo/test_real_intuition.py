@@ -32,13 +32,14 @@ def test_compiled_cartpole_intuition_pulls_on_the_actor_only():
     ppo = PPO(resolve_config("CartPole-v1", overrides=dict(final_eval_episodes=0)), aux=aux)
     batch = ppo.compute_advantages(ppo.collect_rollout())
     prepared = aux.prepare(torch.from_numpy(ppo.raw_obs.reshape(-1, 4)))
-    assert prepared.shape == (256, 2)
+    assert prepared.shape[0] == 256
     ppo.flat_grad.zero_()
     out = ppo.policy.actor_out(batch["obs"])
-    # the distribution exactly as the update builds it
-    _, _, dist = ppo.policy.log_prob_entropy(out, batch["actions"], want_dist=True,
-                                             entropy_grad=False)
-    loss = aux.loss(prepared, dist)
+    # the log-probabilities exactly as the update computes them
+    _, _, log_probs = ppo.policy.log_prob_entropy(out, batch["actions"], entropy_grad=False)
+    loss = aux.loss_from_log_probs(prepared, log_probs)
+    via_dist = aux.loss(prepared, ppo.policy.aux_distribution(out, log_probs))
+    torch.testing.assert_close(loss, via_dist)
     assert loss.requires_grad and float(loss.detach()) > 0
     loss.backward()
     actor_grad = sum(float(p.grad.abs().sum()) for p in ppo.policy.actor.parameters())
