@@ -661,16 +661,11 @@ class _Checker:
         seen: dict[int, ast.ActionEntry] = {}
         assigned: dict[int, tuple[int, ...]] = {}
         for entry in block.entries:
-            idx = self._index(entry.index, "action", env.action_n if env else None)
+            idx = self._unique_index(entry.index, entry, seen, "action", "mapped",
+                                     env.action_n if env else None)
             if idx is None:
                 ok = False
                 continue
-            if idx in seen:
-                self.error(f"action {idx} is mapped twice", entry.index.span,
-                           f"it is already mapped at line {seen[idx].span.line}")
-                ok = False
-                continue
-            seen[idx] = entry
             config: dict[str, int] = {}
             for a in entry.assignments:
                 sym = self._action_target(a.node)
@@ -713,16 +708,11 @@ class _Checker:
         dims: dict[int, ast.BoxEntry] = {}
         used_nodes: dict[str, ast.BoxEntry] = {}
         for entry in block.entries:
-            idx = self._index(entry.dim, "action dimension", env.action_n if env else None)
+            idx = self._unique_index(entry.dim, entry, dims, "action dimension", "bound",
+                                     env.action_n if env else None)
             if idx is None:
                 ok = False
                 continue
-            if idx in dims:
-                self.error(f"action dimension {idx} is bound twice", entry.dim.span,
-                           f"it is already bound at line {dims[idx].span.line}")
-                ok = False
-                continue
-            dims[idx] = entry
             if entry.node is None:
                 continue
             sym = self._action_target(entry.node)
@@ -757,6 +747,19 @@ class _Checker:
         return BoxActionMap(
             tuple(dims[i].node.name if dims[i].node else None for i in range(env.action_n)),
             tuple(dims[i].span.line for i in range(env.action_n)))
+
+    def _unique_index(self, num: ast.Number, entry, seen: dict, what: str, verb: str,
+                      n: int | None) -> int | None:
+        """A valid index not used before in this block; records ``entry`` under it."""
+        idx = self._index(num, what, n)
+        if idx is None:
+            return None
+        if idx in seen:
+            self.error(f"{what} {idx} is {verb} twice", num.span,
+                       f"it is already {verb} at line {seen[idx].span.line}")
+            return None
+        seen[idx] = entry
+        return idx
 
     def _index(self, num: ast.Number, what: str, n: int | None) -> int | None:
         v = num.value
