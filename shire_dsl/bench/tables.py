@@ -131,9 +131,13 @@ def table1(records: list[dict[str, Any]], rows: Sequence[Row]) -> str:
         sv, ss, sd = (summarize(x, "steps_to_solve") for x in (van, shi, det))
         mv, ms = summarize(van, "seconds_to_solve"), summarize(shi, "seconds_to_solve")
         ssr = next((r.get("solved_reward") for r in van + shi + det if r.get("solved_reward")), None)
-        g = gain_pct(sv.median, ss.median) if sv and ss else math.nan
-        lo, hi = bootstrap_gain(_values(van, "steps_to_solve"), _values(shi, "steps_to_solve"))
-        gm = gain_pct(mv.median, ms.median) if mv and ms else math.nan
+        # A gain needs at least one solved seed on each side; between two all-censored
+        # variants it would only compare budgets.
+        comparable = bool(sv and ss and sv.solved and ss.solved)
+        g = gain_pct(sv.median, ss.median) if comparable else math.nan
+        lo, hi = (bootstrap_gain(_values(van, "steps_to_solve"), _values(shi, "steps_to_solve"))
+                  if comparable else (math.nan, math.nan))
+        gm = gain_pct(mv.median, ms.median) if comparable and mv and ms else math.nan
         ci = f" [{_pct(lo)}, {_pct(hi)}]" if math.isfinite(lo) else ""
         solved = " · ".join(f"{s.solved}/{s.n}" if s else "–" for s in (sv, ss, sd))
         lines.append(

@@ -144,3 +144,11 @@ def test_ray_executor_on_a_local_instance(tmp_path: Path):
 
 def test_tables_only_without_a_grid_is_a_usage_error(tmp_path: Path):
     assert main(["bench", "--rows", "cartpole", "--out", str(tmp_path / "none"), "--tables-only"]) == 2
+
+
+def test_no_gain_between_two_variants_that_never_solved():
+    recs = [_rec("vanilla", 0, 0, solved=False), _rec("shire", 0, 0, solved=False,
+                                                      intuition="/x/cartpole.intuit")]
+    row = next(line for line in table1(recs, [PAPER_ROWS[0]]).splitlines()
+               if line.startswith("| CartPole |"))
+    assert "| – |" in row and "+0.0" not in row
