@@ -56,24 +56,20 @@ class AuxLoss:
     def loss(self, prepared: torch.Tensor, dist: torch.distributions.Distribution) -> torch.Tensor:
         return self.intuition.kernel.loss_from_rows(prepared, dist)
 
-    def loss_from_log_probs(self, prepared: torch.Tensor, log_probs: torch.Tensor) -> torch.Tensor:
-        """``loss`` for ``Categorical(logits=log_probs)``, log_probs normalised [B, n]."""
-        return self._entry("loss_from_log_probs", "Discrete")(prepared, log_probs)
+    def loss_from_log_probs(self, prepared: torch.Tensor, log_probs: torch.Tensor,
+                            probs: torch.Tensor | None = None) -> torch.Tensor:
+        """``loss`` for ``Categorical(logits=log_probs)``, log_probs normalised [B, n];
+        ``probs``, log_probs.exp(), if the caller has it."""
+        return self.intuition.kernel.loss_from_log_probs(prepared, log_probs, probs)
 
     def loss_from_normal(self, prepared: torch.Tensor, loc: torch.Tensor,
                          scale: torch.Tensor) -> torch.Tensor:
         """``loss`` for ``Normal(loc [B, D], scale [B, D] or [D])``."""
-        return self._entry("loss_from_normal", "Box")(prepared, loc, scale)
+        return self.intuition.kernel.loss_from_normal(prepared, loc, scale)
 
     def agreement(self, prepared: torch.Tensor,
                   dist: torch.distributions.Distribution) -> torch.Tensor:
         return self.intuition.kernel.agreement_from_rows(prepared, dist)
-
-    def _entry(self, name: str, action_kind: str):
-        fn = getattr(self.intuition.kernel, name, None)
-        if fn is None:
-            raise TypeError(f"{name}: {self.intuition.env_id} does not have {action_kind} actions")
-        return fn
 
     @property
     def coef(self) -> float:

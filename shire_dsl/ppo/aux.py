@@ -47,10 +47,11 @@ class AuxiliaryLoss(Protocol):
 
     Optional methods PPO calls instead of ``loss`` when present, with the same value and
     gradient but no distribution object built per minibatch (each costs µs here):
-    ``loss_from_log_probs(prepared, log_probs)`` for ``Discrete`` actions, ``log_probs``
-    being the normalised log-probabilities of every action ``[B, n]`` (the distribution
-    is ``Categorical(logits=log_probs)``); ``loss_from_normal(prepared, loc, scale)`` for
-    ``Box``, ``loc [B, D]`` and ``scale [D]`` or ``[B, D]``.
+    ``loss_from_log_probs(prepared, log_probs, probs)`` for ``Discrete`` actions,
+    ``log_probs`` being the normalised log-probabilities of every action ``[B, n]`` (the
+    distribution is ``Categorical(logits=log_probs)``) and ``probs`` their exponentials,
+    already in the graph; ``loss_from_normal(prepared, loc, scale)`` for ``Box``,
+    ``loc [B, D]`` and ``scale [D]`` or ``[B, D]``.
 
     Optional attributes PPO reads when present (the compiled intuition carries them):
     ``coef: float``, ``schedule: str`` ("constant" | "linear" | "until_reward"),

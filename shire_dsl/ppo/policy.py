@@ -76,40 +76,45 @@ class ActorCritic(nn.Module):
         out: torch.Tensor,
         actions: torch.Tensor,
         entropy_grad: bool = True,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        want_probs: bool = False,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         """log π(a|s) ``[B]``, the entropy ``[B]``, and for ``Discrete`` actions the
-        normalised log-probabilities of every action ``[B, n]`` (None for ``Box``).
+        normalised log-probabilities of every action ``[B, n]`` and, if asked (or needed
+        for the entropy), their exponentials π(·|s) in the graph (both None for ``Box``).
 
         Written out rather than through Distribution methods, which cost more than the
-        arithmetic at these batch sizes; an auxiliary loss takes the log-probabilities (or
-        :meth:`aux_distribution` built from them), so it adds no second softmax.
-        ``entropy_grad=False`` computes the entropy outside the graph (for logging only).
+        arithmetic at these batch sizes; an auxiliary loss takes the log-probabilities and
+        probabilities (or :meth:`aux_distribution` built from them), so it adds no second
+        softmax. ``entropy_grad=False`` computes the entropy outside the graph (for logging).
         """
         if self.space.discrete_actions:
             logp = torch.log_softmax(out, dim=-1)
             log_prob = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+            probs = logp.exp() if (entropy_grad or want_probs) else None
             if entropy_grad:
-                entropy = -(logp.exp() * logp).sum(-1)
+                entropy = -(probs * logp).sum(-1)
             else:
                 with torch.no_grad():
                     lp = logp.detach()
-                    entropy = -(lp.exp() * lp).sum(-1)
-            return log_prob, entropy, logp
+                    p = lp.exp() if probs is None else probs.detach()
+                    entropy = -(p * lp).sum(-1)
+            return log_prob, entropy, logp, probs
         log_std = self.log_std
         z = (actions - out) * torch.exp(-log_std)
         log_prob = (-0.5 * z.square() - log_std - 0.5 * LOG_2PI).sum(-1)
         entropy = (0.5 + 0.5 * LOG_2PI + log_std).sum().expand(out.shape[0])
         if not entropy_grad:
             entropy = entropy.detach()
-        return log_prob, entropy, None
+        return log_prob, entropy, None, None
 
-    def aux_distribution(self, out: torch.Tensor, log_probs: torch.Tensor | None) -> Distribution:
+    def aux_distribution(self, out: torch.Tensor, log_probs: torch.Tensor | None = None,
+                         probs: torch.Tensor | None = None) -> Distribution:
         """The distribution an auxiliary loss receives, from :meth:`log_prob_entropy`'s
         outputs: ``Categorical(logits=log_probs)`` without a second normalisation, or
         :meth:`distribution` for ``Box``."""
         if log_probs is None:
             return self.distribution(out)
-        return _categorical(log_probs, log_probs.exp())
+        return _categorical(log_probs, log_probs.exp() if probs is None else probs)
 
     def greedy(self, out: torch.Tensor) -> torch.Tensor:
         """The most likely action (argmax, or the mean clipped to the action bounds)."""

@@ -321,7 +321,7 @@ class PPO:
         b_obs = self._torch_obs(self.obs.reshape(B, *space.obs_shape))
         b_act = torch.from_numpy(self.actions.reshape(B, *space.act_shape))
         out = self.policy.actor_out(b_obs)
-        b_logp, _, _ = self.policy.log_prob_entropy(out, b_act)
+        b_logp = self.policy.log_prob_entropy(out, b_act)[0]
         values = self.policy.value(b_obs).numpy().reshape(T, N)
         last_value = self.policy.value(self._torch_obs(self._normalized(self.next_obs))).numpy()
 
@@ -397,7 +397,8 @@ class PPO:
                     old_logp, ret = b_logp.index_select(0, idx), b_ret.index_select(0, idx)
                     neg_adv = neg_normalized(b_adv.index_select(0, idx))
                 out = policy.actor_out(obs)
-                new_logp, entropy, log_probs = policy.log_prob_entropy(out, act, entropy_grad)
+                new_logp, entropy, log_probs, probs = policy.log_prob_entropy(
+                    out, act, entropy_grad, want_probs=use_aux)
                 logratio = new_logp - old_logp
                 ratio = logratio.exp()
                 if c.target_kl is not None:
@@ -424,9 +425,9 @@ class PPO:
                     rows = prepared if idx is None else prepared.index_select(0, idx)
                     if detach:  # the same value added, no gradient
                         with torch.no_grad():
-                            terms.append(aux_loss_of(rows, out, log_probs))
+                            terms.append(aux_loss_of(rows, out, log_probs, probs))
                     else:
-                        terms.append(aux_loss_of(rows, out, log_probs))
+                        terms.append(aux_loss_of(rows, out, log_probs, probs))
                 stacked = torch.stack(terms)
                 loss = stacked @ coefs
 
@@ -463,19 +464,20 @@ class PPO:
         return row
 
     def _aux_loss_fn(self):
-        """(prepared rows, actor output, log-probabilities) -> the auxiliary loss.
+        """(prepared rows, actor output, log-probabilities, probabilities) -> the auxiliary loss.
 
         Through the loss's entry point for this action space when it has one
         (``loss_from_log_probs`` / ``loss_from_normal``: no distribution object per
         minibatch), else through ``loss`` on the torch distribution."""
         aux, policy = self.aux, self.policy
         if self.space.discrete_actions and hasattr(aux, "loss_from_log_probs"):
-            return lambda rows, out, log_probs: aux.loss_from_log_probs(rows, log_probs)
+            fast = aux.loss_from_log_probs
+            return lambda rows, out, log_probs, probs: fast(rows, log_probs, probs)
         if not self.space.discrete_actions and hasattr(aux, "loss_from_normal"):
-            return lambda rows, out, log_probs: aux.loss_from_normal(rows, out,
-                                                                     policy.log_std.exp())
-        return lambda rows, out, log_probs: aux.loss(
-            rows, policy.aux_distribution(out, log_probs))
+            fast = aux.loss_from_normal
+            return lambda rows, out, log_probs, probs: fast(rows, out, policy.log_std.exp())
+        return lambda rows, out, log_probs, probs: aux.loss(
+            rows, policy.aux_distribution(out, log_probs, probs))
 
     # -- 4. solved-state protocol ---------------------------------------------------------
     def check_solved(self) -> str:
@@ -513,7 +515,9 @@ class PPO:
                 prepared = None
                 coef = 0.0
                 if self.aux is not None:
-                    coef = self.schedule(self.global_step, self._return_mean())
+                    # only until_reward reads the return (a list and a mean per update otherwise)
+                    recent = self._return_mean() if self.schedule.kind == "until_reward" else None
+                    coef = self.schedule(self.global_step, recent)
                     raw = torch.from_numpy(
                         self.raw_obs.reshape(c.rollout_size, *self.space.obs_shape)
                     )

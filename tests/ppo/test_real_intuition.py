@@ -36,9 +36,10 @@ def test_compiled_cartpole_intuition_pulls_on_the_actor_only():
     ppo.flat_grad.zero_()
     out = ppo.policy.actor_out(batch["obs"])
     # the log-probabilities exactly as the update computes them
-    _, _, log_probs = ppo.policy.log_prob_entropy(out, batch["actions"], entropy_grad=False)
-    loss = aux.loss_from_log_probs(prepared, log_probs)
-    via_dist = aux.loss(prepared, ppo.policy.aux_distribution(out, log_probs))
+    _, _, log_probs, probs = ppo.policy.log_prob_entropy(
+        out, batch["actions"], entropy_grad=False, want_probs=True)
+    loss = aux.loss_from_log_probs(prepared, log_probs, probs)
+    via_dist = aux.loss(prepared, ppo.policy.aux_distribution(out, log_probs, probs))
     torch.testing.assert_close(loss, via_dist)
     assert loss.requires_grad and float(loss.detach()) > 0
     loss.backward()
