@@ -449,8 +449,9 @@ class _Gen:
         ir = self.ir
         if ir.checked.loss.kind == "hinge":
             return "hinge" if ir.is_box_action or ir.checked.loss.margin < 1.0 else "affine"
-        injective = len(set(ir.action_configs)) == len(ir.action_configs)
-        return "ce_configs" if ir.is_box_action or not injective else "ce_actions"
+        if ir.is_box_action or len(set(ir.action_configs)) < len(ir.action_configs):
+            return "ce_configs"  # log p(c) is not one action's log pi
+        return "ce_actions"
 
     def row_constants(self) -> None:
         ir = self.ir

@@ -97,3 +97,88 @@ def test_fast_path_equals_reference_with_soft_states():
   loss hinge margin 0.5
 }''')
     _check(it, _obs(it))
+
+
+EXTRA_NETS = {
+    # two env actions on one configuration: the cross-entropy needs p(c), not pi(a)
+    "ce_shared_configuration": '''intuition ce2 for "CartPole-v1" {
+  observe theta = obs[2]
+  state lean {left, right} = threshold(theta, 0.0)
+  node push {left, right} given lean { left: 0.9, 0.1  right: 0.3, 0.7 }
+  actions discrete { 0: push=left  1: push=left }
+  loss cross_entropy
+}''',
+    "box_cross_entropy": '''intuition bce for "Swimmer-v5" {
+  observe j1 = obs[1], j2 = obs[2]
+  state b1 {negative, positive} = threshold(j1, 0.0)
+  node t2 {negative, positive} given b1 { negative: 0.8, 0.2  positive: 0.3, 0.7 }
+  actions box { 0: free  1: t2 }
+  loss cross_entropy
+}''',
+    "box_margin_above_one": '''intuition bm for "Swimmer-v5" {
+  observe j1 = obs[1], j2 = obs[2]
+  state b1 {negative, positive} = threshold(j1, 0.0)
+  state b2 {negative, positive} = threshold(j2, 0.0)
+  node t1 {negative, positive} given b2 { negative: 0.2, 0.8  positive: 0.5, 0.5 }
+  node t2 {negative, positive} given b1 { negative: 0.9, 0.1  positive: 0.2, 0.8 }
+  actions box { 0: t1  1: t2 }
+  loss hinge margin 2.0 weight t1 0.5, t2 3.0
+}''',
+}
+
+
+@pytest.mark.parametrize("name", list(EXTRA_NETS), ids=list(EXTRA_NETS))
+def test_fast_path_equals_reference_for_box_and_shared_configurations(name: str):
+    it = compile_source(EXTRA_NETS[name], f"{name}.intuit")
+    _check(it, _obs(it))
+
+
+def _all_intuitions():
+    return [shire_dsl.load(p) for p in SHIPPED] + [
+        compile_source(text, f"{name}.intuit") for name, text in EXTRA_NETS.items()]
+
+
+def test_float64_rows_match_the_reference_closely():
+    """In float64 the rows are exact up to rounding: value and gradient to 1e-10."""
+    for it in _all_intuitions():
+        obs = _obs(it, 128)
+        rows = it.kernel.aux_rows(obs, torch.float64)
+        assert rows.dtype == torch.float64 and rows.shape == (128, it.kernel.ROW_WIDTH)
+        g = torch.Generator().manual_seed(2)
+        if it.ir.is_box_action:
+            loc = torch.randn(128, it.ir.n_actions, generator=g, dtype=torch.float64)
+            scale = torch.rand(it.ir.n_actions, generator=g, dtype=torch.float64) + 0.3
+            loc.requires_grad_()
+            ref = it.loss(obs, torch.distributions.Normal(loc, scale.expand_as(loc)))
+            fast = it.kernel.loss_from_normal(rows, loc, scale)
+        else:
+            loc = torch.randn(128, it.ir.n_actions, generator=g, dtype=torch.float64) * 3
+            loc.requires_grad_()
+            ref = it.loss(obs, torch.distributions.Categorical(logits=loc))
+            log_probs = torch.log_softmax(loc, -1)
+            fast = it.kernel.loss_from_log_probs(rows, log_probs, log_probs.exp())
+        (g_ref,) = torch.autograd.grad(ref, loc)
+        (g_fast,) = torch.autograd.grad(fast, loc)
+        torch.testing.assert_close(fast, ref, rtol=1e-10, atol=1e-12, msg=it.name)
+        torch.testing.assert_close(g_fast, g_ref, rtol=1e-10, atol=1e-12, msg=it.name)
+
+
+def test_agreement_from_rows_equals_agreement_from_q():
+    for it in _all_intuitions():
+        obs = _obs(it, 256)
+        g = torch.Generator().manual_seed(3)
+        out = torch.randn(256, it.ir.n_actions, generator=g) * 2
+        dist = (torch.distributions.Normal(out, torch.ones_like(out)) if it.ir.is_box_action
+                else torch.distributions.Categorical(logits=out))
+        from_rows = it.as_aux_loss().agreement(it.as_aux_loss().prepare(obs), dist)
+        from_q = it.agreement(it.prepare(obs), dist)
+        assert float(from_rows) == pytest.approx(float(from_q), nan_ok=True), it.name
+
+
+def test_the_other_action_kind_is_a_clear_error():
+    cartpole = shire_dsl.load(ROOT / "intuitions" / "cartpole.intuit").as_aux_loss()
+    swimmer = shire_dsl.load(ROOT / "intuitions" / "swimmer.intuit").as_aux_loss()
+    with pytest.raises(TypeError, match="loss_from_log_probs"):
+        cartpole.loss_from_normal(torch.zeros(2, 4), torch.zeros(2, 2), torch.ones(2))
+    with pytest.raises(TypeError, match="loss_from_normal"):
+        swimmer.loss_from_log_probs(torch.zeros(2, 6), torch.zeros(2, 2))

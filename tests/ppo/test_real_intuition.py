@@ -102,3 +102,56 @@ def test_cli_default_intuition_with_overrides_and_resume(tmp_path, capsys):
     # resuming a finished run reloads the intuition and changes nothing
     assert main(["train", "--resume", str(run), "-q"]) == 0
     assert read_metrics(run / "metrics.csv") == rows
+
+
+class _ProtocolOnly:
+    """The compiled intuition seen through the three required methods only, so that PPO
+    takes its general route (a torch distribution per minibatch)."""
+
+    def __init__(self, aux) -> None:
+        self.aux = aux
+        self.coef, self.schedule, self.schedule_value = aux.coef, aux.schedule, aux.schedule_value
+
+    def prepare(self, raw_obs):
+        return self.aux.prepare(raw_obs)
+
+    def loss(self, prepared, dist):
+        return self.aux.loss(prepared, dist)
+
+    def agreement(self, prepared, dist):
+        return self.aux.agreement(prepared, dist)
+
+
+@pytest.mark.parametrize(("env_id", "name", "extra"), [
+    ("CartPole-v1", "cartpole.intuit", dict(batch_size=64, total_steps=1024)),
+    ("Swimmer-v5", "swimmer.intuit", dict(num_envs=2, num_steps=64, batch_size=64,
+                                          total_steps=256)),
+])
+def test_fast_entry_point_trains_like_the_distribution_route(env_id, name, extra):
+    cfg = resolve_config(env_id, overrides=dict(n_epochs=2, final_eval_episodes=0,
+                                                intuition_coef=2.0, **extra))
+    fast = train(cfg, aux=_aux(name))
+    general = train(cfg, aux=_ProtocolOnly(_aux(name)))
+    fast_params = torch.nn.utils.parameters_to_vector(fast.policy.parameters())
+    general_params = torch.nn.utils.parameters_to_vector(general.policy.parameters())
+    if env_id == "CartPole-v1":  # the same tensors go into the same ops: bit for bit
+        assert torch.equal(fast_params, general_params)
+        for key in ("policy_loss", "value_loss", "intuition_loss", "agreement"):
+            assert [r[key] for r in fast.metrics] == [r[key] for r in general.metrics], key
+    else:  # scale [D] broadcast vs expanded to [B, D]: the log-std gradient sums differently
+        torch.testing.assert_close(fast_params, general_params, rtol=1e-4, atol=1e-6)
+        for key in ("policy_loss", "intuition_loss"):
+            assert [r[key] for r in fast.metrics] == pytest.approx(
+                [r[key] for r in general.metrics], rel=1e-4, abs=1e-7), key
+
+
+def test_detached_compiled_intuition_adds_its_value_and_changes_nothing():
+    cfg = resolve_config("CartPole-v1", overrides=dict(total_steps=1024, batch_size=64,
+                                                       final_eval_episodes=0))
+    vanilla = train(cfg)
+    detached = train(cfg.model_copy(update={"intuition_detach": True, "intuition_coef": 5.0}),
+                     aux=_aux("cartpole.intuit"))
+    assert torch.equal(torch.nn.utils.parameters_to_vector(vanilla.policy.parameters()),
+                       torch.nn.utils.parameters_to_vector(detached.policy.parameters()))
+    assert [r["policy_loss"] for r in vanilla.metrics] == [r["policy_loss"] for r in detached.metrics]
+    assert all(r["intuition_loss"] > 0 for r in detached.metrics)
