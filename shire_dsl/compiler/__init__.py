@@ -40,18 +40,21 @@ __all__ = [
 class AuxLoss:
     """The auxiliary-loss protocol of ``shire_dsl.ppo.aux.AuxiliaryLoss``, for one intuition.
 
-    ``prepare`` once per rollout on the raw observations: the kernel's rows [N, ROW_WIDTH]
-    (float32), every per-sample constant of the loss and the agreement (see the kernel's
-    ``LOSS_COLUMNS``); ``loss`` and ``agreement`` per minibatch on ``prepared[idx]`` and the
-    current policy's distribution. ``loss_from_log_probs`` (Discrete actions) and
-    ``loss_from_normal`` (Box) are the same loss from the policy's outputs, unchecked: the
-    hot path PPO takes.
+    Once per rollout on the raw observations: ``prepare``, the kernel's loss rows
+    [N, LOSS_COLUMNS] (float32, every per-sample constant of the loss), and
+    ``prepare_agreement``, the agreement's targets. Per minibatch, ``loss`` on
+    ``prepared[idx]`` and the current policy's distribution; ``loss_from_log_probs``
+    (Discrete actions) and ``loss_from_normal`` (Box) are the same loss from the policy's
+    outputs, unchecked: the hot path PPO takes. ``agreement`` once per update.
     """
 
     intuition: Intuition = field(repr=False)
 
     def prepare(self, raw_obs: torch.Tensor) -> torch.Tensor:
         return self.intuition.kernel.aux_rows(raw_obs)
+
+    def prepare_agreement(self, raw_obs: torch.Tensor) -> torch.Tensor:
+        return self.intuition.kernel.agreement_rows(raw_obs)
 
     def loss(self, prepared: torch.Tensor, dist: torch.distributions.Distribution) -> torch.Tensor:
         return self.intuition.kernel.loss_from_rows(prepared, dist)

@@ -31,19 +31,22 @@ class AuxiliaryLoss(Protocol):
         shape ``[N, obs_dim]`` float32 for ``Box`` observations, ``[N]`` int64 for
         ``Discrete`` ones. Returns a per-sample tensor ``[N, K]``: whatever the loss needs
         per sample that depends on the observations alone (for the compiled intuition:
-        the loss's per-sample weights and the agreement's targets), so that a minibatch
-        costs only the policy side. PPO indexes it with each minibatch's indices.
-        ``raw_obs`` is a view of the rollout buffer: do not keep it past the call (the
-        next rollout overwrites it); the returned tensor is PPO's to keep for the update.
+        the loss's per-sample weights), so that a minibatch costs only the policy side.
+        PPO indexes it with each minibatch's indices. ``raw_obs`` is a view of the rollout
+        buffer: do not keep it past the call (the next rollout overwrites it); the
+        returned tensor is PPO's to keep for the update.
     ``loss(prepared, dist)``
         ``prepared[minibatch_idx]`` and the CURRENT policy's distribution for those
         observations: ``torch.distributions.Categorical(logits=...)`` for ``Discrete``
         actions, ``torch.distributions.Normal(loc [B, D], scale [B, D])`` for ``Box``.
         Returns a differentiable scalar.
-    ``agreement(prepared, dist)``
-        A scalar in [0, 1]: the share of samples where the policy's most likely action
-        equals the intuition's, over the rows where the intuition is confident; nan if
-        there are none. Logged, never differentiated.
+    ``agreement(targets, dist)``
+        Once per update, on the whole buffer: a scalar in [0, 1], the share of samples
+        where the policy's most likely action equals the intuition's, over the rows where
+        the intuition is confident; nan if there are none. Logged, never differentiated.
+        ``targets`` is ``prepare_agreement(raw_obs)`` when the loss has that optional
+        method (the agreement's own per-sample targets, kept apart from the loss's rows so
+        that a minibatch reads no column it does not use), else ``prepare``'s tensor.
 
     Optional methods PPO calls instead of ``loss`` when present, with the same value and
     gradient but no distribution object built per minibatch (each costs µs here):
@@ -65,7 +68,7 @@ class AuxiliaryLoss(Protocol):
     ) -> torch.Tensor: ...
 
     def agreement(
-        self, prepared: torch.Tensor, dist: torch.distributions.Distribution
+        self, targets: torch.Tensor, dist: torch.distributions.Distribution
     ) -> torch.Tensor: ...
 
 

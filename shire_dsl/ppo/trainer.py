@@ -355,7 +355,8 @@ class PPO:
 
     # -- 3. update -------------------------------------------------------------------------
     def update(self, batch: dict[str, torch.Tensor], prepared: torch.Tensor | None,
-               aux_coef: float) -> dict[str, float]:
+               aux_coef: float, agreement_targets: torch.Tensor | None = None
+               ) -> dict[str, float]:
         c = self.config
         policy, optimizer, flat_grad = self.policy, self.optimizer, self.flat_grad
         frac = 1.0 - self.update_idx / c.num_updates  # update_idx: updates done before this
@@ -460,7 +461,8 @@ class PPO:
         if prepared is not None:
             with torch.no_grad():
                 dist = policy.distribution(policy.actor_out(b_obs))
-                row["agreement"] = float(self.aux.agreement(prepared, dist))
+                targets = prepared if agreement_targets is None else agreement_targets
+                row["agreement"] = float(self.aux.agreement(targets, dist))
         return row
 
     def _aux_loss_fn(self):
@@ -512,7 +514,7 @@ class PPO:
             while self.update_idx < c.num_updates and not self.solve.stopped:
                 truncations = self.collect_rollout()
                 batch = self.compute_advantages(truncations)
-                prepared = None
+                prepared = targets = None
                 coef = 0.0
                 if self.aux is not None:
                     # only until_reward reads the return (a list and a mean per update otherwise)
@@ -523,7 +525,9 @@ class PPO:
                     )
                     with torch.no_grad():
                         prepared = self.aux.prepare(raw)
-                row = self.update(batch, prepared, coef)
+                        if hasattr(self.aux, "prepare_agreement"):
+                            targets = self.aux.prepare_agreement(raw)
+                row = self.update(batch, prepared, coef, targets)
                 self.update_idx += 1
 
                 wall = self._wall()

@@ -143,7 +143,7 @@ def test_float64_rows_match_the_reference_closely():
     for it in _all_intuitions():
         obs = _obs(it, 128)
         rows = it.kernel.aux_rows(obs, torch.float64)
-        assert rows.dtype == torch.float64 and rows.shape == (128, it.kernel.ROW_WIDTH)
+        assert rows.dtype == torch.float64 and rows.shape == (128, it.kernel.LOSS_COLUMNS)
         g = torch.Generator().manual_seed(2)
         if it.ir.is_box_action:
             loc = torch.randn(128, it.ir.n_actions, generator=g, dtype=torch.float64)
@@ -170,7 +170,8 @@ def test_agreement_from_rows_equals_agreement_from_q():
         out = torch.randn(256, it.ir.n_actions, generator=g) * 2
         dist = (torch.distributions.Normal(out, torch.ones_like(out)) if it.ir.is_box_action
                 else torch.distributions.Categorical(logits=out))
-        from_rows = it.as_aux_loss().agreement(it.as_aux_loss().prepare(obs), dist)
+        aux = it.as_aux_loss()
+        from_rows = aux.agreement(aux.prepare_agreement(obs), dist)
         from_q = it.agreement(it.prepare(obs), dist)
         assert float(from_rows) == pytest.approx(float(from_q), nan_ok=True), it.name
 
@@ -179,6 +180,6 @@ def test_the_other_action_kind_is_a_clear_error():
     cartpole = shire_dsl.load(ROOT / "intuitions" / "cartpole.intuit").as_aux_loss()
     swimmer = shire_dsl.load(ROOT / "intuitions" / "swimmer.intuit").as_aux_loss()
     with pytest.raises(TypeError, match="loss_from_log_probs"):
-        cartpole.loss_from_normal(torch.zeros(2, 4), torch.zeros(2, 2), torch.ones(2))
+        cartpole.loss_from_normal(torch.zeros(2, 2), torch.zeros(2, 2), torch.ones(2))
     with pytest.raises(TypeError, match="loss_from_normal"):
         swimmer.loss_from_log_probs(torch.zeros(2, 6), torch.zeros(2, 2))

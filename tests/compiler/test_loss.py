@@ -250,7 +250,9 @@ def test_aux_loss_protocol():
     assert (soft.coef, soft.schedule, soft.schedule_value) == (0.5, "until_reward", -120.0)
     obs = obs_tensor(it)
     prepared = aux.prepare(obs)
-    assert prepared.shape == (len(obs), it.kernel.ROW_WIDTH) and prepared.dtype == torch.float32
+    assert prepared.shape == (len(obs), it.kernel.LOSS_COLUMNS) and prepared.dtype == torch.float32
+    targets = aux.prepare_agreement(obs)
+    assert targets.shape == (len(obs), it.ir.n_actions) and targets.dtype == torch.float32
     assert not prepared.requires_grad
 
 

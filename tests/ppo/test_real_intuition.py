@@ -105,7 +105,7 @@ def test_cli_default_intuition_with_overrides_and_resume(tmp_path, capsys):
 
 
 class _ProtocolOnly:
-    """The compiled intuition seen through the three required methods only, so that PPO
+    """The compiled intuition without its entry points on the policy's outputs, so that PPO
     takes its general route (a torch distribution per minibatch)."""
 
     def __init__(self, aux) -> None:
@@ -118,8 +118,11 @@ class _ProtocolOnly:
     def loss(self, prepared, dist):
         return self.aux.loss(prepared, dist)
 
-    def agreement(self, prepared, dist):
-        return self.aux.agreement(prepared, dist)
+    def prepare_agreement(self, raw_obs):
+        return self.aux.prepare_agreement(raw_obs)
+
+    def agreement(self, targets, dist):
+        return self.aux.agreement(targets, dist)
 
 
 @pytest.mark.parametrize(("env_id", "name", "extra"), [
