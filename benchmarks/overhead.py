@@ -39,9 +39,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from shire_dsl.compiler import load  # noqa: E402
-from shire_dsl.compiler.pgmpy_bridge import query_row, to_pgmpy  # noqa: E402
 from shire_dsl.compiler.reference import encode_sample  # noqa: E402
+from shire_dsl.guide import load  # noqa: E402
+from shire_dsl.io.bif import query_row, to_pgmpy  # noqa: E402
 
 
 def rollout_observations(env_id: str, n: int, seed: int) -> np.ndarray:

@@ -7,12 +7,12 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:  # pragma: no cover
-    from shire_dsl.compiler import IntuitionLoss
+    from shire_dsl.guide import IntuitionLoss
 
 
 def load(path: Any) -> IntuitionLoss:
     """Parse, check and compile an ``.intuit`` file into its loss (cached by path and content)."""
-    from shire_dsl.compiler import load as _load
+    from shire_dsl.guide import load as _load
 
     return _load(path)
 

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
-from shire_dsl.ppo import load_agent, resolve_config, runlog, train
+from shire_dsl.io import runlog
+from shire_dsl.ppo import load_agent, resolve_config, train
 
 N_OBS = 1000
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from shire_dsl import fsio
+from shire_dsl.io import fsio
 
 
 def _leftovers(d: Path) -> list[str]:

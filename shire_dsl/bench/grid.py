@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shire_dsl.fsio import append_durable
+from shire_dsl.io.fsio import append_durable
 from shire_dsl.registry import ALL_ROWS, CONTROL_ROWS, PAPER_ROWS, Row  # noqa: F401 (re-exported)
 
 # vanilla: PPO alone. shire: PPO + the intuition with its file's (default) loss settings.

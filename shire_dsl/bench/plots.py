@@ -13,7 +13,7 @@ import numpy as np
 
 from shire_dsl.bench.grid import Row
 from shire_dsl.bench.tables import records_for
-from shire_dsl.fsio import save_figure
+from shire_dsl.io.fsio import save_figure
 
 COLORS = {"vanilla": "#444444", "shire": "#d1495b", "shire-notrust": "#edae49",
           "shire-detached": "#00798c"}

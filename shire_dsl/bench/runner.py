@@ -20,7 +20,7 @@ from shire_dsl.bench.grid import (
 )
 from shire_dsl.bench.plots import learning_curves
 from shire_dsl.bench.tables import table1, table2
-from shire_dsl.fsio import append_durable, write_atomic
+from shire_dsl.io.fsio import append_durable, write_atomic
 
 
 class GridProgress:

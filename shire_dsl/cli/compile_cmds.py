@@ -13,7 +13,7 @@ from pathlib import Path
 
 from shire_dsl.cli import UsageError
 from shire_dsl.cli.lang_cmds import expand_paths
-from shire_dsl.fsio import fsync_dir, fsync_file, write_atomic
+from shire_dsl.io.fsio import fsync_dir, fsync_file, write_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -59,7 +59,7 @@ def _print_errors(path: Path, exc) -> None:
 
 
 def run_compile(args: argparse.Namespace) -> int:
-    from shire_dsl.compiler import load
+    from shire_dsl.guide import load
     from shire_dsl.lang import ShireError
 
     out = Path(args.output)
@@ -97,8 +97,8 @@ def run_compile(args: argparse.Namespace) -> int:
 
 def _render_files(tmp: Path, stem: str, intuition) -> list[str]:
     """Write one intuition's three outputs into ``tmp``; return their names."""
-    from shire_dsl.compiler.artifacts import save_table
-    from shire_dsl.compiler.pgmpy_bridge import write_bif
+    from shire_dsl.io.artifacts import save_table
+    from shire_dsl.io.bif import write_bif
 
     ir = intuition.ir
     names = [f"{stem}.py", f"{stem}.pt", f"{stem}.bif"]
@@ -161,7 +161,9 @@ def parse_obs(text: str) -> list[float]:
 
 
 def run_inspect(args: argparse.Namespace) -> int:
-    from shire_dsl.compiler import describe, load
+    from shire_dsl.explain import describe
+    from shire_dsl.explain.trace import trace
+    from shire_dsl.guide import load
     from shire_dsl.lang import ShireError
 
     obs = parse_obs(args.obs) if args.obs is not None else None
@@ -186,7 +188,7 @@ def run_inspect(args: argparse.Namespace) -> int:
     if obs is not None:
         row = _obs_row(intuition, obs)
         try:
-            sections.append(intuition.trace(row).render())
+            sections.append(trace(intuition, row).render())
         except ShireError as exc:
             print(exc.render(), file=sys.stderr)
             return 1

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
-from shire_dsl.fsio import write_atomic  # beside the target, fsynced, renamed over it
+from shire_dsl.io.fsio import write_atomic  # beside the target, fsynced, renamed over it
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -93,7 +93,7 @@ def run_check(args: argparse.Namespace) -> int:
 
 def _table_warnings(checked) -> list:
     # Imported here: it compiles (torch), which a file with errors never needs.
-    from shire_dsl.compiler.diagnose import unreachable_q
+    from shire_dsl.explain.diagnose import unreachable_q
 
     return unreachable_q(checked)
 

@@ -194,7 +194,7 @@ def kernel_table(kernel: types.ModuleType) -> torch.Tensor:
     the .pt file that ``shire compile`` writes beside the module."""
     if kernel.TABLE is not None:
         return torch.tensor(kernel.TABLE, dtype=torch.float64)
-    from shire_dsl.compiler.artifacts import load_table  # only kernels with a big table
+    from shire_dsl.io.artifacts import load_table  # only kernels with a big table
 
     here = getattr(kernel, "__file__", None)
     if not here:

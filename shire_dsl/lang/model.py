@@ -102,7 +102,7 @@ class LossSpec:
     coef: float = 1.0
     schedule: str = "constant"  # "constant" | "linear" | "until_reward"
     schedule_value: float | None = None
-    # Per-evidence-row trust (see shire_dsl.compiler.trust); None: the runtime's default.
+    # Per-evidence-row trust (see shire_dsl.guide.trust); None: the runtime's default.
     trust: str | None = None  # "off" | "advantage"
     trust_prior: float | None = None
     trust_rate: float | None = None

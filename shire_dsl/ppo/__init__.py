@@ -9,8 +9,8 @@ with the :class:`AuxiliaryLoss` methods can be passed as ``aux``.
     agent = load_agent("runs/cp"); agent.act(raw_obs); agent.distribution(raw_obs)
 """
 
+from shire_dsl.guide.aux import AuxiliaryLoss, CoefSchedule, parse_schedule
 from shire_dsl.ppo.agent import Agent, load_agent
-from shire_dsl.ppo.aux import AuxiliaryLoss, CoefSchedule, parse_schedule
 from shire_dsl.ppo.config import (
     PRESETS,
     SOLVED_REWARD,

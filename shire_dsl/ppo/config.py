@@ -18,7 +18,7 @@ from typing import Any, Literal
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from shire_dsl.ppo.aux import parse_schedule
+from shire_dsl.guide.aux import parse_schedule
 from shire_dsl.registry import SOLVED_REWARD
 
 

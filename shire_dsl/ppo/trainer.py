@@ -29,15 +29,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from shire_dsl.policy_output import CategoricalOutput, GaussianOutput
-from shire_dsl.ppo import runlog
-from shire_dsl.ppo.aux import (
+from shire_dsl.guide.aux import (
     UNTIL_REWARD_WINDOW,
     AuxiliaryLoss,
     CoefSchedule,
     format_schedule,
     parse_schedule,
 )
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
+from shire_dsl.io import runlog
 from shire_dsl.ppo.config import PPOConfig, config_to_toml
 from shire_dsl.ppo.envs import make_vec_env, space_info
 from shire_dsl.ppo.evaluate import evaluate

@@ -11,7 +11,7 @@ from typing import Any
 
 import torch
 
-from shire_dsl.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 
 
 def policy_output(dist: torch.distributions.Distribution) -> PolicyOutput:
@@ -71,7 +71,7 @@ class IntuitionTerm:
 
 @dataclass(frozen=True)
 class TrustTerm:
-    """Per-evidence-row trust for one run (``shire_dsl.compiler.trust``): ``step`` once per
+    """Per-evidence-row trust for one run (``shire_dsl.guide.trust``): ``step`` once per
     rollout adds the rollout's evidence and returns its rows scaled by trust."""
 
     _trust: Any

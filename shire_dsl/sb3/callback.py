@@ -18,7 +18,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
-from shire_dsl.ppo.aux import CoefSchedule, parse_schedule
+from shire_dsl.guide.aux import CoefSchedule, parse_schedule
 from shire_dsl.sb3._adapter import TrustTerm
 from shire_dsl.sb3.buffer import IntuitionRolloutBuffer
 from shire_dsl.sb3.policy import IntuitionPolicy
@@ -32,7 +32,7 @@ class IntuitionCallback(BaseCallback):
 
     :param schedule: ``constant``, ``linear:N`` or ``until_reward:R``; None takes the
         intuition file's. ``until_reward`` reads the mean return of SB3's last 100 episodes.
-    :param trust: per-evidence-row trust (``shire_dsl.compiler.trust``), updated once per
+    :param trust: per-evidence-row trust (``shire_dsl.guide.trust``), updated once per
         rollout from its actions and advantages: None takes the intuition file's ``trust``
         option (the compiler's default where it has none), ``"off"`` or ``"advantage"``
         choose; a callable ``(rows, actions, advantages) -> rows`` replaces it with one's own

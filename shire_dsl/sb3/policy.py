@@ -22,8 +22,8 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from shire_dsl import registry
-from shire_dsl.compiler import compile_source
-from shire_dsl.compiler.trust import Trust
+from shire_dsl.guide import compile_source
+from shire_dsl.guide.trust import Trust
 from shire_dsl.sb3._adapter import intuition_term
 
 

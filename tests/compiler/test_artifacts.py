@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
-from shire_dsl.compiler import load
-from shire_dsl.compiler.artifacts import FORMAT, KEYS, CompiledTable, load_table, save_table
+from shire_dsl.guide import load
+from shire_dsl.io.artifacts import FORMAT, KEYS, CompiledTable, load_table, save_table
 from tests.compiler.helpers import SHIPPED
 
 

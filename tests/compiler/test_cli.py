@@ -11,8 +11,10 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
-from shire_dsl.compiler import load, runtime
-from shire_dsl.compiler.pgmpy_bridge import read_bif
+from shire_dsl.compiler import runtime
+from shire_dsl.explain.trace import trace
+from shire_dsl.guide import load
+from shire_dsl.io.bif import read_bif
 from tests.compiler.helpers import ROOT, SHIPPED, TEST_NETS, obs_tensor
 
 NET = {p.stem: p for p in TEST_NETS}
@@ -93,7 +95,7 @@ def test_compile_into_an_existing_directory_keeps_other_files(tmp_path):
 
 
 def test_failed_compile_leaves_no_half_written_outputs(tmp_path, monkeypatch, capsys):
-    import shire_dsl.compiler.pgmpy_bridge as bridge
+    import shire_dsl.io.bif as bridge
 
     def broken(ir, path):
         path.write_text("network half {")  # partway through, then it fails
@@ -155,17 +157,17 @@ def test_inspect_every_shipped_file(path, capsys):
 
 def test_trace_matches_the_kernel():
     it = load(next(p for p in SHIPPED if p.stem == "taxi"))
-    t = it.trace(328)
+    t = trace(it, 328)
     assert t.preferred == int(it.preferred_action(torch.tensor([328]))[0])
     assert dict((n, v) for _k, n, v in t.values)["goal_row"] == 4.0
     q = it.intuition(torch.tensor([328]), torch.float64)[0]
     assert list(t.q.values()) == pytest.approx(q.tolist())
     swim = load(next(p for p in SHIPPED if p.stem == "swimmer"))
     row = [0.0, 0.3, -0.2, 0, 0, 0, 0, 0]
-    t = swim.trace(row)
+    t = trace(swim, row)
     assert t.preferred == swim.preferred_action(torch.tensor([row])).int().tolist()[0]
     soft = load(NET["soft_multi"])
-    t = soft.trace([-0.5, 0.001])
+    t = trace(soft, [-0.5, 0.001])
     assert len(t.evidence) > 1 and abs(sum(w for _, w in t.evidence) - 1) < 1e-9
     assert "mixture" in t.render()
 

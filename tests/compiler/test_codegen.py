@@ -8,7 +8,7 @@ import re
 import pytest
 import torch
 
-from shire_dsl.compiler import compile_source, load
+from shire_dsl.guide import compile_source, load
 from tests.compiler.helpers import ROOT, SHIPPED
 
 
@@ -85,7 +85,7 @@ def test_compile_source_exposes_the_api():
     assert namespace["encode"](obs).tolist() == [0, 1]
     # prepare + loss is DESIGN.md's hinge: max(0, m - y z) scaled by |2q - 1| = 0.6 per row,
     # m = 0.8 the file's margin.
-    from shire_dsl.policy_output import CategoricalOutput
+    from shire_dsl.guide.policy_output import CategoricalOutput
 
     def policy(logits):  # a Categorical policy's output on the two observations
         return CategoricalOutput.from_logits(torch.tensor(logits))

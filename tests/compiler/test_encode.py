@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from shire_dsl.compiler import compile_source, load
 from shire_dsl.compiler.reference import encode_sample, evaluate
+from shire_dsl.guide import compile_source, load
 from tests.compiler.helpers import SHIPPED, TEST_NETS, obs_tensor, random_obs
 
 NET = {p.stem: p for p in TEST_NETS}

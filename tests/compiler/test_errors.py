@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from shire_dsl.compiler import ObservationError, load
+from shire_dsl.guide import ObservationError, load
 from shire_dsl.lang import ShireError
 from tests.compiler.helpers import SHIPPED, TEST_NETS
 
@@ -98,7 +98,7 @@ def test_shape_errors():
 def test_bad_values_in_taxi_lookups_still_raise():
     """A Discrete-observation kernel looks values up in a table; values whose lets are NaN
     are flagged when the table is built, and a batch that contains one raises."""
-    from shire_dsl.compiler import compile_source
+    from shire_dsl.guide import compile_source
 
     it = compile_source("""intuition frozen for "FrozenLake-v1" {
       observe (row, col) = decode(obs, [4, 4])

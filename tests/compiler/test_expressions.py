@@ -10,8 +10,8 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shire_dsl.compiler import compile_source
 from shire_dsl.compiler.reference import encode_sample
+from shire_dsl.guide import compile_source
 from shire_dsl.lang.functions import FUNCTIONS
 
 NAMES = ["a", "b", "c", "d"]

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 import shire_dsl
-from shire_dsl.compiler import compile_source
-from shire_dsl.policy_output import CategoricalOutput, GaussianOutput
+from shire_dsl.guide import compile_source
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from tests.compiler.helpers import reference_loss
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -8,10 +8,11 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shire_dsl.compiler import compile_source, infer, load
+from shire_dsl.compiler import infer
 from shire_dsl.compiler.ir import lower
-from shire_dsl.compiler.pgmpy_bridge import pgmpy_table, to_pgmpy
 from shire_dsl.compiler.reference import encode_sample, evidence_weights
+from shire_dsl.guide import compile_source, load
+from shire_dsl.io.bif import pgmpy_table, to_pgmpy
 from shire_dsl.lang import check_file
 from tests.compiler.helpers import SHIPPED, TEST_NETS, random_obs
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from shire_dsl.compiler import compile_source, load
+from shire_dsl.guide import compile_source, load
 from tests.compiler.helpers import (
     SHIPPED,
     TEST_NETS,
@@ -255,7 +255,7 @@ def test_agreement_box():
 
 
 def test_aux_loss_protocol():
-    aux_mod = pytest.importorskip("shire_dsl.ppo.aux")
+    aux_mod = pytest.importorskip("shire_dsl.guide.aux")
     it = load(NET["hidden_chain"])
     assert isinstance(it, aux_mod.AuxiliaryLoss)
     assert (it.coef, it.schedule, it.schedule_value, it.env_id) == (
@@ -271,7 +271,7 @@ def test_aux_loss_protocol():
 
 
 def test_policy_output_values_and_distributions_give_the_same_loss():
-    from shire_dsl.policy_output import CategoricalOutput, GaussianOutput
+    from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 
     for path in (SHIPPED[0], NET["box_free"]):
         it = load(path)
@@ -326,7 +326,7 @@ def test_cuda_matches_cpu(path):
     if it.checked.env.obs_kind == "box":
         bad = gobs.clone()
         bad[7, it.ir.observations[0].index] = float("nan")
-        from shire_dsl.compiler import ObservationError
+        from shire_dsl.guide import ObservationError
 
         with pytest.raises(ObservationError, match="batch index 7"):
             it.encode(bad)

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import torch
 
-from shire_dsl.compiler import compile_source, runtime
+from shire_dsl.compiler import runtime
+from shire_dsl.guide import compile_source
 
 SOURCE = """intuition numbers for "CartPole-v1" {
   observe x = obs[0], v = obs[1], theta = obs[2]

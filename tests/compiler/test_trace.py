@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from shire_dsl.compiler import compile_source, load
 from shire_dsl.compiler.runtime import ObservationError
+from shire_dsl.explain.trace import trace
+from shire_dsl.guide import compile_source, load
 from tests.compiler.helpers import SHIPPED, TEST_NETS
 
 NET = {p.stem: p for p in TEST_NETS}
@@ -56,7 +57,7 @@ def test_trace_values_memberships_and_evidence_equal_the_kernels(path):
     kernel_values = [val for m, val in zip(k.VALUES, v, strict=True) if m[1] != "input"]
     label_index = {ir.evidence_label(e): e for e in range(ir.n_evidence)}
     for i, row in enumerate(obs):
-        t = it.trace(int(row) if row.dim() == 0 else row.tolist())
+        t = trace(it, int(row) if row.dim() == 0 else row.tolist())
         assert [(kind, name) for kind, name, _ in t.values] == shown
         for (_kind, name, got), val in zip(t.values, kernel_values, strict=True):
             want = float(val[i]) if isinstance(val, torch.Tensor) else float(val)
@@ -91,7 +92,7 @@ def test_soft_test_nets_trace_like_the_kernel(name):
     obs = _space_obs(it, 50, seed=1)
     m = it.encode(obs if obs.dim() == 1 else obs.to(torch.float64), torch.float64)
     for i, row in enumerate(obs):
-        t = it.trace(int(row) if row.dim() == 0 else row.tolist())
+        t = trace(it, int(row) if row.dim() == 0 else row.tolist())
         got = dict(t.evidence)
         for e in range(it.ir.n_evidence):
             want = float(m[i, e]) if m.dim() == 2 else float(int(m[i]) == e)
@@ -101,10 +102,10 @@ def test_soft_test_nets_trace_like_the_kernel(name):
 def test_trace_raises_the_kernels_error_for_nan_observations_and_values():
     it = load(SHIPPED[0])
     with pytest.raises(ObservationError, match="NaN"):
-        it.trace([0.0, 0.0, math.nan, 0.0])
+        trace(it, [0.0, 0.0, math.nan, 0.0])
     guarded = load(NET["guarded"])
     with pytest.raises(ObservationError, match="let 'root' is NaN"):
-        guarded.trace([-1.0, 0.0, 0.5, 0.0])
+        trace(guarded, [-1.0, 0.0, 0.5, 0.0])
 
 
 def test_trace_of_an_inf_state_input_names_the_state():
@@ -122,7 +123,7 @@ def test_trace_of_an_inf_state_input_names_the_state():
 }
 """
     it = compile_source(src)
-    assert it.trace([0.0, 0.0, 0.0, 0.0]).states[0].chosen == "hi"
+    assert trace(it, [0.0, 0.0, 0.0, 0.0]).states[0].chosen == "hi"
     with pytest.raises(ObservationError, match="inf") as info:
-        it.trace([1000.0, 0.0, 0.0, 0.0])
+        trace(it, [1000.0, 0.0, 0.0, 0.0])
     assert info.value.component == "s"

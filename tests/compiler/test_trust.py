@@ -8,13 +8,13 @@ import math
 import pytest
 import torch
 
-from shire_dsl.compiler.trust import (
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
+from shire_dsl.guide.trust import (
     Trust,
     TrustSettings,
     box_preference,
     discrete_preference,
 )
-from shire_dsl.policy_output import CategoricalOutput, GaussianOutput
 
 # Two evidence rows of a CartPole-like net: row 0 prefers action 0, row 1 action 1;
 # row 2 has no opinion (0.5 / 0.5).

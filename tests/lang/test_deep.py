@@ -16,7 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shire_dsl.cli import main
-from shire_dsl.compiler import compile_source
+from shire_dsl.explain.trace import trace
+from shire_dsl.guide import compile_source
 from shire_dsl.lang import ShireError, check, check_source, parse
 from shire_dsl.lang.format import format_tree
 from shire_dsl.lang.limits import MAX_NESTING
@@ -119,7 +120,7 @@ def test_compile_and_trace_whatever_the_checker_accepts(text: str):
         return
     intuition = compile_source(text, "deep.intuit")  # codegen walks the depth the checker let by
     assert intuition.table.shape == (4, 2)
-    intuition.trace([0.1, 0.2, 0.3, -0.4]).render()
+    trace(intuition, [0.1, 0.2, 0.3, -0.4]).render()
 
 
 @settings(max_examples=30, deadline=None,

@@ -1,5 +1,5 @@
 """The warning that needs the compiled table: q on action configurations no env action
-produces (shire_dsl.compiler.diagnose, called by `shire check`)."""
+produces (shire_dsl.explain.diagnose, called by `shire check`)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from shire_dsl.cli import main
-from shire_dsl.compiler import compile_source
-from shire_dsl.compiler.diagnose import UNREACHABLE_SHARE, unreachable_q
+from shire_dsl.explain.diagnose import UNREACHABLE_SHARE, unreachable_q
+from shire_dsl.guide import compile_source
 from shire_dsl.lang import check_file, check_source
 
 ROOT = Path(__file__).resolve().parents[2]

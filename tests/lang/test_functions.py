@@ -7,7 +7,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shire_dsl.compiler import compile_source
+from shire_dsl.guide import compile_source
 from shire_dsl.lang.functions import FUNCTIONS, _wrap, fold
 from shire_dsl.lang.parser import parse
 

@@ -121,7 +121,7 @@ def test_taxi_with_wildcards_has_half_the_rows_and_the_same_table():
 
 
 def test_taxi_compiles_to_the_identical_table():
-    from shire_dsl.compiler import compile_source
+    from shire_dsl.guide import compile_source
 
     a = compile_source(TAXI_EXPLICIT.read_text(), "taxi_explicit.intuit").table
     b = compile_source(TAXI.read_text(), "taxi.intuit").table

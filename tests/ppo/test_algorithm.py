@@ -10,7 +10,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from shire_dsl.policy_output import CategoricalOutput
+from shire_dsl.guide.policy_output import CategoricalOutput
 from shire_dsl.ppo import PPO, resolve_config, train
 from shire_dsl.ppo.policy import OneHotLinear
 from tests.ppo.helpers import HORIZON, TERMINATING_ENV, TRUNCATING_ENV, CartPoleLeanAux

@@ -11,9 +11,9 @@ import torch
 
 import shire_dsl
 from shire_dsl.cli import main
-from shire_dsl.policy_output import CategoricalOutput
+from shire_dsl.guide.policy_output import CategoricalOutput
+from shire_dsl.io.runlog import read_metrics
 from shire_dsl.ppo import PPO, resolve_config, train
-from shire_dsl.ppo.runlog import read_metrics
 from shire_dsl.registry import DEFAULT_INTUITIONS, intuition_path
 
 
@@ -28,7 +28,7 @@ def test_every_default_intuition_is_for_its_env_and_satisfies_the_protocol():
     prove that three attributes exist)."""
     import gymnasium as gym
 
-    from shire_dsl.policy_output import GaussianOutput
+    from shire_dsl.guide.policy_output import GaussianOutput
 
     for env_id, name in DEFAULT_INTUITIONS.items():
         aux = _aux(name)

@@ -17,9 +17,9 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
+from shire_dsl.io.runlog import METRICS_COLUMNS, TIMING_COLUMNS, load_checkpoint, read_metrics
 from shire_dsl.ppo import load_agent, load_saved_config, resolve_config, train
 from shire_dsl.ppo.evaluate import EvalResult
-from shire_dsl.ppo.runlog import METRICS_COLUMNS, TIMING_COLUMNS, load_checkpoint, read_metrics
 from tests.ppo.helpers import CartPoleLeanAux
 
 REPO = Path(__file__).resolve().parents[2]
@@ -46,7 +46,7 @@ def test_run_directory_layout(tmp_path):
 
 
 def test_metrics_rows_are_durable_before_the_checkpoint_that_claims_them(tmp_path, monkeypatch):
-    from shire_dsl.ppo import runlog
+    from shire_dsl.io import runlog
 
     events: list[str] = []
     real_sync, real_save = runlog.MetricsWriter.sync, runlog.save_checkpoint

@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from shire_dsl.ppo import resolve_config, runlog, train
+from shire_dsl.io import runlog
+from shire_dsl.ppo import resolve_config, train
 
 pytest.importorskip("tensorboard")
 

@@ -11,8 +11,8 @@ import pytest
 
 import shire_dsl
 from shire_dsl.cli import main
+from shire_dsl.io.runlog import CHECKPOINT_FILE, TRUST_FILE, load_checkpoint, read_metrics
 from shire_dsl.ppo import resolve_config, train
-from shire_dsl.ppo.runlog import CHECKPOINT_FILE, TRUST_FILE, load_checkpoint, read_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
 SWAPPED = ROOT / "benchmarks" / "controls" / "cartpole_angvel_swapped.intuit"

@@ -17,7 +17,7 @@ from stable_baselines3 import A2C, PPO  # noqa: E402
 from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
-from shire_dsl.compiler import compile_source  # noqa: E402
+from shire_dsl.guide import compile_source  # noqa: E402
 from shire_dsl.sb3 import IntuitionCallback, IntuitionPolicy, IntuitionRolloutBuffer  # noqa: E402
 
 INTUITIONS = Path(__file__).resolve().parents[2] / "intuitions"
@@ -285,7 +285,7 @@ def test_training_without_the_callback_is_an_error_not_a_silent_no_op():
 
 
 def test_an_intuition_for_other_observations_fails_at_construction():
-    from shire_dsl.compiler import ObservationError
+    from shire_dsl.guide import ObservationError
 
     with pytest.raises(ObservationError):
         PPO(IntuitionPolicy, _venv("Pendulum-v1"), policy_kwargs=dict(intuition=CARTPOLE), device="cpu")

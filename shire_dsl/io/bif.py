@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shire_dsl.compiler.ir import IntuitionIR
+if TYPE_CHECKING:  # the IR is only a type here: io sits below the compiler
+    from shire_dsl.compiler.ir import IntuitionIR
+
 
 
 def _pgmpy():

@@ -26,7 +26,7 @@ from typing import Any
 
 import torch
 
-from shire_dsl.fsio import AppendFile, write_atomic
+from shire_dsl.io.fsio import AppendFile, write_atomic
 
 METRICS_COLUMNS = (
     "update", "steps", "wall_s", "episodes", "ep_return_mean", "ep_length_mean",

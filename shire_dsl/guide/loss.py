@@ -8,7 +8,7 @@ the kernel's evidence and the exact table q(c | e):
   (computed from q, which depends on the observations alone) followed by the agreement's
   targets, as one float tensor ``[N, loss_columns + agreement_columns]``;
 - ``loss(rows, output)``, per minibatch: a few tensor ops on ``rows[idx]`` and the current
-  policy's output (:mod:`shire_dsl.policy_output`), differentiable in the policy;
+  policy's output (:mod:`shire_dsl.guide.policy_output`), differentiable in the policy;
 - ``agreement(rows, output)``, once per update: how often the policy's most likely action
   is one the intuition prefers, over the rows where the intuition is confident.
 
@@ -39,7 +39,7 @@ from typing import Any
 
 import torch
 
-from shire_dsl.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 
 # log(p) is taken of p clamped to at least this (cross-entropy loss).
 LOG_FLOOR = 1e-8

@@ -14,12 +14,14 @@ import io
 import os
 import pickle
 from dataclasses import dataclass
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 import torch
 
-from shire_dsl.compiler.ir import IntuitionIR
-from shire_dsl.fsio import write_atomic
+from shire_dsl.io.fsio import write_atomic
+
+if TYPE_CHECKING:  # the IR is only a type here: io sits below the compiler
+    from shire_dsl.compiler.ir import IntuitionIR
 
 FORMAT = 1
 

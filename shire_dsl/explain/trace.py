@@ -26,7 +26,7 @@ from shire_dsl.compiler import reference, runtime
 from shire_dsl.lang.errors import Diagnostic
 
 if TYPE_CHECKING:  # pragma: no cover
-    from shire_dsl.compiler import Intuition
+    from shire_dsl.guide import IntuitionLoss as Intuition
 
 
 @dataclass(frozen=True)

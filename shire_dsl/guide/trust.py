@@ -56,7 +56,7 @@ import numpy as np
 import torch
 from scipy.special import ndtr
 
-from shire_dsl.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 
 TRUST_KINDS = ("off", "advantage")
 # What a loss clause without a trust option gets (chosen by measurement: see the README).

@@ -18,7 +18,7 @@ from typing import Literal, Protocol, runtime_checkable
 
 import torch
 
-from shire_dsl.policy_output import PolicyOutput
+from shire_dsl.guide.policy_output import PolicyOutput
 
 ScheduleKind = Literal["constant", "linear", "until_reward"]
 SCHEDULE_KINDS: tuple[str, ...] = ("constant", "linear", "until_reward")
@@ -40,7 +40,7 @@ class AuxiliaryLoss(Protocol):
         rollout overwrites it); the returned tensor is PPO's to keep for the update.
     ``loss(rows, output)``
         ``rows[minibatch_idx]`` and the CURRENT policy's output for those observations (see
-        :mod:`shire_dsl.policy_output`): ``CategoricalOutput(log_probs [B, n], probs [B, n])``
+        :mod:`shire_dsl.guide.policy_output`): ``CategoricalOutput(log_probs [B, n], probs [B, n])``
         for ``Discrete`` actions, ``GaussianOutput(loc [B, D], scale [D])`` for ``Box``, both
         in the graph. Returns a differentiable scalar.
     ``agreement(rows, output)``
@@ -54,7 +54,7 @@ class AuxiliaryLoss(Protocol):
     ``schedule_value: float | None`` and ``env_id: str``. Run-config values override them.
 
     Optional ``new_trust(kind, prior, rate, memory)``: a fresh per-evidence-row trust for one run
-    (``shire_dsl.compiler.trust.IntuitionTrust``), or None for a constant pull. PPO calls
+    (``shire_dsl.guide.trust.IntuitionTrust``), or None for a constant pull. PPO calls
     its ``step(rows, raw_obs, actions, advantages, output)`` once per rollout, after the
     advantages and before the update, with the rollout policy's output on the buffer; it
     returns the rows to train on (each sample's loss columns scaled by its trust). PPO

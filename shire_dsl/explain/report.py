@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from shire_dsl.fsio import save_figure
+from shire_dsl.io.fsio import save_figure
 
 
 @dataclass(frozen=True)
@@ -193,7 +193,7 @@ def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.n
     """Per sample: the intuition's and the policy's distribution (over env actions for
     Discrete, P(positive) per bound dimension for Box), and agreement / confidence flags
     with the same definitions as the kernel's ``agreement``."""
-    from shire_dsl.compiler.loss import CONFIDENCE_MARGIN
+    from shire_dsl.guide.loss import CONFIDENCE_MARGIN
 
     checked = intuition.checked
     q = intuition.intuition(obs).double()
