@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
@@ -29,12 +30,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "policy's, then the agreement rate on confident rows. Two run directories "
                     "(e.g. vanilla and SHIRE) are shown side by side.")
     e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
-    e.add_argument("--episodes", type=int, default=10, metavar="N")
+    e.add_argument("--episodes", type=int, metavar="N", help="episodes to roll out (default 10; "
+                   "20 with --suggest)")
     e.add_argument("--seed", type=int, default=10_000, metavar="S")
     e.add_argument("--intuition", metavar="FILE",
                    help="the intuition to compare with (default: the run's, or the shipped one)")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
+    e.add_argument("--suggest", action="store_true",
+                   help="for each distrusted row, or one whose verdict flips inside it, the value "
+                        "and threshold that split it, as .intuit text (docs/explain.md)")
+    e.add_argument("--suggest-out", metavar="FILE",
+                   help="with --suggest: write the intuition with the best convincing split applied")
     e.set_defaults(func=run_explain)
 
 
@@ -73,6 +80,10 @@ def run_explain(args: argparse.Namespace) -> int:
     from shire_dsl.explain import explain_run, plot, render
 
     _positive("--episodes", args.episodes)
+    if args.suggest_out and not args.suggest:
+        raise UsageError("--suggest-out needs --suggest")
+    if args.suggest and (len(args.run_dirs) > 1 or args.plot):
+        raise UsageError("--suggest takes one run directory and no --plot")
     if len(args.run_dirs) > 2:
         raise UsageError("explain takes one or two run directories")
     for d in args.run_dirs:
@@ -82,11 +93,13 @@ def run_explain(args: argparse.Namespace) -> int:
             raise UsageError(f"{d}: the run has no checkpoint yet")
     if args.intuition and not Path(args.intuition).is_file():
         raise UsageError(f"--intuition {args.intuition}: no such file")
+    if args.suggest:
+        return _run_suggest(args)
     intuition = args.intuition
     explanations = []
     for d in args.run_dirs:
         try:
-            ex = explain_run(d, args.episodes, args.seed, intuition)
+            ex = explain_run(d, args.episodes or 10, args.seed, intuition)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         intuition = intuition or ex.intuition_file  # compare both runs with one intuition
@@ -99,4 +112,22 @@ def run_explain(args: argparse.Namespace) -> int:
         print(render(explanations))
     if args.plot:
         print(f"wrote {plot(explanations, Path(args.plot))}")
+    return 0
+
+
+def _run_suggest(args: argparse.Namespace) -> int:
+    from shire_dsl.explain.suggest import render, suggest_run
+
+    try:
+        s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, args.intuition)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(json.dumps(s.as_dict(), indent=2) if args.json else render(s))
+    if args.suggest_out:
+        out = sys.stderr if args.json else sys.stdout
+        if s.refined is None:
+            print(f"no convincing split: {args.suggest_out} not written", file=out)
+            return 0
+        Path(args.suggest_out).write_text(s.refined, encoding="utf-8")
+        print(f"wrote {args.suggest_out} (the split of row {s.best.label} applied)", file=out)
     return 0
