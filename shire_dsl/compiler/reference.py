@@ -2,7 +2,7 @@
 
 It is the kernel's specification in executable form: it walks the same lowered IR the code
 generator prints (``ir.lower``), every node meaning what ``shire_dsl.lang.functions.fold``
-says (the same table of functions), abstract states follow DESIGN.md, and nothing is
+says (the same table of functions), abstract states follow docs/design.md, and nothing is
 vectorised. ``trace`` (``shire inspect --obs``) explains an observation with it, the tests
 compare the generated kernel with it, and the overhead benchmark uses it as the
 per-sample Python encoding that the authors' code performs before each pgmpy query.

@@ -1,0 +1,70 @@
+"""The layout of docs/design.md, checked: each package imports only packages on floors below
+it (or its own), and nothing outside the CLI imports the CLI. Lazy imports inside functions
+count; imports under ``if TYPE_CHECKING:`` do not (they are types, not dependencies)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "shire_dsl"
+
+# Floors, bottom to top (docs/design.md, "One job per part"). Modules at the package root
+# are placed where they belong.
+FLOORS = {
+    "lang": 1, "watchdog": 1,
+    "io": 2, "registry": 2,
+    "compiler": 3,
+    "guide": 4,
+    "ppo": 5, "sb3": 5, "bench": 5, "hyperparams": 5,
+    "explain": 6, "export": 6, "fit": 6, "lsp": 6,
+    "cli": 7, "__main__": 8,
+}
+
+
+def _part(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == "shire_dsl" and len(parts) > 1 else None
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    tree = ast.parse(path.read_text())
+    skip: set[int] = set()
+    for node in ast.walk(tree):  # imports under `if TYPE_CHECKING:`
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skip |= {id(n) for b in node.body for n in ast.walk(b)}
+    out = []
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] if _part(node.module) else [
+                f"{node.module}.{a.name}" for a in node.names if node.module == "shire_dsl"]
+            out += [(node.lineno, n) for n in names]
+        elif isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+    return [(line, m) for line, m in out if _part(m)]
+
+
+FILES = sorted(p for p in PKG.rglob("*.py") if p.parent != PKG or p.stem != "__init__")
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(PKG)))
+def test_no_module_imports_upward(path: Path):
+    rel = path.relative_to(PKG)
+    here = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+    if here not in FLOORS:
+        pytest.fail(f"{rel}: its package {here!r} has no floor in docs/design.md's layout")
+    bad = []
+    for line, module in _imports(path):
+        there = _part(module)
+        if there == here or there == "__version__":  # the root only re-exports and versions
+            continue
+        if there not in FLOORS:
+            bad.append(f"line {line}: {module} (no floor)")
+        elif FLOORS[there] > FLOORS[here] or (FLOORS[there] == FLOORS[here] and there == "cli"):
+            bad.append(f"line {line}: {module} (floor {FLOORS[there]} above {here}'s {FLOORS[here]})")
+    assert not bad, f"{rel} imports upward: " + "; ".join(bad)
+
