@@ -173,60 +173,61 @@ def _find_cycle(stuck: list[str], by_name: dict[str, ast.NodeDecl]) -> list[str]
         cur = nxt
 
 
-def _cpt(ctx: Context, d: ast.NodeDecl, role: str) -> IntuitionNode | None:
+def _collect_rows(ctx: Context, d: ast.NodeDecl, states, parents, parent_states):
+    """The node's keyed rows and its default row, each with its probabilities; None after
+    reporting a malformed or duplicate row."""
     name = d.name.name
-    states = ctx.symbols[name].states
-    parents = tuple(p.name for p in d.parents)
-    parent_states = [ctx.symbols[p].states for p in parents]
-    default: tuple[float, ...] | None = None
-    default_row: ast.Row | None = None
+    default: tuple[ast.Row, tuple[float, ...]] | None = None
     ok = True
     keyed: dict[_Key, tuple[ast.Row, tuple[float, ...]]] = {}
     for row in d.rows:
         probs = _row_probs(ctx, row, d, states)
         if row.key is None:
-            if default_row is not None:
+            if default is not None:
                 ctx.error(f"duplicate default row in node '{name}'", row.span,
-                          f"the first default is at line {default_row.span.line}")
+                          f"the first default is at line {default[0].span.line}")
                 ok = False
-                continue
-            default_row = row
-            if probs is None:
+            elif probs is None:
                 ok = False
+                default = (row, ())
             else:
-                default = probs
+                default = (row, probs)
             continue
         key = _row_key(ctx, row, d, parents, parent_states)
         if key is None or probs is None:
             ok = False
-            continue
-        if key in keyed:
+        elif key in keyed:
             ctx.error(f"duplicate row {_key_text(row)} in node '{name}'", row.span,
                       f"the same parent states already have a row at line "
                       f"{keyed[key][0].span.line}")
             ok = False
-            continue
-        keyed[key] = (row, probs)
-    if not ok:
+        else:
+            keyed[key] = (row, probs)
+    return (keyed, default) if ok else None
+
+
+def _cpt(ctx: Context, d: ast.NodeDecl, role: str) -> IntuitionNode | None:
+    name = d.name.name
+    states = ctx.symbols[name].states
+    parents = tuple(p.name for p in d.parents)
+    parent_states = [ctx.symbols[p].states for p in parents]
+    collected = _collect_rows(ctx, d, states, parents, parent_states)
+    if collected is None:
         return None
+    keyed, default = collected
     best = _resolve_rows(ctx, d, keyed, parent_states)
     if best is None:
         return None
-    combos = itertools.product(*[range(len(s)) for s in parent_states])
     table: list[tuple[float, ...]] = []
     lines: list[int] = []
     missing: list[tuple[int, ...]] = []
-    for combo in combos:
-        hit = best.get(combo)
-        if hit is not None:
-            row, probs = keyed[hit]
+    for combo in itertools.product(*[range(len(s)) for s in parent_states]):
+        row, probs = keyed[best[combo]] if combo in best else (default or (None, None))
+        if row is None:
+            missing.append(combo)
+        else:
             table.append(probs)
             lines.append(row.span.line)
-        elif default is not None:
-            table.append(default)
-            lines.append(default_row.span.line)
-        else:
-            missing.append(combo)
     if missing:
         shown = ", ".join(
             "(" + ", ".join(parent_states[i][s] for i, s in enumerate(c)) + ")"
@@ -234,8 +235,8 @@ def _cpt(ctx: Context, d: ast.NodeDecl, role: str) -> IntuitionNode | None:
         ctx.error(f"node '{name}' has no row for parent states {shown} and no default row",
                   d.name.span, "add those rows, or a `default: ...` row for the rest")
         return None
-    if default_row is not None and len(best) == len(table):
-        ctx.warning(f"the default row of node '{name}' is never used", default_row.span,
+    if default is not None and len(best) == len(table):
+        ctx.warning(f"the default row of node '{name}' is never used", default[0].span,
                     "every parent combination already has a row")
     return IntuitionNode(name, states, parents, tuple(table), role, tuple(lines), d.name.span)
 
