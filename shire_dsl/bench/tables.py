@@ -163,6 +163,21 @@ def _stat_cell(values: list[float], censored: bool, solved: int) -> str:
     return f"{mark}{fmt_steps(median(values))} / {fmt_steps(iqm(values))}"
 
 
+def _gain_cells(van: list[dict[str, Any]], sv, recs: list[dict[str, Any]]) -> tuple[str, str, str]:
+    """One variant's steps cell, gain with its interval, and P(improvement) against vanilla."""
+    ss = summarize(recs, "steps_to_solve")
+    # A gain needs at least one solved seed on each side; between two all-censored
+    # variants it would only compare budgets.
+    comparable = bool(sv and ss and (sv.solved or ss.solved))
+    vb, nb = steps_values(van), steps_values(recs)
+    g = gain_pct(sv.median, ss.median) if comparable else math.nan
+    lo, hi = bootstrap_gain(vb, nb) if comparable else (math.nan, math.nan)
+    ci = f" [{_pct(lo)}, {_pct(hi)}]" if math.isfinite(lo) else ""
+    p = probability_of_improvement(vb, nb) if comparable else math.nan
+    return (_stat_cell(nb, bool(ss and ss.censored), ss.solved if ss else 0),
+            f"{_pct(g)}{ci}", "–" if not math.isfinite(p) else f"{p:.2f}")
+
+
 def table1(records: list[dict[str, Any]], rows: Sequence[Row]) -> str:
     """Markdown Table I: steps and minutes to solve, vanilla against each SHIRE variant."""
     head = (
@@ -182,20 +197,7 @@ def table1(records: list[dict[str, Any]], rows: Sequence[Row]) -> str:
         sv = summarize(van, "steps_to_solve")
         ssr = next((r.get("solved_reward") for recs in (van, *groups.values()) for r in recs
                     if r.get("solved_reward")), None)
-        cells = []
-        for v in ("shire", "shire-notrust"):
-            recs = groups[v]
-            ss = summarize(recs, "steps_to_solve")
-            # A gain needs at least one solved seed on each side; between two all-censored
-            # variants it would only compare budgets.
-            comparable = bool(sv and ss and (sv.solved or ss.solved))
-            vb, nb = steps_values(van), steps_values(recs)
-            g = gain_pct(sv.median, ss.median) if comparable else math.nan
-            lo, hi = bootstrap_gain(vb, nb) if comparable else (math.nan, math.nan)
-            ci = f" [{_pct(lo)}, {_pct(hi)}]" if math.isfinite(lo) else ""
-            p = probability_of_improvement(vb, nb) if comparable else math.nan
-            cells.append((_stat_cell(nb, bool(ss and ss.censored), ss.solved if ss else 0),
-                          f"{_pct(g)}{ci}", "–" if not math.isfinite(p) else f"{p:.2f}"))
+        cells = [_gain_cells(van, sv, groups[v]) for v in ("shire", "shire-notrust")]
         sd = summarize(groups["shire-detached"], "steps_to_solve")
         mv = summarize(van, "seconds_to_solve")
         ms = summarize(groups["shire"], "seconds_to_solve")
