@@ -110,5 +110,34 @@ def default_intuition(env_id: str) -> Path | None:
     return None if name is None else intuition_path(name)
 
 
+def resolve_intuition(value: str | Path, env_id: str | None = None) -> Path:
+    """What every ``--intuition`` takes: a path, a shipped name (``cartpole``,
+    ``cartpole.intuit`` or ``intuitions/cartpole.intuit``, found from any directory), or
+    ``default`` (the shipped default for ``env_id``). Returns an absolute path; raises
+    LookupError with a one-line message saying what to do."""
+    text = str(value)
+    if text == "default":
+        if env_id is None:
+            raise LookupError("'default' names the shipped intuition of an environment; "
+                              "give the environment (--env) or a file")
+        path = default_intuition(env_id)
+        if path is None:
+            raise LookupError(f"no default intuition for {env_id!r} "
+                              f"(there is one for {', '.join(DEFAULT_INTUITIONS)})")
+        return path.resolve()
+    path = Path(text)
+    if path.is_file():
+        return path.resolve()
+    # A relative name is looked up among the shipped intuitions, so that the examples'
+    # "intuitions/x.intuit" and a bare "x" work from anywhere.
+    name = path.name if path.suffix == ".intuit" else path.name + ".intuit"
+    if not path.is_absolute() and path.parent in (Path("."), Path("intuitions")) \
+            and name in shipped():
+        return intuition_path(name).resolve()
+    raise LookupError(f"{text}: no such file, and not a shipped intuition "
+                      f"(shipped: {', '.join(p.removesuffix('.intuit') for p in shipped())}, "
+                      "or 'default')")
+
+
 __all__ = ["ALL_ROWS", "CONTROL_ROWS", "DEFAULT_INTUITIONS", "PAPER_ROWS", "SOLVED_REWARD", "Row",
-           "default_intuition", "intuition_path", "intuitions_dir", "shipped"]
+           "default_intuition", "intuition_path", "intuitions_dir", "resolve_intuition", "shipped"]

@@ -6,11 +6,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import shire_dsl
+from shire_dsl import registry
 from shire_dsl.cli import main
-from shire_dsl.explain import evidence_names, rollout_intuition
+from shire_dsl.explain import ComboStats, Explanation, evidence_names, render, rollout_intuition
 
 ROOT = Path(__file__).resolve().parents[1]
 INTUITIONS = ROOT / "intuitions"
@@ -54,16 +56,110 @@ def test_rollout_bad_flags_exit_2(tmp_path):
     assert main(["rollout", str(tmp_path / "nope.intuit")]) == 2
 
 
+COMMON = ["--env", "CartPole-v1", "--steps", "6000", "--seed", "3", "-q",
+          "--set", "final_eval_episodes=0"]
+
+
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory) -> tuple[Path, Path]:
     base = tmp_path_factory.mktemp("runs")
     vanilla, shire = base / "vanilla", base / "shire"
-    common = ["--env", "CartPole-v1", "--steps", "6000", "--seed", "3", "-q",
-              "--set", "final_eval_episodes=0"]
-    assert main(["train", *common, "--out", str(vanilla)]) == 0
-    assert main(["train", *common, "--intuition", "default", "--intuition-coef", "1.0",
+    assert main(["train", *COMMON, "--out", str(vanilla)]) == 0
+    assert main(["train", *COMMON, "--intuition", "default", "--intuition-coef", "1.0",
                  "--out", str(shire)]) == 0
     return vanilla, shire
+
+
+@pytest.fixture(scope="module")
+def angle_run(tmp_path_factory) -> Path:
+    """A SHIRE run on cartpole.intuit: not the shipped default (cartpole_angvel.intuit)."""
+    run = tmp_path_factory.mktemp("runs") / "angle"
+    assert main(["train", *COMMON, "--steps", "3000", "--intuition", "cartpole",
+                 "--out", str(run)]) == 0
+    return run
+
+
+def _explain_json(capsys, *args: str) -> list[dict]:
+    capsys.readouterr()
+    assert main(["explain", *args, "--episodes", "2", "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def _figures(ex: dict) -> tuple:
+    return (ex["run_dir"], ex["intuition"], ex["scored_against"], ex["steps"],
+            ex["mean_return"], ex["agreement"], [c["visits"] for c in ex["combos"]])
+
+
+def test_explain_scores_each_run_against_its_own_intuition(two_runs, angle_run, capsys):
+    vanilla, _ = two_runs
+    angle = str(INTUITIONS / "cartpole.intuit")
+    pair = _explain_json(capsys, str(vanilla), str(angle_run))
+    swapped = _explain_json(capsys, str(angle_run), str(vanilla))
+    # the order of the arguments changes nothing of either run's figures
+    assert sorted(map(_figures, pair)) == sorted(map(_figures, swapped))
+    v, s = pair
+    assert Path(s["intuition"]).name == "cartpole.intuit" and s["scored_against"] == "its own"
+    assert Path(v["intuition"]).name == "cartpole.intuit"
+    assert v["scored_against"] == f"the one {angle_run} trained with (this run is vanilla)"
+    # each figure is the one that run gets alone, against the same intuition
+    (s_alone,) = _explain_json(capsys, str(angle_run))
+    (v_alone,) = _explain_json(capsys, str(vanilla), "--intuition", angle)
+    assert _figures(s_alone) == _figures(s)
+    assert _figures(v_alone)[3:] == _figures(v)[3:] and v_alone["scored_against"] == "--intuition"
+    # a vanilla run alone is scored against the env's shipped default, and says so
+    (v_default,) = _explain_json(capsys, str(vanilla))
+    assert Path(v_default["intuition"]).name == "cartpole_angvel.intuit"
+    assert v_default["scored_against"] == "the shipped default for CartPole-v1 (vanilla run)"
+    assert v_default["combos"] != v["combos"]  # a different table: the header must tell
+
+
+def test_explain_header_names_the_intuition_of_each_run(two_runs, angle_run, capsys):
+    vanilla, _ = two_runs
+    capsys.readouterr()
+    assert main(["explain", str(vanilla), str(angle_run), "--episodes", "1"]) == 0
+    head = capsys.readouterr().out.splitlines()[:3]
+    angle = registry.intuition_path("cartpole.intuit").resolve()
+    assert head[0].startswith(f"{vanilla}: ") and head[0].endswith(
+        f"scored against {angle}: the one {angle_run} trained with (this run is vanilla)")
+    assert head[1].startswith(f"{angle_run}: ") and head[1].endswith(f"scored against {angle}: its own")
+    assert head[2].startswith(f"intuition {angle};")
+
+
+def test_explain_two_runs_on_different_intuitions_is_an_error_naming_both(two_runs, angle_run,
+                                                                            capsys):
+    _, shire = two_runs
+    capsys.readouterr()
+    assert main(["explain", str(shire), str(angle_run), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "different intuitions" in err and "--intuition" in err
+    assert "cartpole.intuit" in err and "cartpole_angvel.intuit" in err
+    assert str(shire) in err and str(angle_run) in err
+    # with --intuition both are scored against it; 'default' and shipped names work
+    both = _explain_json(capsys, str(shire), str(angle_run), "--intuition", "default")
+    assert [Path(ex["intuition"]).name for ex in both] == ["cartpole_angvel.intuit"] * 2
+    assert [ex["scored_against"] for ex in both] == ["its own", "--intuition"]
+    (own,) = _explain_json(capsys, str(shire))
+    assert _figures(both[0]) == _figures(own)
+
+
+def _synthetic(run: str, trust: list[float | None]) -> Explanation:
+    combos = [ComboStats((f"s{k}",), visits=1, intuition=np.array([0.5, 0.5]),
+                         policy=np.array([0.5, 0.5]), trust=t) for k, t in enumerate(trust)]
+    return Explanation(run, "CartPole-v1", "x.intuit", 1, 0.0, ("0:a", "1:b"), combos,
+                       steps=len(combos))
+
+
+@pytest.mark.parametrize("order", ["trust second", "trust first"])
+def test_render_trust_column_header_matches_its_rows(order):
+    with_trust, without = _synthetic("a", [0.9, 0.2]), _synthetic("b", [None, None])
+    exs = [without, with_trust] if order == "trust second" else [with_trust, without]
+    tag = "[2]" if order == "trust second" else "[1]"
+    lines = render(exs).splitlines()
+    head, rows = lines[3], lines[4:]
+    assert f"{tag} trust" in head and head.count("trust") == 1
+    # every row has exactly one trust cell, in the column the header puts it
+    col = head.index(f"{tag} trust") + len(f"{tag} trust")
+    assert [r[col - 4:col] for r in rows] == ["0.90", "0.20"]
 
 
 def test_explain_side_by_side(two_runs, capsys, tmp_path):

@@ -31,8 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
     e.add_argument("--episodes", type=int, default=10, metavar="N")
     e.add_argument("--seed", type=int, default=10_000, metavar="S")
-    e.add_argument("--intuition", metavar="FILE",
-                   help="the intuition to compare with (default: the run's, or the shipped one)")
+    e.add_argument("--intuition", metavar="FILE|NAME",
+                   help="score every run against this intuition: a path, a shipped name or "
+                        "'default' (default: each run against the intuition it trained with; "
+                        "a vanilla run against the other run's, or the env's shipped one)")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
     e.set_defaults(func=run_explain)
@@ -69,8 +71,18 @@ def run_rollout(args: argparse.Namespace) -> int:
     return status
 
 
+def _run_env(run_dir: str) -> str:
+    from shire_dsl.ppo.config import ConfigError, load_saved_config
+
+    try:
+        return load_saved_config(Path(run_dir) / "config.toml").env_id
+    except ConfigError as exc:
+        raise UsageError(f"{run_dir}: {exc}") from None
+
+
 def run_explain(args: argparse.Namespace) -> int:
-    from shire_dsl.explain import explain_run, plot, render
+    from shire_dsl.cli.train_cmds import resolve_intuition_path
+    from shire_dsl.explain import explain_run, plot, render, scoring_intuitions
 
     _positive("--episodes", args.episodes)
     if len(args.run_dirs) > 2:
@@ -80,19 +92,19 @@ def run_explain(args: argparse.Namespace) -> int:
             raise UsageError(f"{d}: not a run directory (no config.toml)")
         if not (Path(d) / "checkpoint.pt").is_file():
             raise UsageError(f"{d}: the run has no checkpoint yet")
-    if args.intuition and not Path(args.intuition).is_file():
-        raise UsageError(f"--intuition {args.intuition}: no such file")
-    intuition = args.intuition
-    explanations = []
-    for d in args.run_dirs:
-        try:
-            ex = explain_run(d, args.episodes, args.seed, intuition)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-        intuition = intuition or ex.intuition_file  # compare both runs with one intuition
-        explanations.append(ex)
-    if len({ex.env_id for ex in explanations}) > 1:
-        raise UsageError("the two runs trained different environments")
+    envs = {d: _run_env(d) for d in args.run_dirs}
+    if len(set(envs.values())) > 1:
+        raise UsageError("the runs trained different environments: "
+                         + ", ".join(f"{d}: {e}" for d, e in envs.items()))
+    override = None
+    if args.intuition:
+        override = resolve_intuition_path(args.intuition, next(iter(envs.values())))
+    try:
+        chosen = scoring_intuitions(args.run_dirs, override)
+        explanations = [explain_run(d, args.episodes, args.seed, path, why)
+                        for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.json:
         print(json.dumps([ex.as_dict() for ex in explanations], indent=2))
     else:

@@ -81,23 +81,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def resolve_intuition_path(value: str, env_id: str | None) -> Path:
-    if value == "default":
-        if env_id is None:
-            raise UsageError("--intuition default needs --env (or env_id in the config)")
-        path = registry.default_intuition(env_id)
-        if path is None:
-            known = ", ".join(registry.DEFAULT_INTUITIONS)
-            raise UsageError(f"no default intuition for {env_id!r} (there is one for {known})")
-    else:
-        path = Path(value)
-        # A relative path is looked up from the current directory, then among the shipped
-        # intuitions, so that the examples' "intuitions/x.intuit" works from anywhere.
-        if not path.is_file() and not path.is_absolute() and path.name in registry.shipped() \
-                and path.parent in (Path("."), Path("intuitions")):
-            path = registry.intuition_path(path.name)
-    if not path.is_file():
-        raise UsageError(f"intuition: {path}: no such file")
-    return path.resolve()
+    """``--intuition``: a path, a shipped name or ``default`` (see registry.resolve_intuition)."""
+    try:
+        return registry.resolve_intuition(value, env_id)
+    except LookupError as exc:
+        raise UsageError(f"--intuition {exc}") from None
 
 
 def load_intuition(path: str | Path) -> Any:

@@ -12,6 +12,7 @@ from shire_dsl.explain.report import (
     plot,
     render,
     rollout_intuition,
+    scoring_intuitions,
 )
 
 __all__ = [
@@ -25,4 +26,5 @@ __all__ = [
     "plot",
     "render",
     "rollout_intuition",
+    "scoring_intuitions",
 ]

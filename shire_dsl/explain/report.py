@@ -93,6 +93,10 @@ def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
 # ---------------------------------------------------------------- explain
 
 
+# Why a run is scored against the intuition it is: said in explain's header.
+OWN = "its own"
+
+
 @dataclass
 class ComboStats:
     """What happened in one abstract-state combination during the rollouts."""
@@ -116,6 +120,7 @@ class Explanation:
     labels: tuple[str, ...]  # columns of the distributions
     combos: list[ComboStats] = field(default_factory=list)
     steps: int = 0
+    scored_against: str = OWN  # why this intuition: its own, the other run's, --intuition
 
     @property
     def agreement(self) -> float:
@@ -125,6 +130,7 @@ class Explanation:
     def as_dict(self) -> dict[str, Any]:
         return {
             "run_dir": self.run_dir, "env_id": self.env_id, "intuition": self.intuition_file,
+            "scored_against": self.scored_against,
             "episodes": self.episodes, "steps": self.steps, "mean_return": self.mean_return,
             "agreement": None if math.isnan(self.agreement) else self.agreement,
             "labels": list(self.labels),
@@ -215,29 +221,62 @@ def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.n
     return qpos.numpy(), ppos.numpy(), agree.numpy(), conf.numpy()
 
 
-def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
-                intuition_path: str | Path | None = None) -> Explanation:
-    """Roll out a run's greedy policy and tabulate it by abstract-state combination."""
+def _same_file(a: Path, b: Path) -> bool:
+    a, b = Path(a), Path(b)
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return a.read_bytes() == b.read_bytes()
+    except OSError:
+        return False
+
+
+def scoring_intuitions(run_dirs: list[str | Path], override: str | Path | None = None
+                       ) -> list[tuple[Path, str]]:
+    """For each run, the intuition to score it against and why (for the header).
+
+    Each SHIRE run is scored against the intuition it trained with; a vanilla run against
+    the SHIRE run's, or the env's shipped default when every run is vanilla. ``override``
+    (``--intuition``) replaces all of them. Two SHIRE runs trained on different intuitions,
+    without ``override``, have no common table: ValueError naming both.
+    """
+    from shire_dsl.ppo.config import load_saved_config
+    from shire_dsl.registry import default_intuition
+
+    configs = [load_saved_config(Path(d) / "config.toml") for d in run_dirs]
+    if override is not None:
+        return [(Path(override), OWN if c.intuition and _same_file(Path(c.intuition), Path(override))
+                 else "--intuition") for c in configs]
+    trained = [(str(d), Path(c.intuition)) for d, c in zip(run_dirs, configs, strict=True)
+               if c.intuition]
+    for d, path in trained:
+        if not path.is_file():
+            raise ValueError(f"{d} trained with {path}, which is no longer there; "
+                             "pass --intuition FILE")
+    if len(trained) == 2 and not _same_file(trained[0][1], trained[1][1]):
+        raise ValueError(f"the runs trained on different intuitions ({trained[0][0]}: "
+                         f"{trained[0][1]}; {trained[1][0]}: {trained[1][1]}); "
+                         "pass --intuition FILE to score both against one")
+    if trained:
+        d, path = trained[0]
+        return [(Path(c.intuition) if c.intuition else path,
+                 OWN if c.intuition else f"the one {d} trained with (this run is vanilla)")
+                for c in configs]
+    env_id = configs[0].env_id
+    path = default_intuition(env_id)
+    if path is None:
+        raise ValueError(f"{run_dirs[0]}: a vanilla run of {env_id}, and no shipped "
+                         "intuition for it; pass --intuition FILE")
+    return [(path, f"the shipped default for {env_id} (vanilla run)") for _ in configs]
+
+
+def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: int
+              ) -> tuple[list[float], int]:
+    """Roll out ``agent`` greedily and add every step to its combination in ``combos``;
+    the episode returns and the step count."""
     import gymnasium as gym
 
-    import shire_dsl
-    from shire_dsl.ppo import load_agent
-
-    agent = load_agent(run_dir)
     config = agent.config
-    path = intuition_path or config.intuition
-    if path is None:
-        from shire_dsl.registry import default_intuition
-
-        path = default_intuition(config.env_id)
-        if path is None:
-            raise ValueError(f"{run_dir}: a vanilla run of {config.env_id}, and no shipped "
-                             "intuition for it; pass --intuition FILE")
-    intuition = shire_dsl.load(path)
-    if intuition.env_id != config.env_id:
-        raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
-    names = evidence_names(intuition.checked)
-    combos = [ComboStats(n) for n in names]
     env = gym.make(config.env_id, **dict(config.env_kwargs or {}))  # the env it trained on
     returns, steps = [], 0
     try:
@@ -274,11 +313,36 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
         if c.visits:
             c.intuition = c.intuition / c.visits
             c.policy = c.policy / c.visits
-    if intuition_path is None or Path(intuition_path).resolve() == Path(str(path)).resolve():
+    return returns, steps
+
+
+def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
+                intuition_path: str | Path | None = None, why: str | None = None
+                ) -> Explanation:
+    """Roll out a run's greedy policy and tabulate it by abstract-state combination.
+
+    Without ``intuition_path`` the run is scored as :func:`scoring_intuitions` says."""
+
+    import shire_dsl
+    from shire_dsl.ppo import load_agent
+
+    if intuition_path is None:
+        intuition_path, why = scoring_intuitions([run_dir])[0]
+    elif why is None:
+        why = scoring_intuitions([run_dir], intuition_path)[0][1]
+    path = intuition_path
+    agent = load_agent(run_dir)
+    config = agent.config
+    intuition = shire_dsl.load(path)
+    if intuition.env_id != config.env_id:
+        raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
+    combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
+    returns, steps = _tabulate(agent, intuition, combos, episodes, seed)
+    if why == OWN:  # trust is the run's own, in the rows of the intuition it trained with
         for c, t in zip(combos, final_trust(run_dir, len(combos)) or (), strict=False):
             c.trust = t
     return Explanation(str(run_dir), config.env_id, str(path), episodes, float(np.mean(returns)),
-                       action_labels(intuition), combos, steps)
+                       action_labels(intuition), combos, steps, why)
 
 
 def final_trust(run_dir: str | Path, n_evidence: int) -> list[float] | None:
@@ -303,6 +367,11 @@ def _fmt_dist(v: np.ndarray | None) -> str:
     return "–" if v is None else " ".join(f"{x:.2f}" for x in v)
 
 
+def _has_trust(ex: Explanation) -> bool:
+    """Whether ``ex`` gets a trust column (header and rows both ask this, per run)."""
+    return any(c.trust is not None for c in ex.combos)
+
+
 def render(explanations: list[Explanation]) -> str:
     """A text table; two explanations (vanilla and SHIRE) go side by side."""
     first = explanations[0]
@@ -310,14 +379,15 @@ def render(explanations: list[Explanation]) -> str:
     for ex in explanations:
         agr = "n/a" if math.isnan(ex.agreement) else f"{ex.agreement:.1%}"
         lines.append(f"{ex.run_dir}: {ex.env_id}, {ex.episodes} episodes, {ex.steps} steps, "
-                     f"mean return {ex.mean_return:.1f}, agreement on confident rows {agr}")
+                     f"mean return {ex.mean_return:.1f}, agreement on confident rows {agr}; "
+                     f"scored against {ex.intuition_file}: {ex.scored_against}")
     lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
     state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
     head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"
-    for i, _ in enumerate(explanations):
+    for i, ex in enumerate(explanations):
         tag = f"[{i + 1}] " if len(explanations) > 1 else ""
         head += f"  {tag + 'visits':>12}  {tag + 'policy':<{6 * len(first.labels)}}"
-        if any(c.trust is not None for c in ex.combos):
+        if _has_trust(ex):
             head += f"  {tag + 'trust':>9}"
     lines.append(head)
     for k, combo in enumerate(first.combos):
@@ -329,7 +399,7 @@ def render(explanations: list[Explanation]) -> str:
         for ex, c in zip(explanations, cols, strict=True):
             share = f"{c.visits} ({c.visits / ex.steps:.0%})" if ex.steps else "0"
             line += f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
-            if any(x.trust is not None for x in ex.combos):
+            if _has_trust(ex):
                 line += f"  {'–' if c.trust is None else f'{c.trust:.2f}':>9}"
                 if c.trust is not None and c.trust < OVERRULED:
                     line += "  (the policy overruled the intuition here)"
