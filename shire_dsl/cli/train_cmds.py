@@ -71,12 +71,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     e = sub.add_parser("eval", help="evaluate a trained run's policy",
                        description="Run evaluation episodes with the saved policy of a run "
-                                   "directory and print the mean and std of the return.")
+                                   "directory and print the mean and std of the return. With "
+                                   "no flags it repeats the run's final evaluation exactly "
+                                   "(result.json's final_eval): the same episodes, the same "
+                                   "seed (the run's seed + 500,000), greedy unless the run "
+                                   "evaluated stochastically.")
     e.add_argument("run_dir", metavar="DIR")
-    e.add_argument("--episodes", type=int, default=100, metavar="N")
-    e.add_argument("--seed", type=int, metavar="S", help="seed of the evaluation envs")
-    e.add_argument("--stochastic", action="store_true",
-                   help="sample actions instead of taking the most likely one")
+    e.add_argument("--episodes", type=int, metavar="N",
+                   help="evaluation episodes (default: the run's final_eval_episodes, or 100 "
+                        "if it had none)")
+    e.add_argument("--seed", type=int, metavar="S",
+                   help="seed of the evaluation envs (default: the run's seed + 500,000, the "
+                        "seed of its final evaluation)")
+    e.add_argument("--stochastic", action="store_true", default=None,
+                   help="sample actions instead of taking the most likely one (default: as "
+                        "the run's eval_deterministic says)")
     e.set_defaults(func=run_eval)
 
 
@@ -250,7 +259,7 @@ def run_eval(args: argparse.Namespace) -> int:
     from shire_dsl.ppo import load_agent
     from shire_dsl.ppo.config import ConfigError
 
-    if args.episodes < 1:
+    if args.episodes is not None and args.episodes < 1:
         raise UsageError("--episodes must be >= 1")
     run_dir = Path(args.run_dir)
     if not (run_dir / "config.toml").is_file():
@@ -259,8 +268,10 @@ def run_eval(args: argparse.Namespace) -> int:
         agent = load_agent(run_dir)
     except (ConfigError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
-    res = agent.evaluate(args.episodes, seed=args.seed, deterministic=not args.stochastic)
-    mode = "stochastic" if args.stochastic else "greedy"
+    deterministic = None if args.stochastic is None else False
+    res = agent.evaluate(args.episodes, seed=args.seed, deterministic=deterministic)
+    greedy = agent.config.eval_deterministic if deterministic is None else deterministic
+    mode = "greedy" if greedy else "stochastic"
     print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
           f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
     sys.stdout.flush()

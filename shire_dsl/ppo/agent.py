@@ -12,7 +12,7 @@ from torch.distributions import Distribution
 from shire_dsl.io import runlog
 from shire_dsl.ppo.config import PPOConfig, load_saved_config
 from shire_dsl.ppo.envs import SpaceInfo, env_space_info
-from shire_dsl.ppo.evaluate import EvalResult, evaluate
+from shire_dsl.ppo.evaluate import FINAL_EVAL, EvalResult, eval_seed, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
 
@@ -52,12 +52,18 @@ class Agent:
         normalised them)."""
         return self.policy.value(self._inputs(raw_obs))
 
-    def evaluate(self, episodes: int = 100, seed: int | None = None,
-                 deterministic: bool = True) -> EvalResult:
-        """Run ``episodes`` evaluation episodes on freshly seeded envs."""
-        s = self.config.seed + 2_000_000 if seed is None else seed
-        return evaluate(self.policy, self.obs_norm, self.config.env_id, episodes, s,
-                        deterministic=deterministic, env_kwargs=self.config.env_kwargs)
+    def evaluate(self, episodes: int | None = None, seed: int | None = None,
+                 deterministic: bool | None = None) -> EvalResult:
+        """Run evaluation episodes on freshly seeded envs. Left as None, each argument is
+        the run's final evaluation's (``final_eval_episodes``, or 100 if the run had none;
+        the seed ``eval_seed(seed, FINAL_EVAL)``; ``eval_deterministic``), so that the
+        evaluation of the final checkpoint repeats result.json's ``final_eval``."""
+        c = self.config
+        return evaluate(self.policy, self.obs_norm, c.env_id,
+                        episodes or c.final_eval_episodes or 100,
+                        eval_seed(c.seed, FINAL_EVAL) if seed is None else seed,
+                        deterministic=c.eval_deterministic if deterministic is None else deterministic,
+                        env_kwargs=c.env_kwargs)
 
 
 def load_agent(run_dir: str | Path) -> Agent:

@@ -12,6 +12,16 @@ from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
 
 MAX_EVAL_ENVS = 10
+FINAL_EVAL = -1  # the check index of a run's final evaluation (result.json's final_eval)
+
+
+def eval_seed(seed: int, check_index: int) -> int:
+    """Seed of the evaluation envs of a run seeded ``seed``: for solve check ``check_index``
+    (0-based), or for its final evaluation (``FINAL_EVAL``), which ``shire eval`` repeats.
+    One definition for training and ``shire eval``, so that they agree."""
+    if check_index == FINAL_EVAL:
+        return seed + 500_000
+    return seed + 1_000_000 * (check_index + 1)
 
 
 @dataclass(frozen=True)

@@ -40,20 +40,13 @@ from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.io import runlog
 from shire_dsl.ppo.config import PPOConfig, config_to_toml
 from shire_dsl.ppo.envs import make_vec_env, space_info
-from shire_dsl.ppo.evaluate import evaluate
+from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
 from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
 from shire_dsl.ppo.policy import ActorCritic
 
 CHECKPOINT_FORMAT = 1
 RETURN_WINDOW = 100  # "the mean return of the last 100 training episodes"
-
-
-def eval_seed(seed: int, check_index: int) -> int:
-    """Seed of the evaluation envs for solve check ``check_index`` (0-based); -1: final."""
-    if check_index < 0:
-        return seed + 500_000
-    return seed + 1_000_000 * (check_index + 1)
 
 
 def resolve_intuition(config: PPOConfig, aux: AuxiliaryLoss | None) -> tuple[PPOConfig, CoefSchedule | None]:
@@ -627,7 +620,7 @@ class PPO:
         if c.final_eval_episodes:
             final = evaluate(
                 self.policy, self.obs_norm, c.env_id, c.final_eval_episodes,
-                seed=eval_seed(c.seed, -1), deterministic=c.eval_deterministic,
+                seed=eval_seed(c.seed, FINAL_EVAL), deterministic=c.eval_deterministic,
                 env_kwargs=c.env_kwargs,
             ).as_dict()
         result = {

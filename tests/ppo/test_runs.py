@@ -306,3 +306,25 @@ def test_written_out_log_probs_match_torchs_public_distributions(discrete):
     torch.testing.assert_close(ent_fast, ent_torch)
     for a, b in zip(g_fast, g_torch, strict=True):
         torch.testing.assert_close(a, b)
+
+
+def test_eval_with_no_flags_repeats_the_final_evaluation_of_result_json(tmp_path, capsys):
+    run = tmp_path / "cp"
+    assert main(["train", "--env", "CartPole-v1", "--steps", "2048", "--seed", "5", "-q",
+                 "--out", str(run), "--set", "final_eval_episodes=7"]) == 0
+    final = json.loads((run / "result.json").read_text())["final_eval"]
+    res = load_agent(run).evaluate()
+    assert (res.mean, res.std, res.episodes) == (final["mean"], final["std"], 7)
+    capsys.readouterr()
+    assert main(["eval", str(run)]) == 0
+    assert f"return {final['mean']:.2f} +/- {final['std']:.2f} over 7 episodes (greedy" in \
+        capsys.readouterr().out
+    # another seed is another evaluation: the default is not an accident of the policy
+    other = load_agent(run).evaluate(seed=5 + 2_000_000)
+    assert other.returns != res.returns
+
+
+def test_eval_help_says_which_seeds(capsys):
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    assert "seed + 500,000" in " ".join(capsys.readouterr().out.split())
