@@ -41,21 +41,23 @@ ROW_KEYS = {
 }
 
 
-# Train overrides every grid run of an env gets (before the user's --set ones).
+# A grid run is `shire train --env ENV [--intuition FILE] --stop-on-solve --seed S`, i.e. the
+# preset (shire_dsl/hyperparams/ppo.yml), plus GRID_SETTINGS, plus the env's GRID_OVERRIDES,
+# the variant's VARIANT_OVERRIDES and the user's --set; its budget is the preset's total_steps
+# unless --steps says otherwise. No final evaluation: the table reads only the steps to solve.
+GRID_SETTINGS: tuple[str, ...] = ("final_eval_episodes=0",)
 # CartPole: the solve check is triggered by the mean of the last training episodes reaching
 # 500, and a 100-episode window of 500-step episodes cannot fill before 50k steps, far past
 # the paper's 8192; a 10-episode trigger window lets the confirming 100-episode
 # evaluation (which alone decides "solved") run as early as the policy allows.
-# LunarLander: the Zoo preset (16 envs x 1024 steps, 4 epochs) makes only 15 updates in
-# 240k steps and solves around 1M; 8 x 128 steps, batch 128, 10 epochs, lr 5e-4 solved 3 of 3
-# seeds by 500k (median 234k), so the grid's vanilla (and every variant) runs with that.
-GRID_OVERRIDES: dict[str, tuple[str, ...]] = {
-    "CartPole-v1": ("solve_window=10",),
-    "LunarLander-v3": ("num_envs=8", "num_steps=128", "batch_size=128", "n_epochs=10",
-                       "learning_rate=0.0005"),
-}
-# Step budgets where twice the paper's vanilla figure would cut our tuned vanilla short.
-GRID_BUDGETS: dict[str, int] = {"LunarLander-v3": 500_000}
+GRID_OVERRIDES: dict[str, tuple[str, ...]] = {"CartPole-v1": ("solve_window=10",)}
+
+
+def preset_steps(env_id: str) -> int:
+    """The preset's step budget for ``env_id`` (SB3's default where there is no preset)."""
+    from shire_dsl.ppo.config import PRESETS, PPOConfig
+
+    return int(PRESETS.get(env_id, {}).get("total_steps", PPOConfig.model_fields["total_steps"].default))
 
 
 def row_by_key(key: str) -> Row:
@@ -81,8 +83,11 @@ class RunSpec:
         if resume:
             return [sys.executable, "-m", "shire_dsl", "train", "--resume", str(run_dir), "-q"]
         cmd = [sys.executable, "-m", "shire_dsl", "train", "--env", self.env_id,
-               "--seed", str(self.seed), "--steps", str(self.steps), "--stop-on-solve",
-               "--out", str(run_dir), "-q", "--set", "final_eval_episodes=0"]
+               "--seed", str(self.seed), "--stop-on-solve", "--out", str(run_dir), "-q"]
+        if self.steps != preset_steps(self.env_id):
+            cmd += ["--steps", str(self.steps)]
+        for kv in GRID_SETTINGS:
+            cmd += ["--set", kv]
         if self.intuition is not None:
             cmd += ["--intuition", self.intuition]
         if self.variant == "shire-detached":
@@ -118,8 +123,7 @@ def plan_grid(out: Path, rows: list[Row], variants: list[str], seeds: list[int],
     overrides = overrides or {}
     runs: dict[str, RunSpec] = {}
     for row in rows:
-        budget = (steps.get(row.env_id) or steps.get(row.label) or GRID_BUDGETS.get(row.env_id)
-                  or default_budget(row))
+        budget = steps.get(row.env_id) or steps.get(row.label) or preset_steps(row.env_id)
         extra = GRID_OVERRIDES.get(row.env_id, ()) + overrides.get(row.env_id, ())
         for variant in variants:
             for seed in seeds:
@@ -137,11 +141,6 @@ def plan_grid(out: Path, rows: list[Row], variants: list[str], seeds: list[int],
                 labels = (prev.rows if prev else ()) + (row.label,)
                 runs[key] = RunSpec(key, row.env_id, variant, intuition, seed, budget, extra, labels)
     return GridPlan(out, list(runs.values()), rows)
-
-
-def default_budget(row: Row) -> int:
-    """Twice the paper's vanilla steps-to-solve, at least 50k."""
-    return int(max(50_000, 2 * row.paper_vanilla_steps))
 
 
 # ------------------------------------------------------------------ records

@@ -10,21 +10,23 @@ from pathlib import Path
 from typing import Any
 
 from shire_dsl import registry
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 
 # Flags that change the config; --resume continues with the saved config, so not with these.
-_CONFIG_FLAGS = ("env", "env_kwargs", "intuition", "intuition_coef", "intuition_schedule",
-                 "intuition_detach", "steps", "seed", "config", "overrides", "num_envs", "vector_async",
-                 "stop_on_solve", "solved_reward", "tensorboard", "out")
+_CONFIG_FLAGS = ("env", "env_kwargs", "hyperparams", "hyperparams_key", "intuition", "intuition_coef",
+                 "intuition_schedule", "intuition_detach", "steps", "seed", "config", "overrides",
+                 "num_envs", "vector_async", "stop_on_solve", "solved_reward", "tensorboard", "out",
+                 "print_config")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser(
         "train", help="train PPO on an environment, optionally with an intuition",
-        description="Train the in-house PPO. Config layers, lowest first: built-in defaults, "
-                    "the preset for --env, --config FILE, then --set and the named flags. "
-                    "Writes a run directory (config.toml, metrics.csv, result.json, "
-                    "checkpoint.pt).",
+        description="Train the in-house PPO. Config layers, lowest first: built-in defaults "
+                    "(SB3's), the preset for --env (shire_dsl/hyperparams/ppo.yml, the settings "
+                    "the benchmark grid runs) or the --hyperparams entry in its place, --config "
+                    "FILE, then --set and the named flags. Writes a run directory (config.toml, "
+                    "metrics.csv, result.json, checkpoint.pt).",
         epilog="Solved state (the paper's protocol; --stop-on-solve ends the run there): once "
                "solve_window training episodes (default 100) have finished and the mean return "
                "of the last solve_window of them reaches the Solved State Reward (--solved-reward, "
@@ -38,10 +40,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--env", metavar="ENV",
                    help="Gymnasium environment id, e.g. CartPole-v1, or module:Env-vN to import "
                         "the module that registers it")
-    t.add_argument("--env-kwargs", dest="env_kwargs", action="append", default=[],
-                   metavar="KEY=VALUE",
-                   help="keyword argument of gymnasium.make (repeatable; VALUE read as TOML, "
-                        "else text), e.g. --env-kwargs gravity=9.0; also env_kwargs in --config")
+    env_kwargs.add_flag(t, "also env_kwargs in --config; the intuition is checked against the "
+                           "env these make")
+    t.add_argument("--hyperparams", metavar="FILE.yml",
+                   help="an RL Baselines3 Zoo hyperparameter file (hyperparams/ppo.yml format); "
+                        "its entry replaces the preset")
+    t.add_argument("--hyperparams-key", metavar="KEY",
+                   help="the entry of --hyperparams to read (default: --env; without --env the "
+                        "key is the env id)")
     t.add_argument("--intuition", metavar="FILE",
                    help="an .intuit file, or 'default' for the shipped one for ENV")
     t.add_argument("--intuition-coef", type=float, metavar="X",
@@ -66,6 +72,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also write TensorBoard logs to RUN/tb")
     t.add_argument("--out", metavar="DIR", help="run directory (default: runs/<env>-<tag>-s<seed>-<time>)")
     t.add_argument("--resume", metavar="DIR", help="continue a killed run from its checkpoint")
+    t.add_argument("--print-config", action="store_true",
+                   help="print the resolved config (as config.toml would hold it) and exit "
+                        "without training")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     t.set_defaults(func=run_train)
 
@@ -100,14 +109,14 @@ def resolve_intuition_path(value: str, env_id: str | None) -> Path:
     return path.resolve()
 
 
-def load_intuition(path: str | Path) -> Any:
-    """``shire_dsl.load``: the compiled intuition is PPO's auxiliary loss; its errors become
-    usage errors."""
+def load_intuition(path: str | Path, kwargs: dict[str, Any] | None = None) -> Any:
+    """``shire_dsl.load``, checked against the env made with ``kwargs``: the compiled
+    intuition is PPO's auxiliary loss; its errors become usage errors."""
     import shire_dsl
     from shire_dsl.lang import ShireError
 
     try:
-        return shire_dsl.load(path)
+        return shire_dsl.load(path, env_kwargs=kwargs)
     except ShireError as exc:
         raise UsageError(f"cannot load intuition {path}:\n{exc}") from None
 
@@ -123,23 +132,6 @@ def _check_env(env_id: str) -> None:
         raise UsageError(f"env_id: unknown environment {env_id!r} ({exc})") from None
     except ImportError as exc:
         raise UsageError(f"env_id: {env_id!r}: cannot import its module ({exc})") from None
-
-
-def _parse_env_kwargs(items: list[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` items as gymnasium.make keyword arguments (VALUE as TOML, else text)."""
-    import tomllib
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        key, raw = key.strip(), raw.strip()
-        if not sep or not key.isidentifier():
-            raise UsageError(f"--env-kwargs {item!r}: expected KEY=VALUE with KEY a Python name")
-        try:
-            out[key] = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key] = raw
-    return out
 
 
 def _gather_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -164,7 +156,7 @@ def _gather_overrides(args: argparse.Namespace) -> dict[str, Any]:
     }
     overrides.update({k: v for k, v in named.items() if v is not None})
     if args.env_kwargs:
-        overrides["env_kwargs"] = _parse_env_kwargs(args.env_kwargs)
+        overrides["env_kwargs"] = env_kwargs.parse(args.env_kwargs)
     return overrides
 
 
@@ -182,54 +174,96 @@ def _default_run_dir(env_id: str, intuition: str | None, seed: int) -> Path:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from shire_dsl.ppo.config import ConfigError, load_saved_config, read_config_file, resolve_config
+    from shire_dsl.ppo.config import config_to_toml
 
-    try:
-        if args.resume:
-            given = [f for f in _CONFIG_FLAGS if getattr(args, f) not in (None, [], False)]
-            if given:
-                flags = ", ".join("--" + f.replace("_", "-") for f in given)
-                raise UsageError(f"--resume continues with the run's saved config; drop {flags}")
-            run_dir = Path(args.resume)
-            if not (run_dir / "config.toml").is_file():
-                raise UsageError(f"--resume {run_dir}: not a run directory (no config.toml)")
-            config = load_saved_config(run_dir / "config.toml")
-            aux = load_intuition(config.intuition) if config.intuition else None
-            return _train(config, aux, run_dir, resume=True, quiet=args.quiet)
-
-        file_values = read_config_file(args.config) if args.config else {}
-        overrides = _gather_overrides(args)
-        if "env_kwargs" in overrides and isinstance(file_values.get("env_kwargs"), dict):
-            overrides["env_kwargs"] = {**file_values["env_kwargs"], **overrides["env_kwargs"]}
-        env_id = overrides.get("env_id") or file_values.get("env_id")
-        intuition = args.intuition or overrides.pop("intuition", None) or file_values.pop(
-            "intuition", None
-        )
-        aux = None
-        if intuition:
-            path = resolve_intuition_path(str(intuition), env_id)
-            aux = load_intuition(path)
-            kernel_env = getattr(aux, "env_id", None)
-            if env_id is None:
-                env_id = kernel_env
-            elif kernel_env is not None and kernel_env != env_id:
-                raise UsageError(
-                    f"intuition {path.name} is for {kernel_env!r}, but the env is {env_id!r}"
-                )
-            overrides["intuition"] = str(path)
-        if not env_id:
-            raise UsageError("no environment: give --env ENV (or env_id in --config)")
-        _check_env(env_id)
-        config = resolve_config(env_id, file_values, overrides)
-    except ConfigError as exc:
-        raise UsageError(f"config: {exc}") from None
-
+    if args.resume:
+        return _resume(args)
+    config, aux = plan_train(args)
+    if args.print_config:
+        sys.stdout.write(config_to_toml(config))
+        return 0
     run_dir = Path(args.out) if args.out else _default_run_dir(
         config.env_id, config.intuition, config.seed
     )
     if (run_dir / "metrics.csv").exists():
         raise UsageError(f"--out {run_dir}: already holds a run (use --resume {run_dir})")
     return _train(config, aux, run_dir, resume=False, quiet=args.quiet)
+
+
+def _resume(args: argparse.Namespace) -> int:
+    from shire_dsl.ppo.config import ConfigError, load_saved_config
+
+    given = [f for f in _CONFIG_FLAGS if getattr(args, f) not in (None, [], False)]
+    if given:
+        flags = ", ".join("--" + f.replace("_", "-") for f in given)
+        raise UsageError(f"--resume continues with the run's saved config; drop {flags}")
+    run_dir = Path(args.resume)
+    if not (run_dir / "config.toml").is_file():
+        raise UsageError(f"--resume {run_dir}: not a run directory (no config.toml)")
+    try:
+        config = load_saved_config(run_dir / "config.toml")
+    except ConfigError as exc:
+        raise UsageError(f"config: {exc}") from None
+    aux = load_intuition(config.intuition, config.env_kwargs) if config.intuition else None
+    return _train(config, aux, run_dir, resume=True, quiet=args.quiet)
+
+
+def _preset(args: argparse.Namespace, env_id: str | None) -> tuple[dict[str, Any] | None, str | None]:
+    """The --hyperparams entry (None: the shipped preset) and the env id, which is the
+    entry's key when no --env says otherwise."""
+    from shire_dsl.ppo.config import read_hyperparams
+
+    if not args.hyperparams:
+        if args.hyperparams_key:
+            raise UsageError("--hyperparams-key picks an entry of --hyperparams FILE: give the file")
+        return None, env_id
+    key = args.hyperparams_key or env_id
+    if not key:
+        raise UsageError("--hyperparams: which entry? give --env ENV or --hyperparams-key KEY")
+    return read_hyperparams(args.hyperparams, key), env_id or key
+
+
+def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The resolved config and the intuition loss ``shire train ARGS`` runs with; nothing is
+    trained or written."""
+    from shire_dsl.ppo.config import ConfigError, read_config_file, resolve_config
+
+    try:
+        file_values = read_config_file(args.config) if args.config else {}
+        overrides = _gather_overrides(args)
+        if "env_kwargs" in overrides and isinstance(file_values.get("env_kwargs"), dict):
+            overrides["env_kwargs"] = {**file_values["env_kwargs"], **overrides["env_kwargs"]}
+        preset, env_id = _preset(args, overrides.get("env_id") or file_values.get("env_id"))
+        intuition = (args.intuition or overrides.pop("intuition", None)
+                     or file_values.pop("intuition", None) or (preset or {}).pop("intuition", None))
+        path = None
+        if intuition:
+            path = resolve_intuition_path(str(intuition), env_id)
+            env_id = env_id or _declared_env(path)
+            overrides["intuition"] = str(path)
+        if not env_id:
+            raise UsageError("no environment: give --env ENV (or env_id in --config)")
+        _check_env(env_id)
+        config = resolve_config(env_id, file_values, overrides, preset)
+    except ConfigError as exc:
+        raise UsageError(f"config: {exc}") from None
+    aux = None if path is None else load_intuition(path, config.env_kwargs)
+    kernel_env = getattr(aux, "env_id", None)
+    if kernel_env is not None and kernel_env != config.env_id:
+        raise UsageError(f"intuition {path.name} is for {kernel_env!r}, but the env is {config.env_id!r}")
+    return config, aux
+
+
+def _declared_env(path: Path) -> str:
+    """The env an .intuit file declares (parsed only: it is checked once the kwargs are known)."""
+    from shire_dsl.lang import ShireError
+    from shire_dsl.lang.limits import read_source
+    from shire_dsl.lang.parser import parse
+
+    try:
+        return parse(read_source(path), str(path)).env_id
+    except ShireError as exc:
+        raise UsageError(f"cannot load intuition {path}:\n{exc}") from None
 
 
 def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:

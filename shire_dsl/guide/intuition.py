@@ -23,6 +23,7 @@ from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, Pol
 from shire_dsl.guide.trust import IntuitionTrust, resolve_settings
 from shire_dsl.lang import check_source
 from shire_dsl.lang.check import check_file
+from shire_dsl.lang.envs import kwargs_key
 from shire_dsl.lang.errors import ShireError
 
 __all__ = ["IntuitionLoss", "compile_source", "load", "spec_of"]
@@ -243,24 +244,26 @@ def spec_of(ir: IntuitionIR) -> LossSpec:
     )
 
 
-def compile_source(text: str, file: str = "<input>") -> IntuitionLoss:
+def compile_source(text: str, file: str = "<input>",
+                   env_kwargs: dict[str, Any] | None = None) -> IntuitionLoss:
     """Check and compile ``.intuit`` text (no caching); ``ShireError`` on bad input."""
-    return IntuitionLoss(compile_checked(check_source(text, file)))
+    return IntuitionLoss(compile_checked(check_source(text, file, env_kwargs)))
 
 
-_CACHE: dict[tuple[str, str], IntuitionLoss] = {}
+_CACHE: dict[tuple[str, str, str], IntuitionLoss] = {}
 _LOCK = threading.Lock()
 
 
-def load(path: str | Path) -> IntuitionLoss:
-    """Parse, check and compile an ``.intuit`` file, cached by resolved path and content hash."""
+def load(path: str | Path, env_kwargs: dict[str, Any] | None = None) -> IntuitionLoss:
+    """Parse, check and compile an ``.intuit`` file, cached by resolved path, content hash and
+    ``env_kwargs`` (the keyword arguments the checker makes the env with)."""
     resolved = Path(path).resolve()
     try:
         data = resolved.read_bytes()
     except OSError:
         check_file(path)  # raises the front end's "cannot read file" error
         raise
-    key = (str(resolved), hashlib.sha256(data).hexdigest())
+    key = (str(resolved), hashlib.sha256(data).hexdigest(), kwargs_key(env_kwargs))
     with _LOCK:
         hit = _CACHE.get(key)
     if hit is not None:
@@ -271,7 +274,7 @@ def load(path: str | Path) -> IntuitionLoss:
         check_file(path)  # raises the front end's "not UTF-8" error
         raise
     # Checked from the very bytes that were hashed, so that the key matches the content.
-    result = IntuitionLoss(compile_checked(check_source(text, str(path))))
+    result = IntuitionLoss(compile_checked(check_source(text, str(path), env_kwargs)))
     with _LOCK:
         _CACHE[key] = result
     return result

@@ -17,6 +17,7 @@ constants folded by ``functions.fold``. The parser has already held every expres
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from shire_dsl.lang import ast
 from shire_dsl.lang.errors import ShireError
@@ -88,22 +89,25 @@ def _unused(ctx: Context) -> None:
                         "it is neither an action node nor a parent of one")
 
 
-def check(tree: ast.IntuitionFile, source: str = "", file: str = "<input>") -> CheckedIntuition:
-    """Check a parsed file; raise ``ShireError`` carrying every error (and the warnings)."""
-    ctx = Context(tree, file, source)
+def check(tree: ast.IntuitionFile, source: str = "", file: str = "<input>",
+          env_kwargs: dict[str, Any] | None = None) -> CheckedIntuition:
+    """Check a parsed file against the env made with ``env_kwargs``; raise ``ShireError``
+    carrying every error (and the warnings)."""
+    ctx = Context(tree, file, source, env_kwargs=dict(env_kwargs or {}))
     result = _run(ctx)
     if result is None:
         raise ShireError(sorted(ctx.diagnostics, key=lambda d: (d.span.line, d.span.column)))
     return result
 
 
-def check_source(text: str, file: str = "<input>") -> CheckedIntuition:
+def check_source(text: str, file: str = "<input>",
+                 env_kwargs: dict[str, Any] | None = None) -> CheckedIntuition:
     """Parse and check ``text`` (a leading byte-order mark is ignored)."""
     text = text.removeprefix(BOM)
-    return check(parse(text, file), text, file)
+    return check(parse(text, file), text, file, env_kwargs)
 
 
-def check_file(path: str | Path) -> CheckedIntuition:
+def check_file(path: str | Path, env_kwargs: dict[str, Any] | None = None) -> CheckedIntuition:
     """Read, parse and check a file; unreadable, oversized or non-UTF-8 files are a
-    ``ShireError`` too."""
-    return check_source(read_source(path), str(path))
+    ``ShireError`` too. ``env_kwargs``: gymnasium.make's, for the spaces checked against."""
+    return check_source(read_source(path), str(path), env_kwargs)

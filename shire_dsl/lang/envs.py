@@ -1,14 +1,18 @@
 """What the checker needs to know about a Gymnasium environment: its two spaces.
 
-Spaces are read from Gymnasium's registry by making the environment once (cached per
-process). Unknown ids become a diagnostic with close matches from the registry. An id
-``module:Env-vN`` imports ``module`` first, which registers the env, as gymnasium.make does.
+Spaces are read by making the environment once with the run's keyword arguments (cached
+per process and kwargs), since kwargs can change them (``FrozenLake-v1`` with
+``map_name="8x8"`` has 64 states, not 16). Unknown ids become a diagnostic with close
+matches from the registry. An id ``module:Env-vN`` imports ``module`` first, which
+registers the env, as gymnasium.make does.
 """
 
 from __future__ import annotations
 
 import functools
+import json
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -45,9 +49,27 @@ def registered_ids() -> list[str]:
     return sorted(gymnasium.envs.registry.keys())
 
 
-@functools.cache
-def env_spaces(env_id: str) -> EnvSpaces:
-    """The observation and action spaces of ``env_id``; raises ``UnknownEnv``."""
+def kwargs_key(env_kwargs: dict[str, Any] | None) -> str:
+    """``env_kwargs`` as one canonical, hashable text (a cache key)."""
+    return json.dumps(env_kwargs or {}, sort_keys=True, default=repr)
+
+
+def env_spaces(env_id: str, env_kwargs: dict[str, Any] | None = None) -> EnvSpaces:
+    """The observation and action spaces of ``gymnasium.make(env_id, **env_kwargs)``;
+    raises ``UnknownEnv``."""
+    kwargs = dict(env_kwargs or {})
+    key = kwargs_key(kwargs)
+    if json.loads(key) == kwargs:  # plain data, as the CLI and TOML give: made once, cached
+        return _cached(env_id, key)
+    return _spaces(env_id, kwargs)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached(env_id: str, key: str) -> EnvSpaces:
+    return _spaces(env_id, json.loads(key))
+
+
+def _spaces(env_id: str, env_kwargs: dict[str, Any]) -> EnvSpaces:
     import difflib
 
     import gymnasium
@@ -66,7 +88,7 @@ def env_spaces(env_id: str) -> EnvSpaces:
     if name not in ids:
         raise UnknownEnv(env_id, difflib.get_close_matches(name, ids, n=3, cutoff=0.5))
     try:
-        env = gymnasium.make(env_id)
+        env = gymnasium.make(env_id, **env_kwargs)
     except Exception as exc:  # a registered env whose extra is missing, for example
         raise UnknownEnv(env_id, [], f"{type(exc).__name__}: {exc}") from None
     try:

@@ -1,7 +1,8 @@
 """Every PPO hyperparameter in one pydantic model, with per-environment presets.
 
 Layering, lowest first: the model's defaults (Stable-Baselines3's PPO defaults), the preset
-for the environment, a ``--config run.toml`` file, then command-line overrides. Every
+for the environment (an entry of the shipped ``hyperparams/ppo.yml``, or of the RL Zoo file
+given with ``--hyperparams``), a ``--config run.toml`` file, then command-line overrides. Every
 mistake (unknown key, wrong type, out-of-range value, a NaN or infinity anywhere) is a
 :class:`ConfigError` whose message is one line naming the key. Saved configs are written
 with tomli-w, so any string (quotes, newlines, any Unicode) reads back as it was.
@@ -28,50 +29,8 @@ class ConfigError(ValueError):
 
 # The paper's Solved State Rewards (and best-baseline rewards): the registry's.
 
-# Per-env presets, starting from RL Baselines3 Zoo's tuned PPO settings where they exist.
-# Zoo's ``normalize: true`` is VecNormalize on both observations and rewards.
-PRESETS: dict[str, dict[str, Any]] = {
-    "CartPole-v1": dict(  # zoo: lin_1e-3 learning rate and lin_0.2 clip range
-        total_steps=100_000, num_envs=8, num_steps=32, batch_size=256, n_epochs=20,
-        gamma=0.98, gae_lambda=0.8, learning_rate=1e-3, anneal_lr=True, anneal_clip=True,
-    ),
-    "MountainCar-v0": dict(
-        total_steps=1_000_000, num_envs=16, num_steps=16, batch_size=64, n_epochs=4,
-        gamma=0.99, gae_lambda=0.98, normalize_obs=True, normalize_reward=True,
-    ),
-    "LunarLander-v3": dict(
-        total_steps=1_000_000, num_envs=16, num_steps=1024, batch_size=64, n_epochs=4,
-        gamma=0.999, gae_lambda=0.98, ent_coef=0.01,
-    ),
-    "Swimmer-v5": dict(
-        total_steps=1_000_000, num_envs=4, num_steps=1024, batch_size=256, n_epochs=10,
-        gamma=0.9999, gae_lambda=0.98, learning_rate=6e-4,
-        normalize_obs=True, normalize_reward=True,
-    ),
-    # Taxi has no Zoo entry. Its observation is one of 500 states (one-hot, so no
-    # normalisation); episodes last up to 200 steps at -1 a step, with +20 for a delivery
-    # and -10 for an illegal pickup/dropoff. The old preset (ent 0.01, normalised
-    # advantages, raw rewards) never delivered: by ~70k steps the policy never picks up or
-    # drops off (-200 after 2.38M steps; SB3 alike, also with ent 0.05/0.1). With
-    # per-minibatch advantage normalisation a rarely tried -10 action is many standard
-    # deviations below the rest, so no entropy bonus keeps pickup/dropoff alive. Hence
-    # raw advantages (norm_adv off) on rewards scaled by the return's std
-    # (normalize_reward), where ent 0.05 keeps them alive until the first deliveries
-    # (~250k steps; ent 0.02 never delivers in 1M). A constant 0.05 then keeps the
-    # stochastic policy too loose for the training-return trigger (greedy eval 8.06 but
-    # training mean -4 at 1.5M steps), so ent_coef falls linearly to 0 over the first
-    # 800k steps: vanilla solves seeds 0-4 at 715k-816k steps (median 754k; paper 1.19M),
-    # SB3 on the same settings too (benchmarks/results/taxi/README.md; those runs went
-    # through benchmarks/results/taxi/ent_schedule.py, the same schedule as ent_decay_steps
-    # here, before the trainer had it). Mind that 8.1 is above the optimal policy's
-    # expected return (7.93), so a solve needs a near-optimal policy and a lucky draw of
-    # evaluation episodes.
-    "Taxi-v4": dict(
-        total_steps=2_000_000, num_envs=8, num_steps=128, batch_size=256, n_epochs=4,
-        gamma=0.99, gae_lambda=0.95, ent_coef=0.05, ent_decay_steps=800_000,
-        learning_rate=3e-4, norm_adv=False, normalize_reward=True,
-    ),
-}
+# The per-env presets are shire_dsl/hyperparams/ppo.yml (RL Zoo format, read as a Zoo file
+# is): the settings the benchmark grid runs. PRESETS is read from it below.
 
 
 class PPOConfig(BaseModel):
@@ -265,12 +224,47 @@ def make_config(values: dict[str, Any]) -> PPOConfig:
         raise ConfigError(_one_line(exc)) from None
 
 
+def read_hyperparams(path: str | Path, key: str) -> dict[str, Any]:
+    """The config values of entry ``key`` of an RL Zoo hyperparameter file (``ppo.yml``)."""
+    from shire_dsl.ppo import zoo
+
+    try:
+        return zoo.entry_values(zoo.read_entry(path, key), FIELDS)
+    except zoo.ZooError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def shipped_hyperparams() -> Path:
+    """The presets' file: ``shire_dsl/hyperparams/ppo.yml`` (package data)."""
+    from importlib import resources
+
+    return Path(str(resources.files("shire_dsl") / "hyperparams" / "ppo.yml"))
+
+
+def _read_presets() -> dict[str, dict[str, Any]]:
+    from shire_dsl.ppo import zoo
+
+    path = shipped_hyperparams()
+    try:
+        entries = zoo.read_entries(path.read_text(encoding="utf-8"), str(path))
+        return {key: zoo.entry_values(entry, FIELDS) for key, entry in entries.items()}
+    except zoo.ZooError as exc:  # a broken shipped file: a bug, said in one line
+        raise ConfigError(str(exc)) from None
+
+
+# Per-env presets: what `shire train --env ENV` starts from, and what the grid runs.
+PRESETS: dict[str, dict[str, Any]] = _read_presets()
+
+
 def resolve_config(
     env_id: str | None = None,
     file_values: dict[str, Any] | None = None,
     overrides: dict[str, Any] | None = None,
+    preset: dict[str, Any] | None = None,
 ) -> PPOConfig:
-    """Layer defaults < preset(env) < file values < overrides and validate."""
+    """Layer defaults < preset < file values < overrides and validate. ``preset`` None takes
+    the shipped preset for the env (``PRESETS``); a Zoo entry (:func:`read_hyperparams`)
+    replaces it."""
     file_values = dict(file_values or {})
     overrides = dict(overrides or {})
     env = overrides.get("env_id") or env_id or file_values.get("env_id")
@@ -279,7 +273,8 @@ def resolve_config(
     for key in (*file_values, *overrides):
         if key not in FIELDS:
             raise ConfigError(f"unknown key {key!r}" + _did_you_mean(key))
-    values: dict[str, Any] = {**PRESETS.get(env, {}), **file_values, **overrides, "env_id": env}
+    base = PRESETS.get(env, {}) if preset is None else preset
+    values: dict[str, Any] = {**base, **file_values, **overrides, "env_id": env}
     return make_config(values)
 
 

@@ -130,7 +130,7 @@ def test_unreadable_file_is_an_error(tmp_path: Path):
 def test_env_that_cannot_be_made(monkeypatch):
     from shire_dsl.lang.passes import scope
 
-    def broken(env_id):
+    def broken(env_id, env_kwargs=None):
         raise UnknownEnv(env_id, [], "DependencyNotInstalled: box2d is not installed")
 
     monkeypatch.setattr(scope, "env_spaces", broken)

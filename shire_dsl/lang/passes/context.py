@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 from shire_dsl.lang import ast
 from shire_dsl.lang.envs import EnvSpaces
@@ -34,6 +35,7 @@ class Context:
     file: str
     source: str
     env: EnvSpaces | None = None
+    env_kwargs: dict[str, Any] = field(default_factory=dict)  # gymnasium.make's, for the spaces
     diagnostics: list[Diagnostic] = field(default_factory=list)
     symbols: dict[str, Symbol] = field(default_factory=dict)
     # What each resolved ast.Name refers to, by id(): filled by the scope pass, read by

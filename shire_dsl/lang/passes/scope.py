@@ -129,11 +129,14 @@ def _name(ctx: Context, expr: ast.Name) -> None:
 def _env(ctx: Context):
     tree = ctx.tree
     try:
-        return env_spaces(tree.env_id)
+        return env_spaces(tree.env_id, ctx.env_kwargs)
     except UnknownEnv as exc:
         if exc.reason:
-            ctx.error(f"environment '{exc.env_id}' cannot be made: {exc.reason}",
-                      tree.env_span, "install the extra it needs, or pick another env")
+            made = f" with env kwargs {ctx.env_kwargs}" if ctx.env_kwargs else ""
+            hint = ("check the env kwargs, or install the extra the env needs" if ctx.env_kwargs
+                    else "install the extra it needs, or pick another env")
+            ctx.error(f"environment '{exc.env_id}' cannot be made{made}: {exc.reason}",
+                      tree.env_span, hint)
         else:
             hint = ("did you mean " + " or ".join(f"'{s}'" for s in exc.suggestions) + "?"
                     if exc.suggestions else "use a Gymnasium id such as \"CartPole-v1\"")
