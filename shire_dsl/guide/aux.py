@@ -4,10 +4,10 @@ PPO knows nothing about intuitions: it accepts any object with the three methods
 :class:`AuxiliaryLoss`. The compiled intuition from ``shire_dsl.load`` (an
 ``IntuitionLoss``) satisfies it, and so does any small hand-written loss (the tests use one).
 
-The cost model follows docs/design.md ("Where the cost goes"): whatever depends on the observations alone is computed
-once per rollout by ``prepare``; per minibatch only the policy side and the loss are
-computed, by ``loss``, on the *current* policy's output, so the term is differentiable in
-the policy's parameters.
+The cost model follows docs/design.md ("Where the cost goes"): whatever depends on the
+observations alone is computed once per rollout by ``prepare``; per minibatch only the
+policy side and the loss are computed, by ``loss``, on the *current* policy's output, so
+the term is differentiable in the policy's parameters.
 """
 
 from __future__ import annotations
