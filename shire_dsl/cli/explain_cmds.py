@@ -33,8 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--episodes", type=int, metavar="N", help="episodes to roll out (default 10; "
                    "20 with --suggest)")
     e.add_argument("--seed", type=int, default=10_000, metavar="S")
-    e.add_argument("--intuition", metavar="FILE",
-                   help="the intuition to compare with (default: the run's, or the shipped one)")
+    e.add_argument("--intuition", metavar="FILE|NAME",
+                   help="score every run against this intuition: a path, a shipped name or "
+                        "'default' (default: each run against the intuition it trained with; "
+                        "a vanilla run against the other run's, or the env's shipped one)")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
     e.add_argument("--suggest", action="store_true",
@@ -76,8 +78,18 @@ def run_rollout(args: argparse.Namespace) -> int:
     return status
 
 
+def _run_env(run_dir: str) -> str:
+    from shire_dsl.ppo.config import ConfigError, load_saved_config
+
+    try:
+        return load_saved_config(Path(run_dir) / "config.toml").env_id
+    except ConfigError as exc:
+        raise UsageError(f"{run_dir}: {exc}") from None
+
+
 def run_explain(args: argparse.Namespace) -> int:
-    from shire_dsl.explain import explain_run, plot, render
+    from shire_dsl.cli.train_cmds import resolve_intuition_path
+    from shire_dsl.explain import explain_run, plot, render, scoring_intuitions
 
     _positive("--episodes", args.episodes)
     if args.suggest_out and not args.suggest:
@@ -91,21 +103,21 @@ def run_explain(args: argparse.Namespace) -> int:
             raise UsageError(f"{d}: not a run directory (no config.toml)")
         if not (Path(d) / "checkpoint.pt").is_file():
             raise UsageError(f"{d}: the run has no checkpoint yet")
-    if args.intuition and not Path(args.intuition).is_file():
-        raise UsageError(f"--intuition {args.intuition}: no such file")
+    envs = {d: _run_env(d) for d in args.run_dirs}
+    if len(set(envs.values())) > 1:
+        raise UsageError("the runs trained different environments: "
+                         + ", ".join(f"{d}: {e}" for d, e in envs.items()))
+    override = None
+    if args.intuition:
+        override = resolve_intuition_path(args.intuition, next(iter(envs.values())))
     if args.suggest:
-        return _run_suggest(args)
-    intuition = args.intuition
-    explanations = []
-    for d in args.run_dirs:
-        try:
-            ex = explain_run(d, args.episodes or 10, args.seed, intuition)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-        intuition = intuition or ex.intuition_file  # compare both runs with one intuition
-        explanations.append(ex)
-    if len({ex.env_id for ex in explanations}) > 1:
-        raise UsageError("the two runs trained different environments")
+        return _run_suggest(args, override)
+    try:
+        chosen = scoring_intuitions(args.run_dirs, override)
+        explanations = [explain_run(d, args.episodes or 10, args.seed, path, why)
+                        for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.json:
         print(json.dumps([ex.as_dict() for ex in explanations], indent=2))
     else:
@@ -115,11 +127,11 @@ def run_explain(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_suggest(args: argparse.Namespace) -> int:
+def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
     from shire_dsl.explain.suggest import render, suggest_run
 
     try:
-        s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, args.intuition)
+        s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     print(json.dumps(s.as_dict(), indent=2) if args.json else render(s))

@@ -570,40 +570,28 @@ class Suggestions:
                 "quiet": [r.as_dict() for r in self.quiet]}
 
 
-def _run_intuition(agent: Any, run_dir: str | Path, path: str | Path | None) -> Any:
-    """The intuition to judge: ``path``, else the run's, else the shipped one for its env."""
-    import shire_dsl
-    from shire_dsl.registry import default_intuition
-
-    config = agent.config
-    path = path or config.intuition or default_intuition(config.env_id)
-    if path is None:
-        raise ValueError(f"{run_dir}: a vanilla run of {config.env_id}, and no shipped "
-                         "intuition for it; pass --intuition FILE")
-    intuition = shire_dsl.load(path)
-    if intuition.env_id != config.env_id:
-        raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
-    return intuition
-
-
 def suggest_run(run_dir: str | Path, episodes: int = 20, seed: int = 10_000,
                 intuition_path: str | Path | None = None, bootstrap: int = BOOTSTRAP
                 ) -> Suggestions:
-    """Roll out the run's policy and find, row by row, where following its intuition helped
-    and where it hurt (see the module docstring)."""
-    from shire_dsl.explain.report import evidence_names, final_trust
+    """Roll out the run's policy and find, row by row, where following the intuition helped
+    and where it hurt (see the module docstring). The intuition: ``intuition_path``, else
+    the one ``report.scoring_intuitions`` picks (the run's own, or the shipped default)."""
+    import shire_dsl
+    from shire_dsl.explain.report import OWN, evidence_names, final_trust, scoring_intuitions
     from shire_dsl.ppo import load_agent
 
     agent = load_agent(run_dir)
-    intuition = _run_intuition(agent, run_dir, intuition_path)
+    path, why = scoring_intuitions([run_dir], intuition_path)[0]
+    intuition = shire_dsl.load(path)
+    if intuition.env_id != agent.config.env_id:
+        raise ValueError(f"{path} is for {intuition.env_id}, but the run trained "
+                         f"{agent.config.env_id}")
     rollout = collect(run_dir, agent, episodes, seed)
     lab = label(intuition, rollout)
     vals = values(intuition, rollout.obs)
     names = evidence_names(intuition.checked)
-    run_file = agent.config.intuition
-    same_file = intuition_path is None or (
-        run_file is not None and Path(intuition_path).resolve() == Path(run_file).resolve())
-    trust = (final_trust(run_dir, len(names)) if same_file else None) or [None] * len(names)
+    # the run's trust speaks of this intuition only if the run trained with it
+    trust = (final_trust(run_dir, len(names)) if why == OWN else None) or [None] * len(names)
     rng = np.random.default_rng(seed)
     rows, quiet = [], []
     for e, combo in enumerate(names):
