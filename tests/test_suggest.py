@@ -100,8 +100,8 @@ def _preferences(text: str, obs: list[list[float]]) -> tuple[np.ndarray, np.ndar
 
 def test_the_refined_file_checks_is_fmt_clean_and_drops_the_row_only_where_it_hurt():
     checked = check_source(HALF_LEFT, "half.intuit")
-    text, state, nodes = refine_source(checked, _suggestion(("left_half",), "omega", -0.05))
-    assert state == "omega_side" and nodes == ["push"]
+    text, state, nodes, skipped = refine_source(checked, _suggestion(("left_half",), "omega", -0.05))
+    assert state == "omega_side" and nodes == ["push"] and skipped == []
     check_source(text, "refined.intuit")
     assert format_source(text) == text
     assert "state omega_side {below, above} = threshold(omega, -0.05)" in text
@@ -121,7 +121,7 @@ def test_splits_of_exact_rows_in_three_nodes_and_a_let_check():
     checked = check_source(path.read_text(), str(path))
     s = _suggestion(("rightward", "right"), "wanted_vx", 0.25, helped_below=False)
     s.kind = "let"
-    text, _, nodes = refine_source(checked, s)
+    text, _, nodes, _ = refine_source(checked, s)
     assert nodes == ["main", "left"]
     refined = check_source(text, "refined.intuit")
     assert format_source(text) == text
@@ -134,14 +134,14 @@ def test_splits_of_exact_rows_in_three_nodes_and_a_let_check():
 def test_splits_of_wildcard_and_default_rows_check():
     path = ROOT / "intuitions" / "lunarlander_antiparallel.intuit"
     checked = check_source(path.read_text(), str(path))
-    text, _, _ = refine_source(checked, _suggestion(("leftward", "hard_right", "coast"), "vy", -0.5))
+    text, _, _, _ = refine_source(checked, _suggestion(("leftward", "hard_right", "coast"), "vy", -0.5))
     check_source(text, "refined.intuit")
     assert format_source(text) == text
     assert "(_, hard_right, _, _): 0.45, 0.45, 0.05, 0.05" in text  # still there for the rest
     assert "(leftward, hard_right, coast, above): 0.25, 0.25, 0.25, 0.25" in text
     by_default = HALF_LEFT.replace("left_half: 0.9, 0.1\n    right_half: 0.9, 0.1", "default: 0.8, 0.2")
     checked = check_source(by_default, "default.intuit")
-    text, _, _ = refine_source(checked, _suggestion(("right_half",), "x", 0.5))
+    text, _, _, _ = refine_source(checked, _suggestion(("right_half",), "x", 0.5))
     check_source(text, "refined.intuit")
     assert "(right_half, below): 0.8, 0.2" in text and "(right_half, above): 0.5, 0.5" in text
     assert format_source(text) == text
@@ -179,3 +179,15 @@ def test_suggest_cli_splits_the_half_wrong_row_on_the_pole(half_left_run, capsys
 def test_suggest_usage_errors(half_left_run, tmp_path):
     assert main(["explain", str(half_left_run), "--suggest-out", str(tmp_path / "x")]) == 2
     assert main(["explain", str(half_left_run), str(half_left_run), "--suggest"]) == 2
+
+
+def test_a_node_that_reads_only_some_of_the_rows_states_is_not_split():
+    two_states = HALF_LEFT.replace(
+        "  state cart {left_half, right_half} = threshold(x, 0.0)\n",
+        "  state cart {left_half, right_half} = threshold(x, 0.0)\n"
+        "  state spin {ccw, cw} = threshold(omega, 0.0)\n").replace(
+        "    right_half: 0.9, 0.1\n  }\n",
+        "    right_half: 0.9, 0.1\n  }\n\n  node other {a, b} given spin {\n    default: 0.5, 0.5\n  }\n")
+    checked = check_source(two_states, "two.intuit")
+    _, _, nodes, skipped = refine_source(checked, _suggestion(("left_half", "ccw"), "theta", 0.0))
+    assert nodes == [] and skipped == ["push"]

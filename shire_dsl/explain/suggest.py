@@ -336,6 +336,8 @@ class RowSuggestion:
     convincing: bool = False
     why: str = ""  # when not convincing: why not
     text: str | None = None  # ready-to-paste .intuit lines (convincing splits only)
+    skipped: list[str] = field(default_factory=list)  # action nodes the split cannot reach
+    refined: str | None = field(default=None, repr=False)  # the whole file, split applied
 
     @property
     def label(self) -> str:
@@ -348,7 +350,7 @@ class RowSuggestion:
     def as_dict(self) -> dict[str, Any]:
         out = {k: getattr(self, k) for k in ("row", "trust", "samples", "gap", "gain", "value", "kind",
                                              "threshold", "keep", "stable", "same", "convincing", "why",
-                                             "text")}
+                                             "text", "skipped")}
         out.update(states=list(self.names), distrusted=self.distrusted,
                    band=None if self.band is None else list(self.band),
                    below=None if self.below is None else vars(self.below),
@@ -470,10 +472,8 @@ def _split_node(checked: Any, item: ast.NodeDecl, state_of: dict[str, str], new:
                 helped_below: bool) -> ast.NodeDecl | None:
     """``item`` with ``new`` as its last parent: its rows as they were for either state of
     ``new`` (``_``), and for the split row the row's distribution on the side where
-    following helped and a uniform one on the other. None: the node does not hold the row
-    (a parent that is a node, no parents) or says nothing there (uniform)."""
-    if not item.parents or any(p.name not in state_of for p in item.parents):
-        return None
+    following helped and a uniform one on the other. None: the node says nothing in the
+    row (uniform there). The caller makes sure that its parents are the row's states."""
     node = checked.node(item.name.name)
     key = tuple(state_of[p.name] for p in item.parents)
     r = 0
@@ -502,18 +502,24 @@ def _split_node(checked: Any, item: ast.NodeDecl, state_of: dict[str, str], new:
     return replace(item, parents=(*item.parents, ast.Ident(new, _SYNTHETIC)), rows=tuple(rows))
 
 
-def refine_source(checked: Any, s: RowSuggestion) -> tuple[str, str, list[str]]:
+def refine_source(checked: Any, s: RowSuggestion) -> tuple[str, str, list[str], list[str]]:
     """The file's text with suggestion ``s`` applied (canonical: ``shire fmt`` leaves it as it
-    is), the new state's name, and the nodes that changed."""
+    is), the new state's name, the nodes that changed, and the action nodes left alone
+    because they read another node or only some of the row's states (splitting those
+    would reach other rows too)."""
     tree, comments = parse_with_comments(checked.source, checked.file)
     state_of = dict(zip([st.name for st in checked.states], s.names, strict=True))
     new = _fresh(tree, f"{s.value}_side")
     helped_below = s.below is not None and s.below.gap > 0
-    items, changed, last_state = list(tree.items), [], -1
+    items, changed, skipped, last_state = list(tree.items), [], [], -1
     for i, item in enumerate(items):
         if isinstance(item, ast.StateDecl):
             last_state = i
         elif isinstance(item, ast.NodeDecl) and item.name.name in checked.action_nodes:
+            if sorted(p.name for p in item.parents) != sorted(state_of):
+                if item.parents:
+                    skipped.append(item.name.name)
+                continue
             split = _split_node(checked, item, state_of, new, helped_below)
             if split is not None:
                 items[i] = split
@@ -524,7 +530,7 @@ def refine_source(checked: Any, s: RowSuggestion) -> tuple[str, str, list[str]]:
                                        _SYNTHETIC), None, _SYNTHETIC)
     items.insert(last_state + 1, decl)
     text = format_tree(replace(tree, items=tuple(items)), checked.source, comments)
-    return text, new, changed
+    return text, new, changed, skipped
 
 
 def snippet(text: str, state: str, nodes: list[str]) -> str:
@@ -559,7 +565,7 @@ class Suggestions:
 
     @property
     def best(self) -> RowSuggestion | None:
-        sure = [r for r in self.rows if r.convincing]
+        sure = [r for r in self.rows if r.convincing and r.refined is not None]
         return max(sure, key=lambda r: (r.distrusted, r.gain)) if sure else None
 
     def as_dict(self) -> dict[str, Any]:
@@ -603,11 +609,14 @@ def suggest_run(run_dir: str | Path, episodes: int = 20, seed: int = 10_000,
                       seed, rollout.n, float(np.mean(rollout.returns)), agent.config.gamma,
                       agent.config.gae_lambda, rows, quiet)
     for r in rows:
-        if r.convincing:
-            text, state, nodes = refine_source(intuition.checked, r)
+        if not r.convincing:
+            continue
+        text, state, nodes, r.skipped = refine_source(intuition.checked, r)
+        if nodes:
             r.text = snippet(text, state, nodes)
-            if r is out.best:
-                out.refined = text
+            r.refined = text
+    best = out.best
+    out.refined = None if best is None else best.refined
     return out
 
 
@@ -639,6 +648,11 @@ def _row_lines(r: RowSuggestion, s: Suggestions) -> list[str]:
                f"{r.stable:.0%} and is on {r.value} in {r.same:.0%}{band}")
     if not r.convincing:
         return [*out, f"  no split is convincing: {r.why}"]
+    if r.skipped:
+        out.append(f"  not split: {', '.join(r.skipped)} (it reads another node or only some of "
+                   "the row's states, so a split there would reach other rows; split it by hand)")
+    if r.text is None:
+        return [*out, "  no node reads exactly the row's states: nothing to paste"]
     keep, drop = ("<", ">=") if r.below.gap > 0 else (">=", "<")
     out.append(f"  suggestion: keep the row where {r.value} {keep} {_fmt(r.threshold)}, and let it "
                f"say nothing (uniform) where {r.value} {drop} {_fmt(r.threshold)}. In "
