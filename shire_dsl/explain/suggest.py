@@ -661,6 +661,16 @@ def _row_lines(r: RowSuggestion, s: Suggestions) -> list[str]:
     return [*out, "", *["      " + ln if ln else "" for ln in (r.text or "").splitlines()], ""]
 
 
+def _quiet_line(r: RowSuggestion) -> str:
+    trust = "" if r.trust is None else f"trust {r.trust:.2f}, "
+    head = f"  {r.label}: {trust}{r.samples} samples, D {r.gap:+.2f}"
+    if r.value is None:
+        return f"{head}; {r.why}"
+    return (f"{head}; best split {r.value} < {_fmt(r.threshold)} (D {r.below.gap:+.2f} | "
+            f"{r.above.gap:+.2f}): signs kept in {r.keep:.0%} of the resamples, refit agrees in "
+            f"{r.stable:.0%}")
+
+
 def render(s: Suggestions) -> str:
     """The text ``shire explain RUN --suggest`` prints."""
     out = [f"{s.run_dir}: {s.env_id}, intuition {s.intuition_file}",
@@ -674,6 +684,6 @@ def render(s: Suggestions) -> str:
     for r in s.rows:
         out += _row_lines(r, s)
     if s.quiet:
-        out.append("trusted rows with no convincing flip: " + "; ".join(
-            f"{r.label} D {r.gap:+.2f}" for r in s.quiet))
+        out.append("trusted rows with no convincing flip:")
+        out += [_quiet_line(r) for r in s.quiet]
     return "\n".join(out).rstrip("\n")
