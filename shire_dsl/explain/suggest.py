@@ -27,7 +27,8 @@ How the samples are labelled, without the run's own trust:
    on both sides gives the author nothing to write, and a least-squares score would put
    the threshold of a gradual trend at its median instead of where it crosses zero.
 4. Candidate thresholds are quantiles of each value within the row, rounded to three
-   significant digits, so that the counts printed are those of the threshold printed.
+   significant digits of the value's spread, so that the counts printed are those of the
+   threshold printed.
 5. How sure: the episodes are resampled with replacement (``bootstrap`` times, seeded);
    each resample refits the best split and re-measures both sides at the chosen
    threshold. A split is *convincing* when in at least 95 % of the resamples the two
@@ -247,16 +248,18 @@ def values(intuition: Any, obs: np.ndarray) -> list[tuple[str, str, np.ndarray]]
 # ---------------------------------------------------------------- the split
 
 
-def _round(v: float) -> float:
-    return float(f"{v:.3g}")
-
-
 def candidates(v: np.ndarray) -> np.ndarray:
-    """Thresholds tried on one value: its quantiles, rounded to 3 significant digits."""
+    """Thresholds tried on one value: its quantiles, rounded to three significant digits
+    of the value's spread (so that a value near zero is cut at 0, not at 2e-8)."""
     finite = v[np.isfinite(v)]
     if finite.size == 0:
         return np.zeros(0)
-    q = np.unique([_round(t) for t in np.quantile(finite, LEVELS)])
+    q = np.quantile(finite, LEVELS)
+    spread = float(q[-1] - q[0]) or float(np.ptp(finite))
+    if spread <= 0:
+        return np.zeros(0)
+    decimals = 2 - math.floor(math.log10(spread))
+    q = np.unique(np.round(q, decimals)) + 0.0  # + 0.0: no -0
     return q[(q > finite.min()) & (q <= finite.max())]
 
 
@@ -332,6 +335,7 @@ class RowSuggestion:
     keep: float = math.nan  # share of resamples in which both sides keep their signs
     stable: float = math.nan  # share of resamples whose refit split agrees with this one
     same: float = math.nan  # share of resamples whose refit splits on the same value
+    resamples: int = 0  # how many bootstrap resamples those shares are of
     band: tuple[float, float] | None = None  # 5-95 % of those refits' thresholds
     convincing: bool = False
     why: str = ""  # when not convincing: why not
@@ -348,9 +352,9 @@ class RowSuggestion:
         return self.trust is not None and self.trust < DISTRUSTED
 
     def as_dict(self) -> dict[str, Any]:
-        out = {k: getattr(self, k) for k in ("row", "trust", "samples", "gap", "gain", "value", "kind",
-                                             "threshold", "keep", "stable", "same", "convincing", "why",
-                                             "text", "skipped")}
+        keys = ("row", "trust", "samples", "gap", "gain", "value", "kind", "threshold", "keep",
+                "stable", "same", "resamples", "convincing", "why", "text", "skipped")
+        out = {k: getattr(self, k) for k in keys}
         out.update(states=list(self.names), distrusted=self.distrusted,
                    band=None if self.band is None else list(self.band),
                    below=None if self.below is None else vars(self.below),
@@ -415,12 +419,13 @@ def analyse_row(e: int, names: tuple[str, ...], trust: float | None, lab: Labell
     out.below, out.above = side(x[below], a[below]), side(x[~below], a[~below])
     out.keep, out.stable, out.same, out.band = _bootstrap(row_vals, cands, (x, a, ep), (j, t),
                                                           min_side, rng, bootstrap)
+    out.resamples = bootstrap
     out.convincing = out.keep >= SURE and out.stable >= STABLE
     if not out.convincing:
-        out.why = (f"both sides keep their signs in only {out.keep:.0%} of the resamples (needs "
-                   f"{SURE:.0%})" if out.keep < SURE else
-                   f"the refit agrees with the split in only {out.stable:.0%} of the resamples "
-                   f"(needs {STABLE:.0%})")
+        out.why = (f"both sides keep their signs in only {_of(out.keep, bootstrap)} resamples "
+                   f"(needs {SURE:.0%})" if out.keep < SURE else
+                   f"the refit agrees with the split in only {_of(out.stable, bootstrap)} "
+                   f"resamples (needs {STABLE:.0%})")
     return out
 
 
@@ -629,6 +634,10 @@ def _side_line(name: str, op: str, t: float, s: Side) -> str:
             f"{s.helped:.0%} of its samples helped (sign test p {s.p_sign:.2g})")
 
 
+def _of(share: float, n: int) -> str:
+    return f"{round(share * n)} of {n}"
+
+
 def _fmt(v: float) -> str:
     return np.format_float_positional(v, trim="-")
 
@@ -644,8 +653,9 @@ def _row_lines(r: RowSuggestion, s: Suggestions) -> list[str]:
             _side_line(r.value, ">=", r.threshold, r.above)]
     band = "" if r.band is None else f", thresholds {_fmt(r.band[0])} to {_fmt(r.band[1])} (5-95 %)"
     out.append(f"  bootstrap over the {s.episodes} episodes (seed {s.seed}): both sides keep their "
-               f"signs in {r.keep:.0%} of the resamples; the refit best split agrees with it in "
-               f"{r.stable:.0%} and is on {r.value} in {r.same:.0%}{band}")
+               f"signs in {_of(r.keep, r.resamples)} resamples; the refit best split agrees with "
+               f"it in {_of(r.stable, r.resamples)} and is on {r.value} in "
+               f"{_of(r.same, r.resamples)}{band}")
     if not r.convincing:
         return [*out, f"  no split is convincing: {r.why}"]
     if r.skipped:
@@ -667,8 +677,8 @@ def _quiet_line(r: RowSuggestion) -> str:
     if r.value is None:
         return f"{head}; {r.why}"
     return (f"{head}; best split {r.value} < {_fmt(r.threshold)} (D {r.below.gap:+.2f} | "
-            f"{r.above.gap:+.2f}): signs kept in {r.keep:.0%} of the resamples, refit agrees in "
-            f"{r.stable:.0%}")
+            f"{r.above.gap:+.2f}): signs kept in {_of(r.keep, r.resamples)} resamples, refit "
+            f"agrees in {_of(r.stable, r.resamples)}")
 
 
 def render(s: Suggestions) -> str:
