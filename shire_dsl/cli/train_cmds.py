@@ -77,6 +77,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--seed", type=int, metavar="S", help="seed of the evaluation envs")
     e.add_argument("--stochastic", action="store_true",
                    help="sample actions instead of taking the most likely one")
+    e.add_argument("--record", metavar="NAME",
+                   help="also save the episodes as the local Minari dataset NAME (e.g. "
+                        "cartpole/ppo-v0; under MINARI_DATASETS_PATH), for shire fit --dataset")
     e.set_defaults(func=run_eval)
 
 
@@ -271,9 +274,33 @@ def run_eval(args: argparse.Namespace) -> int:
         agent = load_agent(run_dir)
     except (ConfigError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
+    if args.record:
+        return _record(agent, run_dir, args)
     res = agent.evaluate(args.episodes, seed=args.seed, deterministic=not args.stochastic)
     mode = "stochastic" if args.stochastic else "greedy"
     print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
           f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
     sys.stdout.flush()
+    return 0
+
+
+def _record(agent, run_dir: Path, args: argparse.Namespace) -> int:
+    """``shire eval --record``: the episodes go through minari.DataCollector, one env."""
+    import numpy as np
+
+    from shire_dsl.fit.data import DataError, record_minari
+
+    seed = agent.config.seed + 2_000_000 if args.seed is None else args.seed
+    try:
+        dataset = record_minari(agent, args.record, args.episodes, seed,
+                                deterministic=not args.stochastic)
+    except DataError as exc:
+        raise UsageError(str(exc)) from None
+    except ValueError as exc:  # minari: a bad or taken dataset id
+        raise UsageError(f"--record {args.record}: {exc}") from None
+    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
+    mode = "stochastic" if args.stochastic else "greedy"
+    print(f"{run_dir}: {agent.config.env_id}: return {returns.mean():.2f} +/- {returns.std():.2f} "
+          f"over {len(returns)} episodes ({mode}, policy after {agent.step:,} steps); recorded "
+          f"as Minari dataset {args.record!r} ({dataset.total_steps:,} steps)")
     return 0

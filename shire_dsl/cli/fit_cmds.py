@@ -1,0 +1,135 @@
+"""``shire new`` (a skeleton for any env) and ``shire fit`` (CPTs re-estimated from data)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from shire_dsl.cli import UsageError
+from shire_dsl.fsio import write_atomic
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    n = sub.add_parser(
+        "new", help="write a skeleton .intuit for a Gymnasium environment",
+        description="Write a skeleton intuition for ENV: one observe line per observation "
+                    "component with its bounds (a decode hint for a Discrete observation), an "
+                    "actions block naming every action, and one example state and node with "
+                    "uniform rows. It passes `shire check` and `shire rollout` as written.")
+    n.add_argument("--env", required=True, metavar="ENV",
+                   help="Gymnasium id, e.g. Acrobot-v1, or module:Env-vN")
+    n.add_argument("-o", "--output", metavar="FILE", help="write here (default: stdout)")
+    n.add_argument("--env-kwargs", metavar="JSON", help='gymnasium.make keywords, e.g. \'{"g": 9.0}\'')
+    n.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    n.set_defaults(func=run_new)
+
+    f = sub.add_parser(
+        "fit", help="re-estimate an intuition's CPTs from (observation, action) data",
+        description="Keep INTUIT's structure and re-estimate every CPT from data with pgmpy: "
+                    "BayesianEstimator with the written CPT as Dirichlet pseudo-counts (each row "
+                    "worth --prior-strength samples; 0 is maximum likelihood), EM where the net "
+                    "has hidden nodes, soft states by their membership weights. Prints (or "
+                    "writes to OUT) the formatted file with only the CPT rows changed, each with "
+                    "a comment giving its sample count; a row with no data keeps the prior.")
+    f.add_argument("intuit", metavar="INTUIT")
+    src = f.add_mutually_exclusive_group(required=True)
+    src.add_argument("--run", metavar="RUN", help="roll out this run directory's greedy policy")
+    src.add_argument("--dataset", metavar="NAME", help="a local Minari dataset id")
+    src.add_argument("--npz", metavar="FILE", help="an .npz with `obs` [N, ...] and `actions` [N, ...]")
+    f.add_argument("-o", "--output", metavar="OUT", help="write the fitted file here (default: stdout)")
+    f.add_argument("--prior-strength", type=float, default=10.0, metavar="N",
+                   help="pseudo-samples each written row is worth (default 10; 0: maximum likelihood)")
+    f.add_argument("--episodes", type=int, default=20, metavar="N",
+                   help="--run: episodes to roll out (default 20)")
+    f.add_argument("--seed", type=int, default=0, metavar="S", help="--run: seed of the first episode")
+    f.add_argument("--stochastic", action="store_true", help="--run: sample the policy's actions")
+    f.add_argument("--digits", type=int, default=4, metavar="D",
+                   help="decimals of the written probabilities (default 4)")
+    f.add_argument("--diff", action="store_true", help="print each row's old and new distribution")
+    f.set_defaults(func=run_fit)
+
+
+def _json_kwargs(text: str | None) -> dict:
+    if text is None:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"--env-kwargs: not JSON ({exc.msg} at column {exc.colno})") from None
+    if not isinstance(value, dict):
+        raise UsageError("--env-kwargs: expected a JSON object such as '{\"g\": 9.0}'")
+    return value
+
+
+def run_new(args: argparse.Namespace) -> int:
+    from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text
+
+    kwargs = _json_kwargs(args.env_kwargs)
+    try:
+        text = skeleton_text(env_shape(args.env, kwargs), kwargs)
+    except SkeletonError as exc:
+        raise UsageError(str(exc)) from None
+    if args.output is None:
+        sys.stdout.write(text)
+        return 0
+    out = Path(args.output)
+    if out.exists() and not args.force:
+        raise UsageError(f"-o {out}: exists (pass --force to overwrite it)")
+    write_atomic(out, text)
+    print(f"{out}: skeleton for {args.env}; next: shire check {out} && shire rollout {out}",
+          file=sys.stderr)
+    return 0
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    from shire_dsl.fit import data as fit_data
+    from shire_dsl.fit.estimate import FitError, fit_intuition
+    from shire_dsl.fit.write import diff_text, fitted_text
+    from shire_dsl.lang import ShireError
+
+    if args.prior_strength < 0:
+        raise UsageError("--prior-strength must be >= 0")
+    if args.episodes < 1:
+        raise UsageError("--episodes must be >= 1")
+    if not 1 <= args.digits <= 15:
+        raise UsageError("--digits must be between 1 and 15")
+    intuition = _load(args.intuit)
+    try:
+        pairs = _source(args, intuition, fit_data)
+        fit = fit_intuition(intuition, pairs, args.prior_strength)
+        text = fitted_text(intuition, fit, args.digits)
+    except (fit_data.DataError, FitError) as exc:
+        raise UsageError(str(exc)) from None
+    except ShireError as exc:  # observations the kernel cannot encode (NaN, range)
+        raise UsageError(f"{pairs.origin}: {exc.diagnostics[0].message}") from None
+    if args.diff:
+        print(diff_text(intuition, fit), file=sys.stderr)
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        write_atomic(Path(args.output), text)
+        print(f"{args.output}: fitted from {pairs.origin} ({pairs.n} samples)", file=sys.stderr)
+    return 0
+
+
+def _load(path: str):
+    import shire_dsl
+    from shire_dsl.lang import ShireError
+
+    if not Path(path).is_file():
+        raise UsageError(f"{path}: no such file")
+    try:
+        return shire_dsl.load(path)
+    except ShireError as exc:
+        raise UsageError(f"cannot load intuition {path}:\n{exc.render()}") from None
+
+
+def _source(args: argparse.Namespace, intuition, fit_data):
+    if args.npz is not None:
+        return fit_data.from_npz(args.npz, intuition)
+    if args.dataset is not None:
+        return fit_data.from_minari(args.dataset, intuition)
+    return fit_data.from_run(args.run, intuition, args.episodes, args.seed,
+                             deterministic=not args.stochastic)

@@ -1,0 +1,262 @@
+"""The (observation, action) pairs a fit reads, from three sources, checked once.
+
+- a trained run's policy, rolled out on seeded episodes (``from_run``);
+- a local Minari dataset (``from_minari``), the Farama format for offline RL data, which
+  ``shire eval --record`` also writes (``record_minari``);
+- an ``.npz`` with ``obs`` and ``actions`` arrays (``from_npz``).
+
+Every source ends in :func:`checked_pairs`, which holds the arrays to the intuition's env
+(shape, finiteness, the action range) and raises :class:`DataError`, one line that names the
+source and what to do, for anything it cannot fit from.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class DataError(ValueError):
+    """Data a fit cannot use; the message is one line for the user."""
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Raw observations [N, obs_dim] (Discrete: [N] int64) and env actions [N] (Discrete,
+    int64) or [N, D] (Box, float64)."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    origin: str  # where they came from, for messages and comments
+    episodes: int | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.actions.shape[0])
+
+
+def _first_bad(mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask.reshape(mask.shape[0], -1).any(axis=1))[0])
+
+
+def _check_obs(obs: np.ndarray, env, origin: str) -> np.ndarray:
+    if env.obs_kind == "discrete":
+        if obs.ndim == 2 and obs.shape[1] == 1:
+            obs = obs.reshape(-1)
+        if obs.ndim != 1:
+            raise DataError(f"{origin}: observations have shape {list(obs.shape)}, but {env.env_id} "
+                            f"observations are {env.describe_obs()} integers: expected [N]")
+        if obs.dtype.kind == "f" and not np.isfinite(obs).all():
+            raise DataError(f"{origin}: observation {_first_bad(~np.isfinite(obs))} is NaN or inf")
+        if obs.dtype.kind not in "iub" and (obs != np.floor(obs)).any():
+            raise DataError(f"{origin}: observations must be whole numbers for {env.describe_obs()}")
+        return obs.astype(np.int64)
+    if obs.ndim != 2 or obs.shape[1] != env.obs_n:
+        raise DataError(f"{origin}: observations have shape {list(obs.shape)}, but {env.env_id} "
+                        f"observations are {env.describe_obs()}: expected [N, {env.obs_n}] "
+                        "(is the data from another environment?)")
+    obs = obs.astype(np.float64)
+    if not np.isfinite(obs).all():
+        i = _first_bad(~np.isfinite(obs))
+        raise DataError(f"{origin}: observation {i} holds NaN or inf ({obs[i].tolist()}); "
+                        "drop those samples before fitting")
+    return obs
+
+
+def _check_actions(actions: np.ndarray, env, origin: str) -> np.ndarray:
+    if env.action_kind == "discrete":
+        if actions.ndim == 2 and actions.shape[1] == 1:
+            actions = actions.reshape(-1)
+        if actions.ndim != 1:
+            raise DataError(f"{origin}: actions have shape {list(actions.shape)}, but {env.env_id} "
+                            f"actions are {env.describe_actions()}: expected [N]")
+        if actions.dtype.kind == "f" and not np.isfinite(actions).all():
+            raise DataError(f"{origin}: action {_first_bad(~np.isfinite(actions))} is NaN or inf")
+        bad = (actions < 0) | (actions >= env.action_n) | (actions != np.floor(actions))
+        if bad.any():
+            i = _first_bad(bad)
+            raise DataError(f"{origin}: action {i} is {actions[i]!r}, not one of "
+                            f"{env.describe_actions()}'s 0 to {env.action_n - 1}")
+        return actions.astype(np.int64)
+    if actions.ndim == 1 and env.action_n == 1:
+        actions = actions.reshape(-1, 1)
+    if actions.ndim != 2 or actions.shape[1] != env.action_n:
+        raise DataError(f"{origin}: actions have shape {list(actions.shape)}, but {env.env_id} "
+                        f"actions are {env.describe_actions()}: expected [N, {env.action_n}]")
+    actions = actions.astype(np.float64)
+    if not np.isfinite(actions).all():
+        raise DataError(f"{origin}: action {_first_bad(~np.isfinite(actions))} holds NaN or inf")
+    return actions
+
+
+def checked_pairs(obs: Any, actions: Any, intuition, origin: str,
+                  episodes: int | None = None) -> Pairs:
+    """``obs`` and ``actions`` held to ``intuition``'s env; ``DataError`` if they do not fit."""
+    env = intuition.checked.env
+    obs, actions = np.asarray(obs), np.asarray(actions)
+    if obs.dtype.kind not in "iufb" or actions.dtype.kind not in "iufb":
+        raise DataError(f"{origin}: observations and actions must be numeric arrays")
+    if obs.ndim == 0 or actions.ndim == 0 or obs.shape[0] == 0 or actions.shape[0] == 0:
+        raise DataError(f"{origin}: no samples (an empty dataset); nothing to fit from")
+    if obs.shape[0] != actions.shape[0]:
+        raise DataError(f"{origin}: {obs.shape[0]} observations but {actions.shape[0]} actions; "
+                        "give one action per observation")
+    return Pairs(_check_obs(obs, env, origin), _check_actions(actions, env, origin), origin, episodes)
+
+
+def from_npz(path: str | Path, intuition) -> Pairs:
+    """An ``.npz`` holding ``obs`` and ``actions``."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ("obs", "actions") if k not in z.files]
+            if missing:
+                raise DataError(f"{path}: no {' or '.join(repr(m) for m in missing)} array "
+                                f"(it holds {', '.join(z.files) or 'nothing'})")
+            obs, actions = z["obs"], z["actions"]
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, DataError):
+            raise
+        raise DataError(f"{path}: cannot read it as .npz ({exc})") from None
+    return checked_pairs(obs, actions, intuition, str(path))
+
+
+def from_minari(name: str, intuition) -> Pairs:
+    """Every step of every episode of the local Minari dataset ``name`` (the observation
+    before each action; each episode's final observation has no action and is left out)."""
+    minari = _minari()
+    origin = f"Minari dataset {name!r}"
+    try:
+        dataset = minari.load_dataset(name)
+    except Exception as exc:  # minari raises FileNotFoundError, ValueError and its own
+        where = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
+        raise DataError(f"{origin}: cannot load it from {where} ({type(exc).__name__}: {exc}); "
+                        "`minari list local` shows the datasets there") from None
+    obs, actions = [], []
+    for ep in dataset.iterate_episodes():
+        o, a = np.asarray(ep.observations), np.asarray(ep.actions)
+        if not isinstance(ep.observations, np.ndarray):
+            raise DataError(f"{origin}: observations are not one array per episode "
+                            "(a Dict or Tuple space); fit needs a Box or Discrete one")
+        obs.append(o[: len(a)])
+        actions.append(a)
+    if not actions:
+        raise DataError(f"{origin}: no episodes (an empty dataset); nothing to fit from")
+    return checked_pairs(np.concatenate(obs), np.concatenate(actions), intuition, origin,
+                         episodes=len(actions))
+
+
+def _minari():
+    try:
+        import minari
+    except ImportError:
+        raise DataError("Minari is not installed: pip install 'shire-dsl[minari]'") from None
+    return minari
+
+
+def load_run_agent(run_dir: str | Path):
+    """The run's saved policy; ``DataError`` for a directory that is not a finished run."""
+    from shire_dsl.ppo import ConfigError, load_agent
+    from shire_dsl.ppo.runlog import CHECKPOINT_FILE, CONFIG_FILE
+
+    run_dir = Path(run_dir)
+    if not (run_dir / CONFIG_FILE).is_file():
+        raise DataError(f"--run {run_dir}: not a run directory (no {CONFIG_FILE})")
+    if not (run_dir / CHECKPOINT_FILE).is_file():
+        raise DataError(f"--run {run_dir}: no {CHECKPOINT_FILE} (the run has not saved a policy "
+                        "yet); train it first, or resume it with shire train --resume")
+    try:
+        return load_agent(run_dir)
+    except (ConfigError, FileNotFoundError, RuntimeError, KeyError) as exc:
+        raise DataError(f"--run {run_dir}: cannot load its policy ({exc})") from None
+
+
+def policy_episodes(agent, episodes: int, seed: int, deterministic: bool = True,
+                    env=None) -> tuple[np.ndarray, np.ndarray]:
+    """Raw observations and actions of ``episodes`` episodes of ``agent`` (episode i seeded
+    ``seed + i``; sampled actions from torch seeded ``seed``); ``env`` (made from the run's
+    config if None) is left open."""
+    import gymnasium as gym
+    import torch
+
+    own = env is None
+    if own:
+        env = gym.make(agent.config.env_id, **(agent.config.env_kwargs or {}))
+    obs_out, act_out = [], []
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            for i in range(episodes):
+                obs, _ = env.reset(seed=seed + i)
+                done = False
+                while not done:
+                    action = _act(agent, np.asarray(obs)[None], deterministic)
+                    obs_out.append(np.asarray(obs))
+                    act_out.append(action)
+                    obs, _, term, trunc, _ = env.step(action.item() if action.ndim == 0 else action)
+                    done = term or trunc
+    finally:
+        if own:
+            env.close()
+    return np.stack(obs_out), np.stack(act_out)
+
+
+def _act(agent, batch: np.ndarray, deterministic: bool) -> np.ndarray:
+    if deterministic:
+        return agent.act(batch)[0].numpy()
+    action = agent.distribution(batch).sample()[0].numpy()
+    low, high = agent.space.act_low, agent.space.act_high
+    return action if low is None else np.clip(action, low, high)
+
+
+def from_run(run_dir: str | Path, intuition, episodes: int, seed: int,
+             deterministic: bool = True) -> Pairs:
+    """``episodes`` episodes of a trained run's policy (greedy unless ``deterministic`` is
+    False), on envs seeded ``seed``, ``seed + 1``, ..."""
+    agent = load_run_agent(run_dir)
+    origin = f"run {run_dir}"
+    if agent.config.env_id != intuition.env_id:
+        raise DataError(f"{origin}: trained on {agent.config.env_id}, but the intuition is for "
+                        f"{intuition.env_id}")
+    obs, actions = policy_episodes(agent, episodes, seed, deterministic)
+    return checked_pairs(obs, actions, intuition, origin, episodes=episodes)
+
+
+def record_minari(agent, name: str, episodes: int, seed: int, deterministic: bool = True) -> Any:
+    """Run ``episodes`` evaluation episodes of ``agent`` through ``minari.DataCollector`` and
+    save them as the local Minari dataset ``name`` (e.g. ``cartpole/ppo-v0``)."""
+    import warnings
+
+    import gymnasium as gym
+
+    minari = _minari()
+    _free_dataset_id(minari, name)
+    env = minari.DataCollector(gym.make(agent.config.env_id, **(agent.config.env_kwargs or {})))
+    try:
+        policy_episodes(agent, episodes, seed, deterministic, env=env)
+        with warnings.catch_warnings():  # author, code permalink, ...: optional metadata
+            warnings.simplefilter("ignore", UserWarning)
+            return env.create_dataset(dataset_id=name, algorithm_name="shire-dsl PPO",
+                                      description=f"shire eval --record: {episodes} episodes "
+                                                  f"of a PPO policy, seeds {seed}+")
+    finally:
+        env.close()
+
+
+def _free_dataset_id(minari, name: str) -> None:
+    """Refuse a malformed or taken id before any episode is run."""
+    from minari.storage import get_dataset_path
+    from minari.utils import parse_dataset_id
+
+    try:
+        parse_dataset_id(name)
+    except (ValueError, TypeError):
+        raise DataError(f"--record {name}: not a Minari dataset id; write NAMESPACE/NAME-vN, "
+                        "e.g. cartpole/ppo-v0") from None
+    if get_dataset_path(name).exists():
+        raise DataError(f"--record {name}: a local Minari dataset of that id exists "
+                        f"({get_dataset_path(name)}); pick a new id or version")
