@@ -79,7 +79,7 @@ def _check_actions(actions: np.ndarray, env, origin: str) -> np.ndarray:
         bad = (actions < 0) | (actions >= env.action_n) | (actions != np.floor(actions))
         if bad.any():
             i = _first_bad(bad)
-            raise DataError(f"{origin}: action {i} is {actions[i]!r}, not one of "
+            raise DataError(f"{origin}: action {i} is {actions[i].item()!r}, not one of "
                             f"{env.describe_actions()}'s 0 to {env.action_n - 1}")
         return actions.astype(np.int64)
     if actions.ndim == 1 and env.action_n == 1:

@@ -116,7 +116,7 @@ def _net(shape: EnvShape) -> list[str]:
         states = ", ".join(f"a{i}" for i in range(k))
         nodes = [f"node act {{{states}}} given example {{",
                  f"  low: {_uniform(k)}", f"  high: {_uniform(k)}", "}", ""]
-        actions = ["# Discrete(%d): name the node's states after what each action does." % k,
+        actions = [f"# Discrete({k}): name the node's states after what each action does.",
                    "actions discrete {", *(f"  {i}: act=a{i}" for i in range(k)), "}"]
         return nodes + actions
     nodes, entries = [], []
