@@ -29,7 +29,7 @@ def test_rounded_rows_sum_to_one(digits):
     for _ in range(50):
         p = rng.dirichlet(np.ones(5))
         parts = rounded(p, digits)
-        assert sum(int(round(float(x) * 10**digits)) for x in parts) == 10**digits
+        assert sum(round(float(x) * 10**digits) for x in parts) == 10**digits
         assert max(abs(float(x) - v) for x, v in zip(parts, p, strict=True)) <= 10**-digits
 
 
