@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
-from shire_dsl.fsio import write_atomic
+from shire_dsl.io.fsio import write_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:

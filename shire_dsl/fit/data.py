@@ -160,8 +160,8 @@ def _minari():
 
 def load_run_agent(run_dir: str | Path):
     """The run's saved policy; ``DataError`` for a directory that is not a finished run."""
+    from shire_dsl.io.runlog import CHECKPOINT_FILE, CONFIG_FILE
     from shire_dsl.ppo import ConfigError, load_agent
-    from shire_dsl.ppo.runlog import CHECKPOINT_FILE, CONFIG_FILE
 
     run_dir = Path(run_dir)
     if not (run_dir / CONFIG_FILE).is_file():

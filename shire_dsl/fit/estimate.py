@@ -138,7 +138,7 @@ def _estimate(ir: IntuitionIR, frame, prior: dict[str, np.ndarray], strength: fl
               ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """pgmpy's Dirichlet estimate of every node from ``frame``: name -> (table, counts)."""
     BayesianEstimator = _pgmpy()
-    from shire_dsl.compiler.pgmpy_bridge import state_names, to_pgmpy
+    from shire_dsl.io.bif import state_names, to_pgmpy
 
     cards = _cards(ir)
     with warnings.catch_warnings():
