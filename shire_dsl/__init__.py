@@ -4,7 +4,30 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml is the one place it is written)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("shire-dsl")
+    except PackageNotFoundError:  # a checkout on sys.path that was never installed
+        return _checkout_version()
+
+
+def _checkout_version() -> str:
+    import tomllib
+    from pathlib import Path
+
+    pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
+    try:
+        project = tomllib.loads(pyproject.read_text(encoding="utf-8"))["project"]
+    except (OSError, KeyError, tomllib.TOMLDecodeError):
+        return "0+unknown"
+    return str(project.get("version", "0+unknown")) if project.get("name") == "shire-dsl" else "0+unknown"
+
+
+__version__ = _version()
 
 if TYPE_CHECKING:  # pragma: no cover
     from shire_dsl.compiler import IntuitionLoss

@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "shire_dsl.cli.explain_cmds",  # explain
     "shire_dsl.cli.bench_cmds",  # bench
     "shire_dsl.cli.export_cmds",  # export
+    "shire_dsl.cli.lsp_cmds",  # lsp
 )
 
 

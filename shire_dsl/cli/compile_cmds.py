@@ -174,24 +174,31 @@ def run_inspect(args: argparse.Namespace) -> int:
         _print_errors(path[0], exc)
         return 1
 
-    sections = []
+    sections: list[tuple[str, str | None]] = []  # (text, the language that colours it on a terminal)
     if not (args.dot or args.kernel or obs is not None):
         ir = intuition.ir
-        sections += [describe.graph_text(ir), "CPTs:\n" + describe.cpt_text(ir),
-                     describe.table_text(ir, intuition.table)]
+        sections += [(describe.graph_text(ir), "intuit"), ("CPTs:\n" + describe.cpt_text(ir), "intuit"),
+                     (describe.table_text(ir, intuition.table), "intuit")]
     if args.dot:
-        sections.append(describe.graph_dot(intuition.ir))
+        sections.append((describe.graph_dot(intuition.ir), None))
     if args.kernel:
-        sections.append(intuition.kernel_source.rstrip())
+        sections.append((intuition.kernel_source.rstrip(), "python"))
     if obs is not None:
         row = _obs_row(intuition, obs)
         try:
-            sections.append(intuition.trace(row).render())
+            sections.append((intuition.trace(row).render(), "intuit"))
         except ShireError as exc:
             print(exc.render(), file=sys.stderr)
             return 1
-    _emit("\n\n".join(sections))
+    _emit("\n\n".join(_coloured(text, language) for text, language in sections))
     return 0
+
+
+def _coloured(text: str, language: str | None) -> str:
+    """``text`` highlighted when stdout is a terminal and Pygments is installed."""
+    from shire_dsl.lsp.highlight import highlight, wants_colour
+
+    return highlight(text, language) if language and wants_colour(sys.stdout) else text
 
 
 def _emit(text: str) -> None:
