@@ -7,8 +7,11 @@ mean clipped to the action bounds for Box). It exports to
 - ONNX through ``torch.onnx.export(..., dynamo=True)`` (needs ``onnx`` and ``onnxscript``:
   ``pip install 'shire-dsl[export]'``), input ``obs`` with a dynamic batch dimension,
   output ``action``;
+- a ``torch.export`` program (``.pt2``, dynamic batch), loadable with
+  ``torch.export.load(path).module()`` and no shire-dsl;
 - TorchScript through ``torch.jit.trace`` (the forward has no data-dependent branch, so
-  the trace is the whole program), loadable with ``torch.jit.load`` and no shire-dsl;
+  the trace is the whole program), loadable with ``torch.jit.load``. PyTorch has
+  deprecated TorchScript in favour of ``torch.export``; it stays while torch ships it;
 - an SB3 ``model.zip`` (PPO, ``MlpPolicy`` with the same weights) plus ``vecnormalize.pkl``
   where the run normalised observations.
 
@@ -20,12 +23,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
 from shire_dsl.ppo.agent import Agent, load_agent
 
-__all__ = ["DeployedPolicy", "export_onnx", "export_sb3", "export_torchscript", "load_agent"]
+__all__ = ["DeployedPolicy", "export_onnx", "export_pt2", "export_sb3", "export_torchscript", "load_agent"]
 
 
 class DeployedPolicy(nn.Module):
@@ -39,9 +43,10 @@ class DeployedPolicy(nn.Module):
         self.actor = agent.policy.actor
         norm = agent.obs_norm
         self.normalize = bool(norm.enabled) and not space.discrete_obs
-        # The numbers ObsNormalizer itself computes with (float32 mean and 1/std).
-        self.register_buffer("obs_mean", torch.from_numpy(norm._mean.copy()))
-        self.register_buffer("obs_inv_std", torch.from_numpy(norm._inv_std.copy()))
+        # The numbers ObsNormalizer itself computes with (float32 mean and 1/std); for a
+        # Discrete observation they are scalars and unused.
+        self.register_buffer("obs_mean", torch.from_numpy(np.atleast_1d(norm._mean).astype(np.float32)))
+        self.register_buffer("obs_inv_std", torch.from_numpy(np.atleast_1d(norm._inv_std).astype(np.float32)))
         self.obs_clip = float(norm.clip)
         if not space.discrete_actions:
             self.register_buffer("act_low", torch.as_tensor(space.act_low, dtype=torch.float32))
@@ -64,6 +69,20 @@ class DeployedPolicy(nn.Module):
         if self.discrete_actions:
             return out.argmax(-1)
         return torch.minimum(torch.maximum(out, self.act_low), self.act_high)
+
+
+def _exported_program(policy: DeployedPolicy) -> torch.export.ExportedProgram:
+    """``policy`` traced by ``torch.export`` with a dynamic batch dimension."""
+    batch = torch.export.Dim("batch", min=1)
+    with torch.no_grad():
+        return torch.export.export(policy, (policy.example_input(),), dynamic_shapes=({0: batch},))
+
+
+def export_pt2(policy: DeployedPolicy, path: str | Path) -> Path:
+    """Write ``policy`` as a ``torch.export`` program (``torch.export.load(path).module()(obs)``)."""
+    path = Path(path)
+    torch.export.save(_exported_program(policy), str(path))
+    return path
 
 
 def export_onnx(policy: DeployedPolicy, path: str | Path) -> Path:

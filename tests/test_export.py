@@ -1,4 +1,5 @@
-"""``shire export``: ONNX, TorchScript and SB3 files act as the trained policy does, on raw obs."""
+"""``shire export``: ONNX, torch.export, TorchScript and SB3 files act as the trained policy does, on
+raw obs."""
 
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ N_OBS = 1000
 
 def _run(tmp_path_factory, env_id: str, **overrides):
     run_dir = tmp_path_factory.mktemp(env_id)
-    config = resolve_config(env_id, overrides=dict(
-        total_steps=256, num_envs=1, num_steps=256, batch_size=64, n_epochs=1,
-        normalize_obs=True, final_eval_episodes=0, **overrides))
+    config = resolve_config(env_id, overrides={
+        "total_steps": 256, "num_envs": 1, "num_steps": 256, "batch_size": 64, "n_epochs": 1,
+        "normalize_obs": True, "final_eval_episodes": 0, **overrides})
     train(config, run_dir=run_dir)
     return run_dir
 
@@ -73,6 +74,43 @@ def test_torchscript_and_onnx_act_like_the_policy_on_raw_observations(which, req
         np.testing.assert_allclose(one, expected[:1], rtol=0, atol=1e-5)
         assert (np.abs(expected) == 2.0).any()  # some actions clipped: the bounds are in the graph
     assert got_onnx.shape[0] == N_OBS
+
+
+@pytest.fixture(scope="module")
+def taxi_run(tmp_path_factory):  # Discrete observations (int64 [B])
+    return _run(tmp_path_factory, "Taxi-v4", normalize_obs=False)
+
+
+@pytest.mark.parametrize("which", ["cartpole_run", "pendulum_run", "taxi_run"])
+def test_pt2_program_acts_like_the_policy_on_raw_observations(which, request, tmp_path):
+    run_dir = request.getfixturevalue(which)
+    pt2_file = tmp_path / "policy.pt2"
+    assert main(["export", str(run_dir), "--pt2", str(pt2_file)]) == 0
+    agent = load_agent(run_dir)
+    if agent.space.discrete_obs:
+        obs = np.random.default_rng(0).integers(0, agent.space.obs_dim, N_OBS)
+    else:
+        obs = _raw_obs(agent)
+    expected = agent.act(obs).numpy()
+    program = torch.export.load(str(pt2_file)).module()
+    with torch.no_grad():
+        got = program(torch.from_numpy(obs)).numpy()
+        one = program(torch.from_numpy(obs[:1])).numpy()  # the batch dimension is dynamic
+    assert got.shape[0] == N_OBS
+    if agent.space.discrete_actions:
+        assert np.array_equal(got, expected) and np.array_equal(one, expected[:1])
+    else:
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(one, expected[:1], rtol=0, atol=1e-5)
+        assert (np.abs(expected) == 2.0).any()  # some actions clipped: the bounds are in the graph
+
+
+def test_help_says_torchscript_is_deprecated(capsys):
+    with pytest.raises(SystemExit):
+        main(["export", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--pt2 FILE" in text and "torch.export.load(FILE).module()" in text
+    assert "deprecated by PyTorch in favour of torch.export" in text
 
 
 def test_sb3_export_predicts_the_policy_s_actions(cartpole_run, tmp_path):

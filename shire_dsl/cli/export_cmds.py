@@ -1,4 +1,5 @@
-"""``shire export``: a trained run as ONNX, TorchScript or an SB3 model (raw obs -> action)."""
+"""``shire export``: a trained run as ONNX, a torch.export program, TorchScript or an SB3 model
+(raw obs -> action)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from shire_dsl.cli import UsageError
 
 def register(sub: argparse._SubParsersAction) -> None:
     x = sub.add_parser(
-        "export", help="export a trained run's policy (ONNX, TorchScript, SB3)",
+        "export", help="export a trained run's policy (ONNX, torch.export, TorchScript, SB3)",
         description="Export the saved policy of a run directory. The exported graph takes RAW "
                     "observations (float32 [B, obs_dim], or int64 [B] for Discrete ones), "
                     "applies the run's frozen observation normaliser, and returns the "
@@ -20,7 +21,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     x.add_argument("run_dir", metavar="RUN_DIR")
     x.add_argument("--onnx", metavar="FILE", type=Path,
                    help="write ONNX (needs pip install 'shire-dsl[export]')")
-    x.add_argument("--torchscript", metavar="FILE", type=Path, help="write TorchScript")
+    x.add_argument("--pt2", metavar="FILE", type=Path,
+                   help="write a torch.export program (.pt2), loadable with "
+                        "torch.export.load(FILE).module()")
+    x.add_argument("--torchscript", metavar="FILE", type=Path,
+                   help="write TorchScript (deprecated by PyTorch in favour of torch.export: "
+                        "prefer --pt2; kept while torch ships TorchScript)")
     x.add_argument("--sb3", metavar="DIR", type=Path,
                    help="write an SB3 PPO model.zip (+ vecnormalize.pkl if the run normalised "
                         "observations); needs stable-baselines3")
@@ -28,9 +34,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    if not (args.onnx or args.torchscript or args.sb3):
-        raise UsageError("nothing to export: give --onnx FILE, --torchscript FILE and/or --sb3 DIR")
-    from shire_dsl.export import DeployedPolicy, export_onnx, export_sb3, export_torchscript, load_agent
+    if not (args.onnx or args.pt2 or args.torchscript or args.sb3):
+        raise UsageError("nothing to export: give --onnx FILE, --pt2 FILE, --torchscript FILE "
+                         "and/or --sb3 DIR")
+    from shire_dsl.export import (
+        DeployedPolicy,
+        export_onnx,
+        export_pt2,
+        export_sb3,
+        export_torchscript,
+        load_agent,
+    )
     from shire_dsl.ppo.config import ConfigError
 
     if not (Path(args.run_dir) / "config.toml").is_file():
@@ -41,6 +55,8 @@ def run_export(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     policy = DeployedPolicy(agent)
     try:
+        if args.pt2:
+            print(f"wrote {export_pt2(policy, args.pt2)}")
         if args.torchscript:
             print(f"wrote {export_torchscript(policy, args.torchscript)}")
         if args.onnx:
