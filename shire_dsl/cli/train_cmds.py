@@ -95,6 +95,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--stochastic", action="store_true", default=None,
                    help="sample actions instead of taking the most likely one (default: as "
                         "the run's eval_deterministic says)")
+    e.add_argument("--record", metavar="NAME",
+                   help="also save the episodes as the local Minari dataset NAME (e.g. "
+                        "cartpole/ppo-v0; under MINARI_DATASETS_PATH), for shire fit --dataset")
     e.set_defaults(func=run_eval)
 
 
@@ -302,6 +305,8 @@ def run_eval(args: argparse.Namespace) -> int:
         agent = load_agent(run_dir)
     except (ConfigError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
+    if args.record:
+        return _record(agent, run_dir, args)
     deterministic = None if args.stochastic is None else False
     res = agent.evaluate(args.episodes, seed=args.seed, deterministic=deterministic)
     greedy = agent.config.eval_deterministic if deterministic is None else deterministic
@@ -309,4 +314,29 @@ def run_eval(args: argparse.Namespace) -> int:
     print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
           f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
     sys.stdout.flush()
+    return 0
+
+
+def _record(agent, run_dir: Path, args: argparse.Namespace) -> int:
+    """``shire eval --record``: the episodes go through minari.DataCollector, one env."""
+    import numpy as np
+
+    from shire_dsl.fit.data import DataError, record_minari
+    from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
+
+    c = agent.config
+    episodes = args.episodes or c.final_eval_episodes or 100  # as agent.evaluate resolves them
+    seed = eval_seed(c.seed, FINAL_EVAL) if args.seed is None else args.seed
+    deterministic = c.eval_deterministic if args.stochastic is None else not args.stochastic
+    try:
+        dataset = record_minari(agent, args.record, episodes, seed, deterministic=deterministic)
+    except DataError as exc:
+        raise UsageError(str(exc)) from None
+    except ValueError as exc:  # minari: a bad or taken dataset id
+        raise UsageError(f"--record {args.record}: {exc}") from None
+    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
+    mode = "greedy" if deterministic else "stochastic"
+    print(f"{run_dir}: {agent.config.env_id}: return {returns.mean():.2f} +/- {returns.std():.2f} "
+          f"over {len(returns)} episodes ({mode}, policy after {agent.step:,} steps); recorded "
+          f"as Minari dataset {args.record!r} ({dataset.total_steps:,} steps)")
     return 0
