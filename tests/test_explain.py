@@ -27,6 +27,7 @@ ROLLOUTS = {
     "mountaincar_swing.intuit": (10, lambda r: sum(x > -200 for x in r.intuition_returns) >= 9
                                  and r.intuition_mean > -125),
     "lunarlander.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 50),
+    "lunarlander_refined.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 50),
     "lunarlander_antiparallel.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 100),
     "swimmer.intuit": (3, lambda r: r.intuition_mean > r.random_mean + 100),
     "taxi.intuit": (20, lambda r: r.intuition_mean > r.random_mean + 300),

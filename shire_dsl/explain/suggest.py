@@ -638,8 +638,11 @@ def _of(share: float, n: int) -> str:
     return f"{round(share * n)} of {n}"
 
 
-def _fmt(v: float) -> str:
-    return np.format_float_positional(v, trim="-")
+def _fmt(v: float, digits: int | None = None) -> str:
+    """``v`` as written in the .intuit text (positional), or to ``digits`` significant ones."""
+    if digits is None:
+        return np.format_float_positional(v, trim="-")
+    return np.format_float_positional(v, precision=digits, fractional=False, trim="-")
 
 
 def _row_lines(r: RowSuggestion, s: Suggestions) -> list[str]:
@@ -651,7 +654,8 @@ def _row_lines(r: RowSuggestion, s: Suggestions) -> list[str]:
     out += [f"  best split: {r.value} ({r.kind}) at {_fmt(r.threshold)}",
             _side_line(r.value, "<", r.threshold, r.below),
             _side_line(r.value, ">=", r.threshold, r.above)]
-    band = "" if r.band is None else f", thresholds {_fmt(r.band[0])} to {_fmt(r.band[1])} (5-95 %)"
+    band = "" if r.band is None else (f", thresholds {_fmt(r.band[0], 3)} to "
+                                      f"{_fmt(r.band[1], 3)} (5-95 %)")
     out.append(f"  bootstrap over the {s.episodes} episodes (seed {s.seed}): both sides keep their "
                f"signs in {_of(r.keep, r.resamples)} resamples; the refit best split agrees with "
                f"it in {_of(r.stable, r.resamples)} and is on {r.value} in "
