@@ -35,7 +35,7 @@ def diagnostics(text: str, file: str) -> list[dict[str, object]]:
 def _table_warnings(checked) -> list[Diagnostic]:
     # As `shire check` does: rows of the compiled table no observation can reach. It
     # compiles (torch), which only a file without errors gets to.
-    from shire_dsl.compiler.diagnose import unreachable_q
+    from shire_dsl.explain.diagnose import unreachable_q
 
     return list(unreachable_q(checked))
 

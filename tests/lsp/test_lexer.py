@@ -110,6 +110,6 @@ def test_inspect_colours_a_terminal_only(monkeypatch, capsys):
 
 
 def _kernel(path: str) -> str:
-    from shire_dsl.compiler import load
+    from shire_dsl.guide import load
 
     return load(path).kernel_source

@@ -73,23 +73,32 @@ def _apply(text: str, edit: lsp.TextEdit) -> str:
     return head + edit.new_text + tail
 
 
-@pytest.mark.parametrize(("line", "character", "expected"), [
-    (11, 9, "state lean {left, right} = threshold(theta, 0.0)"),  # a state, where it is declared
-    (15, 32, "state lean {left, right}"),  # ... and where it is used
-    (9, 11, "`theta = obs[2]`: component 2 of the observation (CartPole-v1: Box(4,))"),
-    (11, 40, "`theta = obs[2]`"),  # an observation where it is used
-    (15, 7, "**node**, given lean; 2 CPT rows"),
+def _at(text: str, line_start: str, word: str) -> tuple[int, int]:
+    """(line, character) of the middle of ``word`` on the line that starts with ``line_start``."""
+    for i, line in enumerate(text.splitlines()):
+        if line.strip().startswith(line_start):
+            return i, line.index(word, len(line) - len(line.lstrip())) + len(word) // 2
+    raise AssertionError(f"no line starts with {line_start!r}")
+
+
+@pytest.mark.parametrize(("line_start", "word", "expected"), [
+    ("state lean", "lean", "state lean {left, right} = threshold(theta, 0.0)"),  # where declared
+    ("node push", "lean", "state lean {left, right}"),  # ... and where it is used
+    ("observe theta", "theta", "`theta = obs[2]`: component 2 of the observation (CartPole-v1: Box(4,))"),
+    ("state lean", "theta", "`theta = obs[2]`"),  # an observation where it is used
+    ("node push", "push", "**node**, given lean; 2 CPT rows"),
 ])
-def test_hover_tells_what_a_name_is(line, character, expected):
+def test_hover_tells_what_a_name_is(line_start, word, expected):
     text = CARTPOLE.read_text(encoding="utf-8")
+    line, character = _at(text, line_start, word)
     found = hover_at(text, lsp.Position(line=line, character=character))
     assert found is not None and expected in found.contents.value
     r = found.range
-    word = text.splitlines()[line][r.start.character:r.end.character]
-    assert word.isidentifier() and r.start.character <= character < r.end.character
+    assert text.splitlines()[line][r.start.character:r.end.character] == word
+    assert r.start.character <= character < r.end.character
 
 
-@pytest.mark.parametrize(("line", "character"), [(0, 3), (11, 30), (3, 10), (200, 0)])
+@pytest.mark.parametrize(("line", "character"), [(0, 3), (7, 31), (2, 3), (200, 0)])
 def test_no_hover_on_comments_keywords_or_past_the_end(line, character):
     text = CARTPOLE.read_text(encoding="utf-8")
     assert hover_at(text, lsp.Position(line=line, character=character)) is None
