@@ -15,7 +15,7 @@ Usage::
     python benchmarks/throughput.py --parity       # steps-to-solve, 5 seeds each
     python benchmarks/throughput.py --json out.json
 
-One line per setting, then as the last line (SB3's defaults)
+One line per setting, then as the last line (the Zoo setting)
 ``ours_sps=<..> sb3_sps=<..> ratio=<ours/sb3> intuition_overhead_pct=<..>``.
 SB3 is a benchmark-only dependency (``pip install -e .[bench]``); without it the script says
 so and measures ours and the overhead only.
@@ -38,7 +38,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from shire_dsl.ppo import PPO, resolve_config  # noqa: E402
+from shire_dsl.ppo import PPO, Run, resolve_config  # noqa: E402
+from shire_dsl.ppo.run import intuition_step  # noqa: E402
 
 ENV = "CartPole-v1"
 
@@ -130,9 +131,9 @@ TRUST = "advantage"
 def time_ours(setting: str, steps: int, seed: int, aux=None, cpu: list | None = None) -> float:
     """Wall seconds of one training run; its process CPU seconds appended to ``cpu``."""
     extra = {"intuition_trust": TRUST} if aux is not None else {}
-    ppo = PPO(our_config(setting, steps, seed, **extra), aux=aux)
+    run = Run(our_config(setting, steps, seed, **extra), aux=aux)
     t, c = time.perf_counter(), time.process_time()
-    ppo.run()
+    run.run()
     if cpu is not None:
         cpu.append(time.process_time() - c)
     return time.perf_counter() - t
@@ -160,7 +161,7 @@ def breakdown(setting: str, aux) -> dict:
     noisy than the wall-clock pairs; it leaves out what the intuition changes about the
     episodes themselves (how often envs reset)."""
     torch.set_num_threads(1)
-    ppo = PPO(our_config(setting, 10 * 2048, 0, intuition_trust=TRUST), aux=aux)
+    ppo = PPO(*intuition_step(our_config(setting, 10 * 2048, 0, intuition_trust=TRUST), aux))
     c = ppo.config
     ppo.collect_rollout()
     batch = ppo.compute_advantages([])
@@ -168,7 +169,7 @@ def breakdown(setting: str, aux) -> dict:
     with torch.no_grad():
         rows = aux.prepare(raw)
     start = {k: v.clone() for k, v in ppo.policy.state_dict().items()}
-    output = ppo._policy_output(batch["actor_out"])
+    output = ppo.policy_output(batch["actor_out"])
     trust = aux.new_trust(TRUST)
 
     def update(prepared, coef: float):
@@ -201,12 +202,11 @@ def breakdown(setting: str, aux) -> dict:
     per_rollout = {"prepare": _cpu_us(prepare, 200), "trust": _cpu_us(trust_step, 200),
                    "agreement": _cpu_us(agreement, 200)}
     iteration = t_rollout + t_off
-    # the update with rows also computes the agreement once: it is in t_on already
-    extra = (t_on - t_off) + per_rollout["prepare"] + per_rollout["trust"]
+    extra = (t_on - t_off) + sum(per_rollout.values())
     return {
         "minibatches_per_update": minibatches,
         "update_us": t_off, "update_with_intuition_us": t_on,
-        "per_minibatch_us": (t_on - t_off - per_rollout["agreement"]) / minibatches,
+        "per_minibatch_us": (t_on - t_off) / minibatches,
         "per_rollout_us": per_rollout, "rollout_us": t_rollout,
         "intuition_cpu_pct_of_iteration": 100.0 * extra / iteration,
     }
@@ -220,7 +220,7 @@ def print_breakdown(results: dict[str, dict]) -> None:
               f"{b['update_with_intuition_us'] / 1e3:.2f} ms with the intuition term "
               f"({b['per_minibatch_us']:.0f} us per minibatch x {b['minibatches_per_update']}); "
               f"per rollout: rows {r['prepare']:.0f} us, trust {r['trust']:.0f} us, agreement "
-              f"{r['agreement']:.0f} us (inside the update); rollout {b['rollout_us'] / 1e3:.2f} ms; "
+              f"{r['agreement']:.0f} us; rollout {b['rollout_us'] / 1e3:.2f} ms; "
               f"intuition = {b['intuition_cpu_pct_of_iteration']:.1f} % of an iteration")
 
 
@@ -292,7 +292,7 @@ def throughput(steps: int, repeats: int) -> dict:
     for setting, r in results.items():
         print(f"{setting}: ours_sps={r['ours_sps']:.0f} sb3_sps={r['sb3_sps']:.0f} "
               f"ratio={r['ratio']:.2f} intuition_overhead_pct={r['intuition_overhead_pct']:.1f}")
-    d = results["sb3-defaults"]
+    d = results["zoo-cartpole"]  # the last line: the setting where the overhead is hard
     print(f"ours_sps={d['ours_sps']:.0f} sb3_sps={d['sb3_sps']:.0f} ratio={d['ratio']:.2f} "
           f"intuition_overhead_pct={d['intuition_overhead_pct']:.1f}")
     return {"intuition": aux_name, "settings": results}

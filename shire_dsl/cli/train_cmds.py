@@ -233,13 +233,13 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
-    from shire_dsl.ppo import PPO
+    from shire_dsl.ppo import Run
 
     try:  # bad combinations of config and env surface here, before any training
-        ppo = PPO(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
+        run = Run(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
     except (ValueError, FileExistsError) as exc:
         raise UsageError(str(exc)) from None
-    out = ppo.run()
+    out = run.run()
     r = out.result
     print(f"run: {run_dir}")
     if r["solved_reward"] is None:

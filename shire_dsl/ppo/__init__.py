@@ -6,11 +6,15 @@ with the :class:`AuxiliaryLoss` methods can be passed as ``aux``.
     from shire_dsl.ppo import resolve_config, train, load_agent
     out = train(resolve_config("CartPole-v1", overrides={"total_steps": 20_000}), aux=None,
                 run_dir="runs/cp")
+
+``algorithm`` holds PPO itself (rollout, GAE, update; no file I/O), ``run`` the run around
+it (config, resume, checkpoints, metrics, the solve protocol, result.json).
     agent = load_agent("runs/cp"); agent.act(raw_obs); agent.distribution(raw_obs)
 """
 
 from shire_dsl.guide.aux import AuxiliaryLoss, CoefSchedule, parse_schedule
 from shire_dsl.ppo.agent import Agent, load_agent
+from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import (
     PRESETS,
     SOLVED_REWARD,
@@ -19,7 +23,7 @@ from shire_dsl.ppo.config import (
     load_saved_config,
     resolve_config,
 )
-from shire_dsl.ppo.trainer import PPO, TrainOutput, train
+from shire_dsl.ppo.run import Run, TrainOutput, train
 
 __all__ = [
     "PPO",
@@ -30,6 +34,7 @@ __all__ = [
     "CoefSchedule",
     "ConfigError",
     "PPOConfig",
+    "Run",
     "TrainOutput",
     "load_agent",
     "load_saved_config",

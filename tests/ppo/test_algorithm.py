@@ -83,7 +83,7 @@ def test_one_hot_layer_is_a_linear_layer_on_one_hot_vectors():
 
 def test_intuition_loss_reaches_the_actor_only(lean_aux):
     cfg = resolve_config("CartPole-v1", overrides=dict(final_eval_episodes=0))
-    ppo = PPO(cfg, aux=lean_aux)
+    ppo = PPO(cfg)
     batch = ppo.compute_advantages(ppo.collect_rollout())
     prepared = lean_aux.prepare(torch.from_numpy(ppo.raw_obs.reshape(-1, 4)))
     ppo.flat_grad.zero_()

@@ -61,7 +61,7 @@ def test_every_default_intuition_is_for_its_env_and_satisfies_the_protocol():
 
 def test_compiled_cartpole_intuition_pulls_on_the_actor_only():
     aux = _aux("cartpole.intuit")
-    ppo = PPO(resolve_config("CartPole-v1", overrides=dict(final_eval_episodes=0)), aux=aux)
+    ppo = PPO(resolve_config("CartPole-v1", overrides=dict(final_eval_episodes=0)))
     batch = ppo.compute_advantages(ppo.collect_rollout())
     prepared = aux.prepare(torch.from_numpy(ppo.raw_obs.reshape(-1, 4)))
     assert prepared.shape[0] == 256

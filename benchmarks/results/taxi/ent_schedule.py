@@ -17,8 +17,9 @@ off (``ent_decay_steps = None``) so that the schedule is not applied twice.
 import sys
 import tomllib
 
+from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import resolve_config
-from shire_dsl.ppo.trainer import PPO
+from shire_dsl.ppo.run import Run
 
 out, seed, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 e0, e1, decay = float(sys.argv[4]), float(sys.argv[5]), int(sys.argv[6])
@@ -53,5 +54,9 @@ class EntScheduledPPO(PPO):
             self.config = orig
 
 
-r = EntScheduledPPO(cfg, aux=aux, run_dir=out, progress=True).run().result
+class EntScheduledRun(Run):
+    algorithm = EntScheduledPPO
+
+
+r = EntScheduledRun(cfg, aux=aux, run_dir=out, progress=True).run().result
 print("RESULT", r["solved"], r["steps_to_solve"], r["solve_checks"], r["final_eval"])

@@ -1,0 +1,320 @@
+"""PPO with one hook for an auxiliary (intuition) loss, readable top to bottom.
+
+One iteration (:meth:`PPO.iterate`) = collect a rollout (``num_envs x num_steps``
+transitions into preallocated arrays) -> values and log-probabilities for the whole buffer
+in one batched pass -> GAE with time-limit bootstrapping -> the intuition's once-per-rollout
+step (:mod:`shire_dsl.guide.step`: λ, rows, trust, agreement) -> ``n_epochs`` of shuffled
+minibatch updates of the clipped surrogate, where the intuition loss enters on the current
+policy's distribution. Nothing here reads or writes a file: the run around it (config,
+checkpoints, metrics, the solve protocol) is :mod:`shire_dsl.ppo.run`.
+
+Choices that differ between PPO implementations, and which we take:
+- Value loss is ``mse(V, R)`` times ``vf_coef`` (Stable-Baselines3's scale, so the same
+  ``vf_coef`` means the same thing there and here); optional value clipping is CleanRL's
+  ``max(unclipped, clipped)``.
+- Learning-rate and clip-range annealing are linear, full value at the first update.
+- Target-KL early stop is checked per minibatch before its step, at 1.5x (SB3's rule).
+- Time-limit truncation bootstraps: ``r_t += gamma * V(final_obs)`` (SB3's rule), and the
+  episode is cut for GAE; termination does not bootstrap.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from shire_dsl.guide.aux import UNTIL_REWARD_WINDOW
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
+from shire_dsl.guide.step import IntuitionStep, Rollout
+from shire_dsl.ppo.config import PPOConfig
+from shire_dsl.ppo.envs import make_vec_env, space_info
+from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
+from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
+from shire_dsl.ppo.policy import ActorCritic
+
+RETURN_WINDOW = 100  # "the mean return of the last 100 training episodes"
+
+
+@dataclass(frozen=True)
+class Minibatch:
+    """One minibatch's slice of the batch (``rows``: the intuition's, when it pulls)."""
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    old_logp: torch.Tensor
+    neg_adv: torch.Tensor  # minus the (normalised) advantages: the surrogate is a loss
+    returns: torch.Tensor
+    old_values: torch.Tensor | None  # only with value clipping
+    rows: torch.Tensor | None
+
+
+class PPO:
+    """One run's learning state: envs, policy, optimiser, normalisers, rollout storage.
+
+    ``intuition``: the run's intuition step (None: plain PPO)."""
+
+    def __init__(self, config: PPOConfig, intuition: IntuitionStep | None = None) -> None:
+        torch.set_num_threads(1)  # tiny networks: threads cost more than they give
+        self.config = c = config
+        self.intuition = intuition
+        self.envs = make_vec_env(c.env_id, c.num_envs, c.vector_env, c.env_kwargs)
+        self.space = space = space_info(self.envs.single_observation_space,
+                                        self.envs.single_action_space)
+        if space.discrete_obs and c.normalize_obs:
+            self.envs.close()
+            raise ValueError(f"normalize_obs: {c.env_id} has Discrete observations (one-hot "
+                             "encoded); set normalize_obs = false")
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+        self.policy = ActorCritic(space, c.hidden_sizes, c.log_std_init)
+        self.flat_param, self.flat_grad = self.policy.flatten_parameters()
+        self.optimizer = FlatAdam(self.flat_param, self.flat_grad, c.learning_rate, eps=c.adam_eps)
+        self.obs_norm = ObsNormalizer(space.obs_shape, c.normalize_obs, c.obs_clip)
+        self.reward_norm = RewardNormalizer(c.num_envs, c.gamma, c.normalize_reward, c.reward_clip)
+        # Preallocated rollout storage, [num_steps, num_envs, ...]. The raw observations are
+        # kept for the intuition; the normalised ones feed the networks (the same array when
+        # normalisation is off).
+        T, N = c.num_steps, c.num_envs
+        self.raw_obs = np.zeros((T, N, *space.obs_shape),
+                                np.int64 if space.discrete_obs else np.float32)
+        self.obs = np.zeros_like(self.raw_obs) if c.normalize_obs else self.raw_obs
+        self.actions = np.zeros((T, N, *space.act_shape),
+                                np.int64 if space.discrete_actions else np.float32)
+        self.rewards = np.zeros((T, N), np.float32)
+        self.dones = np.zeros((T, N), np.float32)
+        self.global_step = self.update_idx = self.episode_count = 0
+        self.ep_returns: deque[float] = deque(maxlen=max(RETURN_WINDOW, c.solve_window))
+        self.ep_lengths: deque[int] = deque(maxlen=RETURN_WINDOW)
+        self.reset_envs()
+
+    def reset_envs(self) -> None:
+        """Start fresh episodes; a resumed run's are seeded apart by its update count."""
+        self.next_obs = self.envs.reset(seed=self.config.seed + 100_003 * self.update_idx)[0].copy()
+        self.ep_ret = np.zeros(self.config.num_envs, np.float64)
+        self.ep_len = np.zeros(self.config.num_envs, np.int64)
+
+    def return_mean(self, window: int = RETURN_WINDOW) -> float | None:
+        """Mean return of the last ``window`` finished training episodes (None: none yet)."""
+        return float(np.mean(list(self.ep_returns)[-window:])) if self.ep_returns else None
+
+    # -- 1. rollout ----------------------------------------------------------------------
+    def collect_rollout(self) -> list[tuple[int, int, np.ndarray]]:
+        """Step the envs ``num_steps`` times with the current policy. Returns the
+        time-limit truncations as ``(t, env, final_obs)`` for bootstrapping."""
+        c, space, rng = self.config, self.space, self.rng
+        actor = self.policy.numpy_actor()
+        clip_actions = not space.discrete_actions
+        truncations: list[tuple[int, int, np.ndarray]] = []
+        obs = self.next_obs
+        for t in range(c.num_steps):
+            self.raw_obs[t] = obs
+            x = self.raw_obs[t]
+            if c.normalize_obs:
+                x = self.obs[t] = self.obs_norm(x, update=True)
+            action = self.actions[t] = actor.sample(x, rng)
+            obs, reward, term, trunc, info = self.envs.step(
+                np.clip(action, space.act_low, space.act_high) if clip_actions else action)
+            done = term | trunc
+            self.ep_ret += reward
+            self.ep_len += 1
+            self.rewards[t] = self.reward_norm(reward, done)
+            self.dones[t] = done
+            for i in np.flatnonzero(done):
+                self.ep_returns.append(float(self.ep_ret[i]))
+                self.ep_lengths.append(int(self.ep_len[i]))
+                self.episode_count += 1
+                if trunc[i] and not term[i]:
+                    truncations.append((t, int(i), np.asarray(info["final_obs"][i])))
+            self.ep_ret[done] = 0.0
+            self.ep_len[done] = 0
+        self.next_obs = obs.copy()  # the env may reuse its buffer
+        self.global_step += c.rollout_size
+        return truncations
+
+    # -- 2. values, log-probs, advantages ------------------------------------------------
+    def _normalized(self, raw: np.ndarray) -> torch.Tensor:
+        x = (self.obs_norm(raw.astype(np.float32), update=False) if self.config.normalize_obs
+             else raw.astype(self.raw_obs.dtype, copy=False))
+        return torch.from_numpy(np.ascontiguousarray(x))
+
+    @torch.no_grad()
+    def compute_advantages(self, truncations) -> dict[str, torch.Tensor]:
+        """The rollout as one batch [B = T * N]: obs, actions, the rollout policy's output
+        and log-probabilities, GAE advantages, returns and values."""
+        c, space = self.config, self.space
+        T, N, B = c.num_steps, c.num_envs, c.rollout_size
+        b_obs = torch.from_numpy(np.ascontiguousarray(self.obs.reshape(B, *space.obs_shape)))
+        b_act = torch.from_numpy(self.actions.reshape(B, *space.act_shape))
+        out = self.policy.actor_out(b_obs)
+        values = self.policy.value(b_obs).numpy().reshape(T, N)
+        rewards = self.rewards
+        if truncations:
+            final = self.policy.value(self._normalized(np.stack([o for _, _, o in truncations])))
+            for (t, i, _), v in zip(truncations, final.numpy(), strict=True):
+                rewards[t, i] += c.gamma * v
+        # GAE, a reverse loop over time (vectorised over envs).
+        adv = np.zeros((T, N), np.float32)
+        gae = np.zeros(N, np.float32)
+        not_done = 1.0 - self.dones
+        gamma, lam = np.float32(c.gamma), np.float32(c.gamma * c.gae_lambda)
+        next_value = self.policy.value(self._normalized(self.next_obs)).numpy()
+        for t in range(T - 1, -1, -1):
+            delta = rewards[t] + gamma * next_value * not_done[t] - values[t]
+            gae = delta + lam * not_done[t] * gae
+            adv[t] = gae
+            next_value = values[t]
+        return {
+            "obs": b_obs, "actions": b_act,
+            "actor_out": out,  # the rollout policy's output (trust and agreement read it)
+            "logprobs": self.policy.log_prob_entropy(out, b_act)[0],
+            "advantages": torch.from_numpy(adv.reshape(B)),
+            "returns": torch.from_numpy((adv + values).reshape(B)),
+            "values": torch.from_numpy(values.reshape(B)),
+        }
+
+    # -- 3. the intuition's step ---------------------------------------------------------
+    def policy_output(self, out: torch.Tensor) -> CategoricalOutput | GaussianOutput:
+        """The policy's output as the intuition reads it, from ``actor_out``."""
+        if self.space.discrete_actions:
+            return CategoricalOutput.from_logits(out)
+        return GaussianOutput(out, self.policy.log_std.exp())
+
+    def intuition_step(self, batch: dict[str, torch.Tensor]):
+        """λ, the rows to train on, agreement and trust of this rollout (see guide.step)."""
+        raw = torch.from_numpy(self.raw_obs.reshape(self.config.rollout_size, *self.space.obs_shape))
+        rollout = Rollout(raw, batch["actions"], batch["advantages"],
+                          lambda: self.policy_output(batch["actor_out"]))
+        return self.intuition(rollout, self.global_step,
+                              lambda: self.return_mean(UNTIL_REWARD_WINDOW))
+
+    # -- 4. update -----------------------------------------------------------------------
+    def update(self, batch: dict[str, torch.Tensor], rows: torch.Tensor | None = None,
+               coef: float = 0.0) -> dict[str, float]:
+        """``n_epochs`` of minibatch steps; ``coef`` times the intuition loss on ``rows``."""
+        c = self.config
+        frac = 1.0 - self.update_idx / c.num_updates  # update_idx: updates done before this
+        lr = self.optimizer.lr = c.learning_rate * frac if c.anneal_lr else c.learning_rate
+        clip = c.clip_coef * frac if c.anneal_clip else c.clip_coef
+        ent_coef = c.ent_coef
+        if c.ent_decay_steps is not None:  # linear to 0 over ent_decay_steps env steps
+            ent_coef *= max(0.0, 1.0 - self.global_step / c.ent_decay_steps)
+        use_aux = rows is not None and coef > 0.0
+        # loss = policy + vf·value − ent·entropy (+ λ·intuition) = terms @ coefs: one op for the
+        # whole sum (each autograd node costs µs here), on the stack the metrics log anyway.
+        coefs = torch.tensor([1.0, c.vf_coef, -ent_coef if ent_coef > 0.0 else 0.0]
+                             + ([coef] if use_aux else []))
+        losses: list[torch.Tensor] = []  # per minibatch: [policy, value, entropy(, intuition)]
+        logratios: list[torch.Tensor] = []
+        for mb in self._minibatches(batch, rows if use_aux else None):
+            step = self._minibatch_step(mb, clip, coefs, ent_coef > 0.0)
+            if step is None:  # target KL reached: stop this update
+                break
+            losses.append(step[0])
+            logratios.append(step[1])
+        return self._update_metrics(batch, losses, logratios, clip, lr)
+
+    def _minibatches(self, batch: dict[str, torch.Tensor], rows: torch.Tensor | None
+                     ) -> Iterator[Minibatch]:
+        c = self.config
+        b_adv = batch["advantages"]
+        B = b_adv.shape[0]
+        value_clip = c.value_clip is not None
+
+        def neg_normalized(adv: torch.Tensor) -> torch.Tensor:
+            if c.norm_adv and adv.numel() > 1:  # per-minibatch advantage normalisation
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            return -adv
+
+        if c.batch_size >= B:  # one minibatch: order is irrelevant, skip the gathers
+            whole = Minibatch(batch["obs"], batch["actions"], batch["logprobs"],
+                              neg_normalized(b_adv), batch["returns"],
+                              batch["values"] if value_clip else None, rows)
+            for _epoch in range(c.n_epochs):
+                yield whole
+            return
+        for _epoch in range(c.n_epochs):
+            perm = torch.from_numpy(self.rng.permutation(B))
+            for start in range(0, B, c.batch_size):
+                idx = perm[start : start + c.batch_size]
+                yield Minibatch(
+                    batch["obs"].index_select(0, idx), batch["actions"].index_select(0, idx),
+                    batch["logprobs"].index_select(0, idx),
+                    neg_normalized(b_adv.index_select(0, idx)),
+                    batch["returns"].index_select(0, idx),
+                    batch["values"].index_select(0, idx) if value_clip else None,
+                    None if rows is None else rows.index_select(0, idx))
+
+    def _minibatch_step(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
+                        entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """One gradient step; its loss terms and log-ratios (None: stopped at target KL)."""
+        c, policy = self.config, self.policy
+        out = policy.actor_out(mb.obs)
+        new_logp, entropy, log_probs, probs = policy.log_prob_entropy(
+            out, mb.actions, entropy_grad, want_probs=mb.rows is not None)
+        logratio = new_logp - mb.old_logp
+        ratio = logratio.exp()
+        if c.target_kl is not None:
+            with torch.no_grad():
+                approx_kl = ((ratio - 1.0) - logratio).mean().item()
+            if approx_kl > 1.5 * c.target_kl:
+                return None
+        # the clipped surrogate, as a loss: max(-A r, -A clip(r, 1 - eps, 1 + eps))
+        pg_loss = torch.max(mb.neg_adv * ratio,
+                            mb.neg_adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean()
+        value = policy.value(mb.obs)
+        if mb.old_values is not None:
+            v_clipped = mb.old_values + (value - mb.old_values).clamp(-c.value_clip, c.value_clip)
+            v_loss = torch.max((value - mb.returns).square(),
+                               (v_clipped - mb.returns).square()).mean()
+        else:
+            v_loss = (value - mb.returns).square().mean()
+        terms = [pg_loss, v_loss, entropy.mean()]
+        if mb.rows is not None:  # the intuition loss, on the current policy's outputs
+            output = (CategoricalOutput(log_probs, probs) if self.space.discrete_actions
+                      else GaussianOutput(out, policy.log_std.exp()))
+            with torch.set_grad_enabled(not c.intuition_detach):  # detach: same value, no gradient
+                terms.append(self.intuition.aux.loss(mb.rows, output))
+        stacked = torch.stack(terms)
+        self.flat_grad.zero_()
+        (stacked @ coefs).backward()
+        clip_grad_norm_(self.flat_grad, c.max_grad_norm)
+        self.optimizer.step()
+        return stacked.detach(), logratio.detach()
+
+    def _update_metrics(self, batch: dict[str, torch.Tensor], losses: list[torch.Tensor],
+                        logratios: list[torch.Tensor], clip: float, lr: float) -> dict[str, float]:
+        row: dict[str, float] = {}
+        if losses:
+            # one contiguous row per term: the same sums with or without the intuition term
+            pg, vl, en, *al = torch.stack(losses, dim=1).mean(1).tolist()
+            lr_all = torch.cat(logratios)
+            ratio_all = lr_all.exp()
+            row.update(policy_loss=pg, value_loss=vl, entropy=en,
+                       intuition_loss=al[0] if al else math.nan,
+                       approx_kl=float(((ratio_all - 1.0) - lr_all).mean()),
+                       clip_frac=float(((ratio_all - 1.0).abs() > clip).float().mean()))
+        y, v = batch["returns"].numpy(), batch["values"].numpy()
+        var_y = float(np.var(y))
+        row["explained_var"] = math.nan if var_y == 0 else 1.0 - float(np.var(y - v)) / var_y
+        row["learning_rate"] = lr
+        return row
+
+    # -- the iteration -------------------------------------------------------------------
+    def iterate(self) -> dict[str, float | None]:
+        """One iteration: rollout, advantages, the intuition's step, update; its metrics."""
+        batch = self.compute_advantages(self.collect_rollout())
+        guide = self.intuition_step(batch) if self.intuition is not None else None
+        row: dict[str, float | None] = dict(self.update(
+            batch, None if guide is None else guide.rows, 0.0 if guide is None else guide.coef))
+        self.update_idx += 1
+        if guide is not None:
+            row.update(guide.log())
+        row.update(update=self.update_idx, steps=self.global_step, episodes=self.episode_count,
+                   ep_return_mean=self.return_mean(),
+                   ep_length_mean=float(np.mean(self.ep_lengths)) if self.ep_lengths else None)
+        return row

@@ -1,0 +1,341 @@
+"""One training run around the algorithm: config, resume, checkpoints, metrics, the solve
+protocol, result.json.
+
+:func:`train` (or :class:`Run` and its :meth:`Run.run`) builds the intuition's step from the
+config and the auxiliary loss, the :class:`~shire_dsl.ppo.algorithm.PPO` that learns, and a
+run directory (``shire_dsl.io.runlog``), then per iteration: the algorithm's metrics row,
+the timing columns, the writers (metrics.csv, trust.csv, TensorBoard), the solve check, a
+checkpoint.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from shire_dsl.guide.aux import AuxiliaryLoss, CoefSchedule, format_schedule, parse_schedule
+from shire_dsl.guide.step import IntuitionStep
+from shire_dsl.io import runlog
+from shire_dsl.ppo.algorithm import PPO
+from shire_dsl.ppo.config import PPOConfig, config_to_toml
+from shire_dsl.ppo.evaluate import evaluate
+from shire_dsl.ppo.normalize import ObsNormalizer
+from shire_dsl.ppo.policy import ActorCritic
+
+CHECKPOINT_FORMAT = 1
+
+
+def eval_seed(seed: int, check_index: int) -> int:
+    """Seed of the evaluation envs for solve check ``check_index`` (0-based); -1: final."""
+    if check_index < 0:
+        return seed + 500_000
+    return seed + 1_000_000 * (check_index + 1)
+
+
+def resolve_intuition(config: PPOConfig, aux: AuxiliaryLoss | None) -> tuple[PPOConfig, CoefSchedule | None]:
+    """Fill ``intuition_coef``/``intuition_schedule`` from the aux object where the config
+    leaves them unset, and build λ(t). The returned config is the one saved with the run."""
+    if aux is None:
+        if config.intuition is not None:
+            raise ValueError(
+                "config.intuition is set but no auxiliary loss was given: load the "
+                "intuition (shire_dsl.load) and pass it as aux"
+            )
+        return config, None
+    for method in ("prepare", "loss", "agreement"):
+        if not callable(getattr(aux, method, None)):
+            raise TypeError(f"auxiliary loss {aux!r} has no method {method}()")
+    coef = config.intuition_coef
+    if coef is None:
+        coef = float(getattr(aux, "coef", 1.0))
+    schedule = config.intuition_schedule
+    if schedule is None:
+        kind = getattr(aux, "schedule", "constant") or "constant"
+        schedule = format_schedule(kind, getattr(aux, "schedule_value", None))
+    kind, value = parse_schedule(schedule)
+    config = config.model_copy(update={"intuition_coef": coef, "intuition_schedule": schedule})
+    return config, CoefSchedule(coef, kind, value)
+
+
+def intuition_step(config: PPOConfig, aux: AuxiliaryLoss | None
+                   ) -> tuple[PPOConfig, IntuitionStep | None]:
+    """The run's intuition step (None without aux) and the config that says what ran:
+    coefficient, schedule and the trust's resolved settings filled in."""
+    config, schedule = resolve_intuition(config, aux)
+    if aux is None:
+        return config, None
+    trust = None  # per-evidence-row trust: this run's own state (the intuition is stateless)
+    new_trust = getattr(aux, "new_trust", None)  # optional: see AuxiliaryLoss
+    if new_trust is None and config.intuition_trust == "advantage":
+        raise ValueError(f"intuition_trust: the auxiliary loss {aux!r} has no new_trust()")
+    if new_trust is not None:
+        trust = new_trust(config.intuition_trust, config.intuition_trust_prior,
+                          config.intuition_trust_rate, config.intuition_trust_memory)
+    t = trust.settings if trust is not None else None
+    config = config.model_copy(update={
+        "intuition_trust": "advantage" if t else "off",
+        "intuition_trust_prior": t.prior if t else None,
+        "intuition_trust_rate": t.rate if t else None,
+        "intuition_trust_memory": t.memory if t else None})
+    return config, IntuitionStep(aux, schedule, trust)
+
+
+@dataclass
+class TrainOutput:
+    """What :func:`train` returns: the result (as in result.json), the metrics rows, and
+    the trained policy with its observation normaliser."""
+
+    result: dict[str, Any]
+    metrics: list[dict[str, Any]]
+    policy: ActorCritic
+    obs_norm: ObsNormalizer
+    config: PPOConfig
+    run_dir: Path | None = None
+
+
+@dataclass
+class _SolveState:
+    solved: bool = False
+    steps: int | None = None
+    seconds: float | None = None
+    eval: dict | None = None
+    checks: int = 0
+    episodes_at_last_check: int = -1
+    stopped: bool = False
+    history: list = field(default_factory=list)
+
+
+class Run:
+    """One training run: the algorithm plus its run directory; :meth:`run` trains it.
+
+    ``algorithm``: the PPO class the run drives (a subclass may change a part of it)."""
+
+    algorithm: type[PPO] = PPO
+
+    def __init__(self, config: PPOConfig, aux: AuxiliaryLoss | None = None,
+                 run_dir: str | Path | None = None, resume: bool = False,
+                 progress: bool = False, stream=None) -> None:
+        config, step = intuition_step(config, aux)
+        self.config = config
+        self.aux = aux
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.progress = runlog.Progress(config.total_steps, progress, stream)
+        self.ppo = self.algorithm(config, step)
+        self.solve = _SolveState()
+        self.metrics: list[dict[str, Any]] = []
+        self.wall_offset = 0.0
+        self.writer = self.tb = self.trust_writer = None
+        try:
+            self._open_run_dir(resume)
+        except BaseException:
+            self.ppo.envs.close()
+            raise
+
+    @property
+    def trust(self):
+        step = self.ppo.intuition
+        return None if step is None else step.trust
+
+    # -- run directory -----------------------------------------------------------------
+    def _open_run_dir(self, resume: bool) -> None:
+        if self.run_dir is None:
+            if resume:
+                raise ValueError("resume needs a run directory")
+            return
+        d = self.run_dir
+        kept = None  # a resumed run keeps its rows through the checkpoint's update
+        if resume:
+            ckpt_path = d / runlog.CHECKPOINT_FILE
+            if ckpt_path.exists():
+                self._restore(runlog.load_checkpoint(ckpt_path))
+                self.ppo.reset_envs()  # fresh episodes, seeded apart (env state is not saved)
+            kept = self.ppo.update_idx
+            if self.ppo.update_idx:
+                self.progress.message(f"resuming {d} at update {self.ppo.update_idx} "
+                                      f"({self.ppo.global_step:,} steps)")
+        else:
+            if (d / runlog.METRICS_FILE).exists():
+                raise FileExistsError(f"{d} already holds a run; resume it or pick another dir")
+            d.mkdir(parents=True, exist_ok=True)
+            runlog.write_atomic(d / runlog.CONFIG_FILE, config_to_toml(self.config))
+        self.writer = runlog.MetricsWriter(d / runlog.METRICS_FILE, kept)
+        if self.trust is not None:
+            self.trust_writer = runlog.MetricsWriter(d / runlog.TRUST_FILE, kept,
+                                                     ("update", "steps", *self.trust.labels))
+        if self.config.tensorboard:
+            self.tb = runlog.TensorBoardLog(d / "tb")
+
+    def checkpoint_state(self) -> dict:
+        """Everything needed to continue: networks, optimiser, normalisers, RNGs, counters."""
+        p = self.ppo
+        step = p.intuition.state_dict() if p.intuition is not None else {}
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "update": p.update_idx,
+            "global_step": p.global_step,
+            "wall_s": self._wall(),
+            "policy": p.policy.state_dict(),
+            "optimizer": p.optimizer.state_dict(),
+            "obs_norm": p.obs_norm.state_dict(),
+            "reward_norm": p.reward_norm.state_dict(),
+            "rng": {"numpy": p.rng.bit_generator.state, "torch": torch.get_rng_state()},
+            "episodes": {"count": p.episode_count, "returns": list(p.ep_returns),
+                         "lengths": list(p.ep_lengths)},
+            "solve": asdict(self.solve),
+            "schedule_latched_off": step.get("schedule_latched_off", False),
+            "trust": step.get("trust"),
+        }
+
+    def _restore(self, state: dict) -> None:
+        if state.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"unsupported checkpoint format {state.get('format')!r}")
+        p = self.ppo
+        p.update_idx = int(state["update"])
+        p.global_step = int(state["global_step"])
+        self.wall_offset = float(state["wall_s"])
+        p.policy.load_state_dict(state["policy"])
+        p.optimizer.load_state_dict(state["optimizer"])
+        p.obs_norm.load_state_dict(state["obs_norm"])
+        p.reward_norm.load_state_dict(state["reward_norm"])
+        p.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])
+        p.episode_count = int(state["episodes"]["count"])
+        p.ep_returns.extend(float(x) for x in state["episodes"]["returns"])
+        p.ep_lengths.extend(int(x) for x in state["episodes"]["lengths"])
+        self.solve = _SolveState(**state["solve"])
+        if p.intuition is not None:
+            p.intuition.load_state_dict({"schedule_latched_off": state["schedule_latched_off"],
+                                         "trust": state.get("trust")})
+
+    def _save_checkpoint(self) -> None:
+        if self.run_dir is not None:
+            for log in (self.writer, self.trust_writer):  # the rows it claims, durable first
+                if log is not None:
+                    log.sync()
+            runlog.save_checkpoint(self.run_dir / runlog.CHECKPOINT_FILE, self.checkpoint_state())
+
+    def _wall(self) -> float:
+        return self.wall_offset + (time.perf_counter() - self._t0)
+
+    # -- the solved-state protocol -------------------------------------------------------
+    def check_solved(self) -> str:
+        """Confirm a crossing of the training-return mean with evaluation episodes.
+
+        Triggered only once ``solve_window`` training episodes have finished and the mean
+        return of the last ``solve_window`` of them reaches the Solved State Reward: a
+        window not yet full never triggers (the mean of a few lucky early episodes is not
+        "100 consecutive episodes"). ``solve_eval_episodes`` evaluation episodes on
+        separately seeded envs then decide; after a failed check the next waits for
+        ``solve_recheck_episodes`` more training episodes.
+        """
+        c, s, p = self.config, self.solve, self.ppo
+        ssr = c.resolved_solved_reward
+        if ssr is None or s.solved or len(p.ep_returns) < c.solve_window:
+            return ""  # ep_returns keeps at least solve_window episodes (its maxlen)
+        recent = p.return_mean(c.solve_window)
+        if recent is None or recent < ssr:
+            return ""
+        if s.checks and p.episode_count - s.episodes_at_last_check < c.solve_recheck_episodes:
+            return ""
+        res = evaluate(p.policy, p.obs_norm, c.env_id, c.solve_eval_episodes,
+                       seed=eval_seed(c.seed, s.checks), deterministic=c.eval_deterministic,
+                       env_kwargs=c.env_kwargs)
+        s.checks += 1
+        s.episodes_at_last_check = p.episode_count
+        s.history.append({"steps": p.global_step, "mean": res.mean})
+        if res.mean < ssr:
+            return f"solve check {s.checks}: eval {res.mean:.2f} < {ssr:g}"
+        s.solved, s.steps, s.seconds, s.eval = True, p.global_step, self._wall(), res.as_dict()
+        return f"SOLVED at {p.global_step:,} steps: eval mean {res.mean:.2f} >= {ssr:g}"
+
+    # -- the loop --------------------------------------------------------------------------
+    def run(self) -> TrainOutput:
+        c, p = self.config, self.ppo
+        self._t0 = time.perf_counter()
+        session_start_step = p.global_step
+        try:
+            while p.update_idx < c.num_updates and not self.solve.stopped:
+                row = p.iterate()
+                row.update(wall_s=self._wall(), sps=(p.global_step - session_start_step)
+                           / max(1e-9, time.perf_counter() - self._t0))
+                if p.intuition is None:
+                    row.update(intuition_coef=None, trust_mean=None)
+                self._log(row)
+                note = self.check_solved()
+                if note:
+                    self.progress.message(note)
+                if self.solve.solved and c.stop_on_solve:
+                    self.solve.stopped = True
+                self.progress.update(p.global_step, row["sps"], row["ep_return_mean"])
+                last = p.update_idx >= c.num_updates or self.solve.stopped
+                if last or (c.checkpoint_every and p.update_idx % c.checkpoint_every == 0):
+                    self._save_checkpoint()
+            result = self._finish()
+        finally:
+            self.progress.close()
+            p.envs.close()
+            for log in (self.writer, self.trust_writer, self.tb):
+                if log is not None:
+                    log.close()
+        return TrainOutput(result, self.metrics, p.policy, p.obs_norm, c, self.run_dir)
+
+    def _log(self, row: dict[str, Any]) -> None:
+        self.metrics.append(row)
+        if self.writer is not None:
+            self.writer.write(row)
+        if self.trust_writer is not None:
+            values = dict(zip(self.trust.labels, self.trust.values().tolist(), strict=True))
+            self.trust_writer.write({"update": row["update"], "steps": row["steps"], **values})
+        if self.tb is not None:
+            self.tb.write(row)
+
+    def _finish(self) -> dict[str, Any]:
+        c, s, p = self.config, self.solve, self.ppo
+        final = None
+        if c.final_eval_episodes:
+            final = evaluate(p.policy, p.obs_norm, c.env_id, c.final_eval_episodes,
+                             seed=eval_seed(c.seed, -1), deterministic=c.eval_deterministic,
+                             env_kwargs=c.env_kwargs).as_dict()
+        guided = self.aux is not None
+        result = {
+            "env_id": c.env_id,
+            "seed": c.seed,
+            "intuition": c.intuition,
+            "intuition_coef": c.intuition_coef if guided else None,
+            "intuition_schedule": c.intuition_schedule if guided else None,
+            "intuition_detach": c.intuition_detach if guided else None,
+            "solved_reward": c.resolved_solved_reward,
+            "solved": s.solved,
+            "steps_to_solve": s.steps,
+            "seconds_to_solve": s.seconds,
+            "solve_eval": s.eval,
+            "solve_checks": s.checks,
+            "stopped_on_solve": s.stopped,
+            "total_steps": p.global_step,
+            "updates": p.update_idx,
+            "wall_s": self._wall(),
+            "final_eval": final,
+        }
+        if self.run_dir is not None:
+            runlog.write_json(self.run_dir / runlog.RESULT_FILE, result)
+        return result
+
+
+def train(
+    config: PPOConfig,
+    aux: AuxiliaryLoss | None = None,
+    run_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    stream=None,
+) -> TrainOutput:
+    """Train PPO on ``config`` (optionally with an auxiliary loss); write ``run_dir`` if given.
+
+    With ``resume=True`` the run continues from ``run_dir``'s checkpoint (``config`` should
+    be the run's saved config, see :func:`load_saved_config`).
+    """
+    return Run(config, aux, run_dir, resume, progress, stream).run()
