@@ -20,6 +20,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -39,9 +40,10 @@ class DeployedPolicy(nn.Module):
         self.actor = agent.policy.actor
         norm = agent.obs_norm
         self.normalize = bool(norm.enabled) and not space.discrete_obs
-        # The numbers ObsNormalizer itself computes with (float32 mean and 1/std).
-        self.register_buffer("obs_mean", torch.from_numpy(norm._mean.copy()))
-        self.register_buffer("obs_inv_std", torch.from_numpy(norm._inv_std.copy()))
+        # The numbers ObsNormalizer itself computes with (float32 mean and 1/std); for a
+        # Discrete observation they are numpy scalars (and unused), hence np.array.
+        self.register_buffer("obs_mean", torch.from_numpy(np.array(norm._mean, dtype=np.float32)))
+        self.register_buffer("obs_inv_std", torch.from_numpy(np.array(norm._inv_std, dtype=np.float32)))
         self.obs_clip = float(norm.clip)
         if not space.discrete_actions:
             self.register_buffer("act_low", torch.as_tensor(space.act_low, dtype=torch.float32))

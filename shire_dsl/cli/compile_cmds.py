@@ -11,7 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import expand_paths
 from shire_dsl.io.fsio import fsync_dir, fsync_file, write_atomic
 
@@ -43,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trace one observation: comma-separated values of a Box observation, or "
                         "the integer of a Discrete one (write --obs=-0.1,0,... when the first "
                         "value is negative)")
+    env_kwargs.add_flag(i, "the file is checked against, and --obs read for, the env these make")
     i.set_defaults(func=run_inspect)
 
 
@@ -167,11 +168,12 @@ def run_inspect(args: argparse.Namespace) -> int:
     from shire_dsl.lang import ShireError
 
     obs = parse_obs(args.obs) if args.obs is not None else None
+    kwargs = env_kwargs.parse(args.env_kwargs)
     path = expand_paths([args.path])
     if len(path) != 1:
         raise UsageError(f"{args.path}: inspect takes one file, not a directory of {len(path)}")
     try:
-        intuition = load(path[0])
+        intuition = load(path[0], env_kwargs=kwargs)
     except ShireError as exc:
         _print_errors(path[0], exc)
         return 1

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,6 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode")
     r.add_argument("--max-steps", type=int, metavar="N", help="cut episodes at N steps")
     r.add_argument("--json", action="store_true", help="one JSON object per file")
+    env_kwargs.add_flag(r, "the intuition is checked against the env these make")
     r.set_defaults(func=run_rollout)
 
     e = sub.add_parser(
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the intuition to compare with (default: the run's, or the shipped one)")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
+    env_kwargs.add_flag(e, "laid over the run's own env_kwargs")
     e.set_defaults(func=run_explain)
 
 
@@ -51,15 +53,16 @@ def run_rollout(args: argparse.Namespace) -> int:
 
     _positive("--episodes", args.episodes)
     _positive("--max-steps", args.max_steps)
+    kwargs = env_kwargs.parse(args.env_kwargs)
     status = 0
     for path in expand_paths(args.paths):
         try:
-            intuition = shire_dsl.load(path)
+            intuition = shire_dsl.load(path, env_kwargs=kwargs)
         except ShireError as exc:
             print(exc.render())
             status = 1
             continue
-        res = rollout_intuition(intuition, args.episodes, args.seed, args.max_steps)
+        res = rollout_intuition(intuition, args.episodes, args.seed, args.max_steps, kwargs)
         if args.json:
             print(json.dumps({"file": str(path), **res.as_dict()}))
         else:
@@ -83,10 +86,11 @@ def run_explain(args: argparse.Namespace) -> int:
     if args.intuition and not Path(args.intuition).is_file():
         raise UsageError(f"--intuition {args.intuition}: no such file")
     intuition = args.intuition
+    kwargs = env_kwargs.parse(args.env_kwargs)
     explanations = []
     for d in args.run_dirs:
         try:
-            ex = explain_run(d, args.episodes, args.seed, intuition)
+            ex = explain_run(d, args.episodes, args.seed, intuition, kwargs)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         intuition = intuition or ex.intuition_file  # compare both runs with one intuition

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     x.add_argument("--sb3", metavar="DIR", type=Path,
                    help="write an SB3 PPO model.zip (+ vecnormalize.pkl if the run normalised "
                         "observations); needs stable-baselines3")
+    env_kwargs.add_flag(x, "laid over the run's own env_kwargs (the SB3 model's env)")
     x.set_defaults(func=run_export)
 
 
@@ -36,8 +37,8 @@ def run_export(args: argparse.Namespace) -> int:
     if not (Path(args.run_dir) / "config.toml").is_file():
         raise UsageError(f"{args.run_dir}: not a run directory (no config.toml)")
     try:
-        agent = load_agent(args.run_dir)
-    except (FileNotFoundError, ConfigError) as exc:
+        agent = load_agent(args.run_dir, env_kwargs.parse(args.env_kwargs))
+    except (FileNotFoundError, ConfigError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     policy = DeployedPolicy(agent)
     try:

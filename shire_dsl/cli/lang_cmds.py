@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.io.fsio import write_atomic  # beside the target, fsynced, renamed over it
 
 
@@ -20,6 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=("text", "json"), default="text",
                    help="text (default): diagnostics on stderr, a summary per file on stdout; "
                         "json: one JSON list of every diagnostic on stdout (for editors and CI)")
+    env_kwargs.add_flag(p, "the file is checked against the spaces of the env these make")
     p.set_defaults(func=run_check)
 
     f = sub.add_parser("fmt", help="print the canonical form of an .intuit file",
@@ -65,11 +66,12 @@ def run_check(args: argparse.Namespace) -> int:
 
     from shire_dsl.lang import ShireError, check_file
 
+    kwargs = env_kwargs.parse(args.env_kwargs)
     failed = 0
     found = []  # every diagnostic of the run, for --format json
     for path in expand_paths(args.paths):
         try:
-            checked = check_file(path)
+            checked = check_file(path, kwargs)
         except ShireError as exc:
             failed += 1
             shown = [d for d in exc.diagnostics if not (args.no_warnings and d.severity != "error")]

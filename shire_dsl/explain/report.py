@@ -74,11 +74,13 @@ def _episode(env, act, seed: int, max_steps: int | None) -> float:
 
 
 def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
-                      max_steps: int | None = None) -> RolloutResult:
-    """Mean return of acting greedily on ``intuition`` alone, and of a random policy."""
+                      max_steps: int | None = None,
+                      env_kwargs: dict[str, Any] | None = None) -> RolloutResult:
+    """Mean return of acting greedily on ``intuition`` alone, and of a random policy, on
+    ``gymnasium.make(env_id, **env_kwargs)`` (check the intuition with the same kwargs)."""
     import gymnasium as gym
 
-    env = gym.make(intuition.env_id)
+    env = gym.make(intuition.env_id, **dict(env_kwargs or {}))
     try:
         ours = [_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
                          max_steps) for i in range(episodes)]
@@ -216,14 +218,16 @@ def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.n
 
 
 def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
-                intuition_path: str | Path | None = None) -> Explanation:
-    """Roll out a run's greedy policy and tabulate it by abstract-state combination."""
+                intuition_path: str | Path | None = None,
+                env_kwargs: dict[str, Any] | None = None) -> Explanation:
+    """Roll out a run's greedy policy and tabulate it by abstract-state combination, on the
+    env it trained on (``env_kwargs`` laid over the run's own)."""
     import gymnasium as gym
 
     import shire_dsl
     from shire_dsl.ppo import load_agent
 
-    agent = load_agent(run_dir)
+    agent = load_agent(run_dir, env_kwargs)
     config = agent.config
     path = intuition_path or config.intuition
     if path is None:
@@ -233,40 +237,17 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
         if path is None:
             raise ValueError(f"{run_dir}: a vanilla run of {config.env_id}, and no shipped "
                              "intuition for it; pass --intuition FILE")
-    intuition = shire_dsl.load(path)
+    intuition = shire_dsl.load(path, env_kwargs=config.env_kwargs)
     if intuition.env_id != config.env_id:
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
-    names = evidence_names(intuition.checked)
-    combos = [ComboStats(n) for n in names]
+    combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
     env = gym.make(config.env_id, **dict(config.env_kwargs or {}))  # the env it trained on
     returns, steps = [], 0
     try:
         for ep in range(episodes):
-            obs, _ = env.reset(seed=seed + ep)
-            seen: list[np.ndarray] = []
-            total, done = 0.0, False
-            while not done:
-                seen.append(np.asarray(obs))
-                act = agent.act(np.asarray(obs)[None])[0]
-                action = int(act) if act.dim() == 0 else act.numpy()
-                obs, reward, term, trunc, _ = env.step(action)
-                total += float(reward)
-                done = term or trunc
+            total, seen = _greedy_episode(env, agent, seed + ep)
             returns.append(total)
-            x = torch.as_tensor(np.stack(seen))
-            with torch.no_grad():
-                dist = agent.distribution(x)
-                evidence = intuition.encode(x)
-                if evidence.dim() > 1:  # soft memberships: count the most likely combination
-                    evidence = evidence.argmax(-1)
-                qd, pd, agree, conf = _distributions(intuition, x, dist)
-            for i, e in enumerate(evidence.cpu().numpy()):
-                c = combos[int(e)]
-                c.visits += 1
-                c.intuition = qd[i] if c.intuition is None else c.intuition + qd[i]
-                c.policy = pd[i] if c.policy is None else c.policy + pd[i]
-                c.confident += int(conf[i])
-                c.agree += int(agree[i] and conf[i])
+            _tabulate(combos, intuition, agent, torch.as_tensor(np.stack(seen)))
             steps += len(seen)
     finally:
         env.close()
@@ -279,6 +260,38 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
             c.trust = t
     return Explanation(str(run_dir), config.env_id, str(path), episodes, float(np.mean(returns)),
                        action_labels(intuition), combos, steps)
+
+
+def _greedy_episode(env, agent, seed: int) -> tuple[float, list[np.ndarray]]:
+    """One episode of the run's greedy policy: its return and the observations it saw."""
+    obs, _ = env.reset(seed=seed)
+    seen: list[np.ndarray] = []
+    total, done = 0.0, False
+    while not done:
+        seen.append(np.asarray(obs))
+        act = agent.act(np.asarray(obs)[None])[0]
+        action = int(act) if act.dim() == 0 else act.numpy()
+        obs, reward, term, trunc, _ = env.step(action)
+        total += float(reward)
+        done = term or trunc
+    return total, seen
+
+
+def _tabulate(combos: list[ComboStats], intuition, agent, x: torch.Tensor) -> None:
+    """Add one episode's observations ``x`` to the statistics of their combinations."""
+    with torch.no_grad():
+        dist = agent.distribution(x)
+        evidence = intuition.encode(x)
+        if evidence.dim() > 1:  # soft memberships: count the most likely combination
+            evidence = evidence.argmax(-1)
+        qd, pd, agree, conf = _distributions(intuition, x, dist)
+    for i, e in enumerate(evidence.cpu().numpy()):
+        c = combos[int(e)]
+        c.visits += 1
+        c.intuition = qd[i] if c.intuition is None else c.intuition + qd[i]
+        c.policy = pd[i] if c.policy is None else c.policy + pd[i]
+        c.confident += int(conf[i])
+        c.agree += int(agree[i] and conf[i])
 
 
 def final_trust(run_dir: str | Path, n_evidence: int) -> list[float] | None:

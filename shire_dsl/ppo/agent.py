@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -60,17 +61,24 @@ class Agent:
                         deterministic=deterministic, env_kwargs=self.config.env_kwargs)
 
 
-def load_agent(run_dir: str | Path) -> Agent:
-    """Load the latest checkpoint of ``run_dir`` (weights only) with its saved config."""
+def load_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None) -> Agent:
+    """Load the latest checkpoint of ``run_dir`` (weights only) with its saved config;
+    ``env_kwargs`` are laid over the run's own (the env it is evaluated and exported on)."""
     run_dir = Path(run_dir)
     config = load_saved_config(run_dir / runlog.CONFIG_FILE)
+    if env_kwargs:
+        config = config.model_copy(update={"env_kwargs": {**config.env_kwargs, **env_kwargs}})
     ckpt_path = run_dir / runlog.CHECKPOINT_FILE
     if not ckpt_path.exists():
         raise FileNotFoundError(f"{run_dir}: no {runlog.CHECKPOINT_FILE} (run not started?)")
     state = runlog.load_checkpoint(ckpt_path)
     space = env_space_info(config.env_id, config.env_kwargs)
     policy = ActorCritic(space, config.hidden_sizes, config.log_std_init)
-    policy.load_state_dict(state["policy"])
+    try:
+        policy.load_state_dict(state["policy"])
+    except RuntimeError:  # the sizes differ: env kwargs that change a space
+        raise ValueError(f"{run_dir}: the policy does not fit {config.env_id} made with env kwargs "
+                         f"{config.env_kwargs} (its spaces differ from the ones it was trained on)") from None
     policy.eval()
     obs_norm = ObsNormalizer(space.obs_shape, config.normalize_obs, config.obs_clip)
     obs_norm.load_state_dict(state["obs_norm"])

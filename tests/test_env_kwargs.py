@@ -1,0 +1,99 @@
+"""``--env-kwargs`` wherever an env is made: the checker validates the spaces of the env the
+kwargs make (FrozenLake-v1 has 16 states, 64 with ``map_name=8x8``), and check, inspect,
+rollout, train, explain and export all take the flag."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import shire_dsl
+from shire_dsl.cli import main
+from shire_dsl.lang import ShireError, check_file
+from shire_dsl.lang.envs import env_spaces
+
+FROZEN = Path(__file__).parent / "data" / "frozenlake_8x8.intuit"
+EIGHT = ["--env-kwargs", "map_name=8x8"]
+DECODE_ERROR = "decode radices multiply to 64, but FrozenLake-v1's observation is Discrete(16)"
+
+
+def test_the_checker_reads_the_spaces_the_kwargs_give():
+    assert env_spaces("FrozenLake-v1").obs_n == 16
+    assert env_spaces("FrozenLake-v1", {"map_name": "8x8"}).obs_n == 64
+    assert check_file(FROZEN, {"map_name": "8x8"}).env.obs_n == 64
+    with pytest.raises(ShireError) as info:
+        check_file(FROZEN)
+    assert [d.message for d in info.value.errors] == [DECODE_ERROR]
+
+
+def test_load_is_cached_per_kwargs():
+    assert shire_dsl.load(FROZEN, env_kwargs={"map_name": "8x8"}).ir.n_evidence == 2
+    with pytest.raises(ShireError, match="Discrete\\(16\\)"):
+        shire_dsl.load(FROZEN)
+
+
+def test_check(capsys):
+    assert main(["check", str(FROZEN), *EIGHT]) == 0
+    assert "ok: intuition frozen_8x8 for FrozenLake-v1" in capsys.readouterr().out
+    assert main(["check", str(FROZEN)]) == 1
+    assert DECODE_ERROR in capsys.readouterr().err
+    assert main(["check", str(FROZEN), "--format", "json", "--env-kwargs", "map_name=9x9"]) == 1
+    (diag,) = json.loads(capsys.readouterr().out)
+    assert diag["message"] == ("environment 'FrozenLake-v1' cannot be made with env kwargs "
+                               "{'map_name': '9x9'}: KeyError: '9x9'")
+    assert main(["check", str(FROZEN), "--env-kwargs", "map-name=8x8"]) == 2
+    assert "expected KEY=VALUE with KEY a Python name" in capsys.readouterr().err
+
+
+def test_inspect_obs(capsys):
+    assert main(["inspect", str(FROZEN), "--obs", "15", *EIGHT]) == 0  # top-right corner
+    assert "preferred: env action 1 (move=down)" in capsys.readouterr().out
+    assert main(["inspect", str(FROZEN), "--obs", "64", *EIGHT]) == 2
+    assert "integers 0 to 63" in capsys.readouterr().err
+    assert main(["inspect", str(FROZEN), "--obs", "15"]) == 1
+
+
+def test_rollout(capsys):
+    argv = ["rollout", str(FROZEN), "--episodes", "2", "--json", *EIGHT, "--env-kwargs", "is_slippery=false"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["intuition_mean"] == 1.0  # right, then down: the goal
+    assert main(["rollout", str(FROZEN), "--episodes", "1"]) == 1
+
+
+def test_train_checks_the_intuition_against_the_kwargs_env(capsys):
+    assert main(["train", "--env", "FrozenLake-v1", "--intuition", str(FROZEN), "--print-config"]) == 2
+    assert DECODE_ERROR in capsys.readouterr().err
+    assert main(["train", "--intuition", str(FROZEN), *EIGHT, "--print-config"]) == 0
+    out = capsys.readouterr().out
+    assert 'env_id = "FrozenLake-v1"' in out and '[env_kwargs]\nmap_name = "8x8"' in out
+
+
+@pytest.fixture(scope="module")
+def frozen_run(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("frozen") / "run"
+    assert main(["train", "--env", "FrozenLake-v1", "--intuition", str(FROZEN), *EIGHT, "--steps", "256",
+                 "--seed", "1", "--out", str(run), "-q", "--set", "num_steps=128", "--set", "num_envs=2",
+                 "--set", "batch_size=64", "--set", "final_eval_episodes=0"]) == 0
+    return run
+
+
+def test_explain_uses_the_runs_kwargs_and_takes_more(frozen_run, capsys):
+    assert main(["explain", str(frozen_run), "--episodes", "2", "--json"]) == 0
+    (ex,) = json.loads(capsys.readouterr().out)
+    assert ex["env_id"] == "FrozenLake-v1" and ex["steps"] > 0
+    assert main(["explain", str(frozen_run), "--episodes", "1", "--env-kwargs", "is_slippery=false"]) == 0
+    capsys.readouterr()
+    assert main(["explain", str(frozen_run), "--env-kwargs", "map_name=4x4"]) == 2
+    assert "the policy does not fit FrozenLake-v1 made with env kwargs" in capsys.readouterr().err
+
+
+def test_export_takes_kwargs(frozen_run, tmp_path, capsys):
+    assert main(["export", str(frozen_run), "--torchscript", str(tmp_path / "p.pt"),
+                 "--env-kwargs", "is_slippery=false"]) == 0
+    assert (tmp_path / "p.pt").is_file()
+    assert main(["export", str(frozen_run), "--torchscript", str(tmp_path / "q.pt"),
+                 "--env-kwargs", "map_name=4x4"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not fit" in err
