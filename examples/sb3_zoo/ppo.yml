@@ -1,7 +1,11 @@
 # RL Baselines3 Zoo hyperparameters (hyperparams/ppo.yml's tuned CartPole-v1 and
-# MountainCar-v0 entries) with the policy swapped for IntuitionPolicy. Run from the
-# repository root:
-#   python examples/sb3_zoo/train.py --algo ppo --env CartPole-v1 --conf-file examples/sb3_zoo/ppo.yml
+# MountainCar-v0 entries) with the policy swapped for IntuitionPolicy. The Zoo's own
+# --gym-packages imports shire_dsl.sb3, which registers "IntuitionPolicy"; no wrapper script:
+#   pip install rl_zoo3 'shire-dsl[sb3]'
+#   python -m rl_zoo3.train --algo ppo --env CartPole-v1 --conf-file examples/sb3_zoo/ppo.yml \
+#       --gym-packages shire_dsl.sb3
+# (rl_zoo3.enjoy takes --gym-packages too.) shire's own PPO reads the same file:
+#   shire train --hyperparams examples/sb3_zoo/ppo.yml --env CartPole-v1
 CartPole-v1:
   n_envs: 8
   n_timesteps: !!float 1e5

@@ -20,15 +20,15 @@ from shire_dsl.ppo.config import (
 )
 
 
-def test_presets_follow_the_zoo():
+def test_presets_follow_the_zoo_and_the_grid():
     c = resolve_config("CartPole-v1")
     assert (c.num_envs, c.num_steps, c.batch_size, c.n_epochs) == (8, 32, 256, 20)
     assert (c.gamma, c.gae_lambda, c.learning_rate) == (0.98, 0.8, 1e-3)
     m = resolve_config("MountainCar-v0")
     assert (m.num_envs, m.num_steps, m.n_epochs, m.gamma, m.gae_lambda) == (16, 16, 4, 0.99, 0.98)
     assert m.normalize_obs
-    lunar = resolve_config("LunarLander-v3")
-    assert (lunar.num_envs, lunar.num_steps, lunar.batch_size, lunar.ent_coef) == (16, 1024, 64, 0.01)
+    lunar = resolve_config("LunarLander-v3")  # the grid's setting, not the Zoo's 16 x 1024
+    assert (lunar.num_envs, lunar.num_steps, lunar.batch_size, lunar.ent_coef) == (8, 128, 128, 0.01)
     s = resolve_config("Swimmer-v5")
     assert (s.num_envs, s.num_steps, s.batch_size, s.learning_rate, s.gamma) == (
         4, 1024, 256, 6e-4, 0.9999)
