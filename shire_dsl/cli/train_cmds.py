@@ -37,6 +37,23 @@ def register(sub: argparse._SubParsersAction) -> None:
                "(default 10) more training episodes. Set any of them with --set, e.g. "
                "--set solve_window=10.",
     )
+    _env_flags(t)
+    _intuition_flags(t)
+    _run_flags(t)
+    t.set_defaults(func=run_train)
+
+    e = sub.add_parser("eval", help="evaluate a trained run's policy",
+                       description="Run evaluation episodes with the saved policy of a run "
+                                   "directory and print the mean and std of the return.")
+    e.add_argument("run_dir", metavar="DIR")
+    e.add_argument("--episodes", type=int, default=100, metavar="N")
+    e.add_argument("--seed", type=int, metavar="S", help="seed of the evaluation envs")
+    e.add_argument("--stochastic", action="store_true",
+                   help="sample actions instead of taking the most likely one")
+    e.set_defaults(func=run_eval)
+
+
+def _env_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--env", metavar="ENV",
                    help="Gymnasium environment id, e.g. CartPole-v1, or module:Env-vN to import "
                         "the module that registers it")
@@ -48,6 +65,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--hyperparams-key", metavar="KEY",
                    help="the entry of --hyperparams to read (default: --env; without --env the "
                         "key is the env id)")
+
+
+def _intuition_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--intuition", metavar="FILE",
                    help="an .intuit file, or 'default' for the shipped one for ENV")
     t.add_argument("--intuition-coef", type=float, metavar="X",
@@ -56,6 +76,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="constant | linear:N | until_reward:R (overrides the file)")
     t.add_argument("--intuition-detach", action="store_true", default=None,
                    help="add the intuition loss with its gradient cut (a control run)")
+
+
+def _run_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--steps", type=int, metavar="N", help="total environment steps")
     t.add_argument("--seed", type=int, metavar="S")
     t.add_argument("--config", metavar="FILE", help="a TOML run config")
@@ -76,17 +99,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="print the resolved config (as config.toml would hold it) and exit "
                         "without training")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    t.set_defaults(func=run_train)
-
-    e = sub.add_parser("eval", help="evaluate a trained run's policy",
-                       description="Run evaluation episodes with the saved policy of a run "
-                                   "directory and print the mean and std of the return.")
-    e.add_argument("run_dir", metavar="DIR")
-    e.add_argument("--episodes", type=int, default=100, metavar="N")
-    e.add_argument("--seed", type=int, metavar="S", help="seed of the evaluation envs")
-    e.add_argument("--stochastic", action="store_true",
-                   help="sample actions instead of taking the most likely one")
-    e.set_defaults(func=run_eval)
 
 
 def resolve_intuition_path(value: str, env_id: str | None) -> Path:
