@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
@@ -30,12 +31,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "policy's, then the agreement rate on confident rows. Two run directories "
                     "(e.g. vanilla and SHIRE) are shown side by side.")
     e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
-    e.add_argument("--episodes", type=int, default=10, metavar="N")
+    e.add_argument("--episodes", type=int, metavar="N", help="episodes to roll out (default 10; "
+                   "20 with --suggest)")
     e.add_argument("--seed", type=int, default=10_000, metavar="S")
-    e.add_argument("--intuition", metavar="FILE",
-                   help="the intuition to compare with (default: the run's, or the shipped one)")
+    e.add_argument("--intuition", metavar="FILE|NAME",
+                   help="score every run against this intuition: a path, a shipped name or "
+                        "'default' (default: each run against the intuition it trained with; "
+                        "a vanilla run against the other run's, or the env's shipped one)")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
+    e.add_argument("--suggest", action="store_true",
+                   help="for each distrusted row, or one whose verdict flips inside it, the value "
+                        "and threshold that split it, as .intuit text (docs/explain.md)")
+    e.add_argument("--suggest-out", metavar="FILE",
+                   help="with --suggest: write the intuition with the best convincing split applied")
     env_kwargs.add_flag(e, "laid over the run's own env_kwargs")
     e.set_defaults(func=run_explain)
 
@@ -72,10 +81,24 @@ def run_rollout(args: argparse.Namespace) -> int:
     return status
 
 
+def _run_env(run_dir: str) -> str:
+    from shire_dsl.ppo.config import ConfigError, load_saved_config
+
+    try:
+        return load_saved_config(Path(run_dir) / "config.toml").env_id
+    except ConfigError as exc:
+        raise UsageError(f"{run_dir}: {exc}") from None
+
+
 def run_explain(args: argparse.Namespace) -> int:
-    from shire_dsl.explain import explain_run, plot, render
+    from shire_dsl.cli.train_cmds import resolve_intuition_path
+    from shire_dsl.explain import explain_run, plot, render, scoring_intuitions
 
     _positive("--episodes", args.episodes)
+    if args.suggest_out and not args.suggest:
+        raise UsageError("--suggest-out needs --suggest")
+    if args.suggest and (len(args.run_dirs) > 1 or args.plot):
+        raise UsageError("--suggest takes one run directory and no --plot")
     if len(args.run_dirs) > 2:
         raise UsageError("explain takes one or two run directories")
     for d in args.run_dirs:
@@ -83,24 +106,45 @@ def run_explain(args: argparse.Namespace) -> int:
             raise UsageError(f"{d}: not a run directory (no config.toml)")
         if not (Path(d) / "checkpoint.pt").is_file():
             raise UsageError(f"{d}: the run has no checkpoint yet")
-    if args.intuition and not Path(args.intuition).is_file():
-        raise UsageError(f"--intuition {args.intuition}: no such file")
-    intuition = args.intuition
-    kwargs = env_kwargs.parse(args.env_kwargs)
-    explanations = []
-    for d in args.run_dirs:
-        try:
-            ex = explain_run(d, args.episodes, args.seed, intuition, kwargs)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-        intuition = intuition or ex.intuition_file  # compare both runs with one intuition
-        explanations.append(ex)
-    if len({ex.env_id for ex in explanations}) > 1:
-        raise UsageError("the two runs trained different environments")
+    envs = {d: _run_env(d) for d in args.run_dirs}
+    if len(set(envs.values())) > 1:
+        raise UsageError("the runs trained different environments: "
+                         + ", ".join(f"{d}: {e}" for d, e in envs.items()))
+    override = None
+    if args.intuition:
+        override = resolve_intuition_path(args.intuition, next(iter(envs.values())))
+    if args.suggest:
+        return _run_suggest(args, override)
+    try:
+        chosen = scoring_intuitions(args.run_dirs, override)
+        kwargs = env_kwargs.parse(args.env_kwargs)
+        explanations = [explain_run(d, args.episodes or 10, args.seed, path, why, kwargs)
+                        for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.json:
         print(json.dumps([ex.as_dict() for ex in explanations], indent=2))
     else:
         print(render(explanations))
     if args.plot:
         print(f"wrote {plot(explanations, Path(args.plot))}")
+    return 0
+
+
+def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
+    from shire_dsl.explain.suggest import render, suggest_run
+
+    try:
+        s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override,
+                        env_kwargs=env_kwargs.parse(args.env_kwargs))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(json.dumps(s.as_dict(), indent=2) if args.json else render(s))
+    if args.suggest_out:
+        out = sys.stderr if args.json else sys.stdout
+        if s.refined is None:
+            print(f"no convincing split: {args.suggest_out} not written", file=out)
+            return 0
+        Path(args.suggest_out).write_text(s.refined, encoding="utf-8")
+        print(f"wrote {args.suggest_out} (the split of row {s.best.label} applied)", file=out)
     return 0

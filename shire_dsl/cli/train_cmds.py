@@ -41,16 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _intuition_flags(t)
     _run_flags(t)
     t.set_defaults(func=run_train)
-
-    e = sub.add_parser("eval", help="evaluate a trained run's policy",
-                       description="Run evaluation episodes with the saved policy of a run "
-                                   "directory and print the mean and std of the return.")
-    e.add_argument("run_dir", metavar="DIR")
-    e.add_argument("--episodes", type=int, default=100, metavar="N")
-    e.add_argument("--seed", type=int, metavar="S", help="seed of the evaluation envs")
-    e.add_argument("--stochastic", action="store_true",
-                   help="sample actions instead of taking the most likely one")
-    e.set_defaults(func=run_eval)
+    _eval_parser(sub)
 
 
 def _env_flags(t: argparse.ArgumentParser) -> None:
@@ -101,24 +92,36 @@ def _run_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
 
 
+def _eval_parser(sub: argparse._SubParsersAction) -> None:
+    e = sub.add_parser("eval", help="evaluate a trained run's policy",
+                       description="Run evaluation episodes with the saved policy of a run "
+                                   "directory and print the mean and std of the return. With "
+                                   "no flags it repeats the run's final evaluation exactly "
+                                   "(result.json's final_eval): the same episodes, the same "
+                                   "seed (the run's seed + 500,000), greedy unless the run "
+                                   "evaluated stochastically.")
+    e.add_argument("run_dir", metavar="DIR")
+    e.add_argument("--episodes", type=int, metavar="N",
+                   help="evaluation episodes (default: the run's final_eval_episodes, or 100 "
+                        "if it had none)")
+    e.add_argument("--seed", type=int, metavar="S",
+                   help="seed of the evaluation envs (default: the run's seed + 500,000, the "
+                        "seed of its final evaluation)")
+    e.add_argument("--stochastic", action="store_true", default=None,
+                   help="sample actions instead of taking the most likely one (default: as "
+                        "the run's eval_deterministic says)")
+    e.add_argument("--record", metavar="NAME",
+                   help="also save the episodes as the local Minari dataset NAME (e.g. "
+                        "cartpole/ppo-v0; under MINARI_DATASETS_PATH), for shire fit --dataset")
+    e.set_defaults(func=run_eval)
+
+
 def resolve_intuition_path(value: str, env_id: str | None) -> Path:
-    if value == "default":
-        if env_id is None:
-            raise UsageError("--intuition default needs --env (or env_id in the config)")
-        path = registry.default_intuition(env_id)
-        if path is None:
-            known = ", ".join(registry.DEFAULT_INTUITIONS)
-            raise UsageError(f"no default intuition for {env_id!r} (there is one for {known})")
-    else:
-        path = Path(value)
-        # A relative path is looked up from the current directory, then among the shipped
-        # intuitions, so that the examples' "intuitions/x.intuit" works from anywhere.
-        if not path.is_file() and not path.is_absolute() and path.name in registry.shipped() \
-                and path.parent in (Path("."), Path("intuitions")):
-            path = registry.intuition_path(path.name)
-    if not path.is_file():
-        raise UsageError(f"intuition: {path}: no such file")
-    return path.resolve()
+    """``--intuition``: a path, a shipped name or ``default`` (see registry.resolve_intuition)."""
+    try:
+        return registry.resolve_intuition(value, env_id)
+    except LookupError as exc:
+        raise UsageError(f"--intuition {exc}") from None
 
 
 def load_intuition(path: str | Path, kwargs: dict[str, Any] | None = None) -> Any:
@@ -308,7 +311,7 @@ def run_eval(args: argparse.Namespace) -> int:
     from shire_dsl.ppo import load_agent
     from shire_dsl.ppo.config import ConfigError
 
-    if args.episodes < 1:
+    if args.episodes is not None and args.episodes < 1:
         raise UsageError("--episodes must be >= 1")
     run_dir = Path(args.run_dir)
     if not (run_dir / "config.toml").is_file():
@@ -317,9 +320,38 @@ def run_eval(args: argparse.Namespace) -> int:
         agent = load_agent(run_dir)
     except (ConfigError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
-    res = agent.evaluate(args.episodes, seed=args.seed, deterministic=not args.stochastic)
-    mode = "stochastic" if args.stochastic else "greedy"
+    if args.record:
+        return _record(agent, run_dir, args)
+    deterministic = None if args.stochastic is None else False
+    res = agent.evaluate(args.episodes, seed=args.seed, deterministic=deterministic)
+    greedy = agent.config.eval_deterministic if deterministic is None else deterministic
+    mode = "greedy" if greedy else "stochastic"
     print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
           f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
     sys.stdout.flush()
+    return 0
+
+
+def _record(agent, run_dir: Path, args: argparse.Namespace) -> int:
+    """``shire eval --record``: the episodes go through minari.DataCollector, one env."""
+    import numpy as np
+
+    from shire_dsl.fit.data import DataError, record_minari
+    from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
+
+    c = agent.config
+    episodes = args.episodes or c.final_eval_episodes or 100  # as agent.evaluate resolves them
+    seed = eval_seed(c.seed, FINAL_EVAL) if args.seed is None else args.seed
+    deterministic = c.eval_deterministic if args.stochastic is None else not args.stochastic
+    try:
+        dataset = record_minari(agent, args.record, episodes, seed, deterministic=deterministic)
+    except DataError as exc:
+        raise UsageError(str(exc)) from None
+    except ValueError as exc:  # minari: a bad or taken dataset id
+        raise UsageError(f"--record {args.record}: {exc}") from None
+    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
+    mode = "greedy" if deterministic else "stochastic"
+    print(f"{run_dir}: {agent.config.env_id}: return {returns.mean():.2f} +/- {returns.std():.2f} "
+          f"over {len(returns)} episodes ({mode}, policy after {agent.step:,} steps); recorded "
+          f"as Minari dataset {args.record!r} ({dataset.total_steps:,} steps)")
     return 0
