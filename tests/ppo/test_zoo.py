@@ -181,3 +181,9 @@ def test_print_config_is_the_saved_format(capsys):
     out = capsys.readouterr().out
     assert "num_envs = 8\n" in out and "num_steps = 128\n" in out and "learning_rate = 0.0005\n" in out
     assert "stop_on_solve = true\n" in out
+
+
+def test_the_docs_name_every_zoo_key():
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "configuration.md").read_text()
+    for key in zoo.ZOO_KEYS:
+        assert f"`{key}" in doc, key
