@@ -97,3 +97,14 @@ def test_export_takes_kwargs(frozen_run, tmp_path, capsys):
                  "--env-kwargs", "map_name=4x4"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "does not fit" in err
+
+
+def test_env_kwargs_add_up_across_the_layers(tmp_path, capsys):
+    zoo = tmp_path / "z.yml"
+    zoo.write_text("FrozenLake-v1:\n  n_steps: 64\n  env_kwargs:\n    map_name: 8x8\n    is_slippery: true\n")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[env_kwargs]\nis_slippery = false\nsuccess_rate = 0.5\n')
+    assert main(["train", "--env", "FrozenLake-v1", "--hyperparams", str(zoo), "--config", str(cfg),
+                 "--env-kwargs", "success_rate=0.9", "--intuition", str(FROZEN), "--print-config"]) == 0
+    out = capsys.readouterr().out
+    assert '[env_kwargs]\nmap_name = "8x8"\nis_slippery = false\nsuccess_rate = 0.9\n' in out

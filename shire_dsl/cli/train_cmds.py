@@ -246,9 +246,8 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
     try:
         file_values = read_config_file(args.config) if args.config else {}
         overrides = _gather_overrides(args)
-        if "env_kwargs" in overrides and isinstance(file_values.get("env_kwargs"), dict):
-            overrides["env_kwargs"] = {**file_values["env_kwargs"], **overrides["env_kwargs"]}
         preset, env_id = _preset(args, overrides.get("env_id") or file_values.get("env_id"))
+        _merge_env_kwargs(preset, file_values, overrides)
         intuition = (args.intuition or overrides.pop("intuition", None)
                      or file_values.pop("intuition", None) or (preset or {}).pop("intuition", None))
         path = None
@@ -267,6 +266,16 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
     if kernel_env is not None and kernel_env != config.env_id:
         raise UsageError(f"intuition {path.name} is for {kernel_env!r}, but the env is {config.env_id!r}")
     return config, aux
+
+
+def _merge_env_kwargs(*layers: dict[str, Any] | None) -> None:
+    """Env kwargs add up across the layers (a later one wins per key) instead of replacing
+    the table: the merged table goes into the last layer given one."""
+    tables = [layer["env_kwargs"] for layer in layers
+              if layer and isinstance(layer.get("env_kwargs"), dict)]
+    last = next((layer for layer in reversed(layers) if layer and "env_kwargs" in layer), None)
+    if len(tables) > 1 and last is not None:
+        last["env_kwargs"] = {k: v for table in tables for k, v in table.items()}
 
 
 def _declared_env(path: Path) -> str:
