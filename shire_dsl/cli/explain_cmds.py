@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode")
     r.add_argument("--max-steps", type=int, metavar="N", help="cut episodes at N steps")
     r.add_argument("--json", action="store_true", help="one JSON object per file")
+    env_kwargs.add_flag(r, "the intuition is checked against the env these make")
     r.set_defaults(func=run_rollout)
 
     e = sub.add_parser(
@@ -44,6 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "and threshold that split it, as .intuit text (docs/explain.md)")
     e.add_argument("--suggest-out", metavar="FILE",
                    help="with --suggest: write the intuition with the best convincing split applied")
+    env_kwargs.add_flag(e, "laid over the run's own env_kwargs")
     e.set_defaults(func=run_explain)
 
 
@@ -60,15 +62,16 @@ def run_rollout(args: argparse.Namespace) -> int:
 
     _positive("--episodes", args.episodes)
     _positive("--max-steps", args.max_steps)
+    kwargs = env_kwargs.parse(args.env_kwargs)
     status = 0
     for path in expand_paths(args.paths):
         try:
-            intuition = shire_dsl.load(path)
+            intuition = shire_dsl.load(path, env_kwargs=kwargs)
         except ShireError as exc:
             print(exc.render())
             status = 1
             continue
-        res = rollout_intuition(intuition, args.episodes, args.seed, args.max_steps)
+        res = rollout_intuition(intuition, args.episodes, args.seed, args.max_steps, kwargs)
         if args.json:
             print(json.dumps({"file": str(path), **res.as_dict()}))
         else:
@@ -114,7 +117,8 @@ def run_explain(args: argparse.Namespace) -> int:
         return _run_suggest(args, override)
     try:
         chosen = scoring_intuitions(args.run_dirs, override)
-        explanations = [explain_run(d, args.episodes or 10, args.seed, path, why)
+        kwargs = env_kwargs.parse(args.env_kwargs)
+        explanations = [explain_run(d, args.episodes or 10, args.seed, path, why, kwargs)
                         for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -131,7 +135,8 @@ def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
     from shire_dsl.explain.suggest import render, suggest_run
 
     try:
-        s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override)
+        s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override,
+                        env_kwargs=env_kwargs.parse(args.env_kwargs))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     print(json.dumps(s.as_dict(), indent=2) if args.json else render(s))
