@@ -37,6 +37,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                "(default 10) more training episodes. Set any of them with --set, e.g. "
                "--set solve_window=10.",
     )
+    _env_flags(t)
+    _intuition_flags(t)
+    _run_flags(t)
+    t.set_defaults(func=run_train)
+    _eval_parser(sub)
+
+
+def _env_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--env", metavar="ENV",
                    help="Gymnasium environment id, e.g. CartPole-v1, or module:Env-vN to import "
                         "the module that registers it")
@@ -48,6 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--hyperparams-key", metavar="KEY",
                    help="the entry of --hyperparams to read (default: --env; without --env the "
                         "key is the env id)")
+
+
+def _intuition_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--intuition", metavar="FILE",
                    help="an .intuit file, or 'default' for the shipped one for ENV")
     t.add_argument("--intuition-coef", type=float, metavar="X",
@@ -56,6 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="constant | linear:N | until_reward:R (overrides the file)")
     t.add_argument("--intuition-detach", action="store_true", default=None,
                    help="add the intuition loss with its gradient cut (a control run)")
+
+
+def _run_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--steps", type=int, metavar="N", help="total environment steps")
     t.add_argument("--seed", type=int, metavar="S")
     t.add_argument("--config", metavar="FILE", help="a TOML run config")
@@ -76,8 +90,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="print the resolved config (as config.toml would hold it) and exit "
                         "without training")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    t.set_defaults(func=run_train)
 
+
+def _eval_parser(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="evaluate a trained run's policy",
                        description="Run evaluation episodes with the saved policy of a run "
                                    "directory and print the mean and std of the return. With "
@@ -231,9 +246,8 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
     try:
         file_values = read_config_file(args.config) if args.config else {}
         overrides = _gather_overrides(args)
-        if "env_kwargs" in overrides and isinstance(file_values.get("env_kwargs"), dict):
-            overrides["env_kwargs"] = {**file_values["env_kwargs"], **overrides["env_kwargs"]}
         preset, env_id = _preset(args, overrides.get("env_id") or file_values.get("env_id"))
+        _merge_env_kwargs(preset, file_values, overrides)
         intuition = (args.intuition or overrides.pop("intuition", None)
                      or file_values.pop("intuition", None) or (preset or {}).pop("intuition", None))
         path = None
@@ -252,6 +266,16 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
     if kernel_env is not None and kernel_env != config.env_id:
         raise UsageError(f"intuition {path.name} is for {kernel_env!r}, but the env is {config.env_id!r}")
     return config, aux
+
+
+def _merge_env_kwargs(*layers: dict[str, Any] | None) -> None:
+    """Env kwargs add up across the layers (a later one wins per key) instead of replacing
+    the table: the merged table goes into the last layer given one."""
+    tables = [layer["env_kwargs"] for layer in layers
+              if layer and isinstance(layer.get("env_kwargs"), dict)]
+    last = next((layer for layer in reversed(layers) if layer and "env_kwargs" in layer), None)
+    if len(tables) > 1 and last is not None:
+        last["env_kwargs"] = {k: v for table in tables for k, v in table.items()}
 
 
 def _declared_env(path: Path) -> str:

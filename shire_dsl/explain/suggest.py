@@ -582,8 +582,8 @@ class Suggestions:
 
 
 def suggest_run(run_dir: str | Path, episodes: int = 20, seed: int = 10_000,
-                intuition_path: str | Path | None = None, bootstrap: int = BOOTSTRAP
-                ) -> Suggestions:
+                intuition_path: str | Path | None = None, bootstrap: int = BOOTSTRAP,
+                env_kwargs: dict[str, Any] | None = None) -> Suggestions:
     """Roll out the run's policy and find, row by row, where following the intuition helped
     and where it hurt (see the module docstring). The intuition: ``intuition_path``, else
     the one ``report.scoring_intuitions`` picks (the run's own, or the shipped default)."""
@@ -591,9 +591,9 @@ def suggest_run(run_dir: str | Path, episodes: int = 20, seed: int = 10_000,
     from shire_dsl.explain.report import OWN, evidence_names, final_trust, scoring_intuitions
     from shire_dsl.ppo import load_agent
 
-    agent = load_agent(run_dir)
+    agent = load_agent(run_dir, env_kwargs)  # env_kwargs: laid over the run's own
     path, why = scoring_intuitions([run_dir], intuition_path)[0]
-    intuition = shire_dsl.load(path)
+    intuition = shire_dsl.load(path, env_kwargs=agent.config.env_kwargs)
     if intuition.env_id != agent.config.env_id:
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained "
                          f"{agent.config.env_id}")
