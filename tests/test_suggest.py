@@ -191,3 +191,28 @@ def test_a_node_that_reads_only_some_of_the_rows_states_is_not_split():
     checked = check_source(two_states, "two.intuit")
     _, _, nodes, skipped = refine_source(checked, _suggestion(("left_half", "ccw"), "theta", 0.0))
     assert nodes == [] and skipped == ["push"]
+
+
+def test_labels_and_values_for_box_actions_and_discrete_observations():
+    """Swimmer (Box actions: the follow test is on the signs) and Taxi (one integer
+    observation, decoded into digits): every sample gets a row and a contrast in [-1, 1]."""
+    from shire_dsl.explain.suggest import Rollout, label, values
+    from shire_dsl.guide.intuition import load
+    from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
+
+    rng = np.random.default_rng(0)
+    swimmer = load(ROOT / "intuitions" / "swimmer.intuit")
+    n = 64
+    obs = rng.normal(size=(n, 8))
+    out = GaussianOutput(torch.tensor(rng.normal(size=(n, 2))), torch.full((2,), 0.5, dtype=torch.float64))
+    lab = label(swimmer, Rollout(obs, rng.normal(size=(n, 2)), rng.normal(size=n), np.zeros(n, int), out))
+    assert lab.row.shape == (n,) and np.all(np.abs(lab.x) <= 1) and lab.opinion.any()
+    assert {name for name, _, _ in values(swimmer, obs)}
+    taxi = load(ROOT / "intuitions" / "taxi.intuit")
+    obs = rng.integers(0, 500, n)
+    probs = torch.full((n, 6), 1 / 6, dtype=torch.float64)
+    lab = label(taxi, Rollout(obs, rng.integers(0, 6, n), rng.normal(size=n), np.zeros(n, int),
+                              CategoricalOutput(probs.log(), probs)))
+    assert np.all(np.abs(lab.x) <= 1)
+    names = {name for name, kind, _ in values(taxi, obs) if kind == "observation"}
+    assert names and all(len(v) == n for _, _, v in values(taxi, obs))
