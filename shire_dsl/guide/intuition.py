@@ -20,7 +20,7 @@ from shire_dsl.compiler.ir import IntuitionIR
 from shire_dsl.guide import loss as loss_mod
 from shire_dsl.guide.loss import LossConstants, LossSpec, loss_function, output_type
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput, from_distribution
-from shire_dsl.guide.trust import IntuitionTrust, resolve_settings
+from shire_dsl.guide.trust import IntuitionTrust, make_trust, resolve_settings
 from shire_dsl.lang import check_source
 from shire_dsl.lang.check import check_file
 from shire_dsl.lang.errors import ShireError
@@ -201,7 +201,7 @@ class IntuitionLoss:
         loss = self.checked.loss
         settings = resolve_settings(kind, prior, rate, loss.trust, loss.trust_prior,
                                     loss.trust_rate, memory)
-        return None if settings is None else IntuitionTrust(self, settings)
+        return None if settings is None else make_trust(self, settings)
 
     def _output(self, output: Any) -> PolicyOutput:
         """``output`` checked against this intuition's action space; a torch Categorical or

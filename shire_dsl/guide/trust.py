@@ -58,20 +58,33 @@ from scipy.special import ndtr
 
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 
-TRUST_KINDS = ("off", "advantage")
-# What a loss clause without a trust option gets (chosen by measurement: see the README).
+# off: a constant pull. advantage: the per-row verdict above. gated: the same verdict, but a
+# row leaves its prior only as far as its evidence is significant (see ``gate``).
+# critic: a per-sample verdict, the per-row one refined by a learned head (guide/critic.py).
+TRUST_KINDS = ("off", "advantage", "gated", "critic")
+# What a loss clause without a trust option gets (chosen by measurement: see docs/trust.md).
 DEFAULT_KIND = "advantage"
 
 # Pseudo-samples of unit variance in a row's residual variance (see Trust._compute).
 VARIANCE_PRIOR = 10.0
 # Information (sum x^2) at which a row's verdict and its prior weigh the same.
 INFORMATION_PRIOR = 10.0
+# ``gated``: below GATE_LOW standard errors a row keeps its prior; from GATE_HIGH on its
+# verdict counts in full; linear in between.
+GATE_LOW, GATE_HIGH = 1.0, 2.0
+
+
+def gate(z: np.ndarray) -> np.ndarray:
+    """How far a row with evidence z (in standard errors) may leave its prior, in [0, 1]."""
+    return np.clip((np.abs(z) - GATE_LOW) / (GATE_HIGH - GATE_LOW), 0.0, 1.0)
 
 
 @dataclass(frozen=True)
 class TrustSettings:
-    """The estimator's parameters (see the module docstring)."""
+    """The estimator's parameters (see the module docstring); ``kind`` is one of TRUST_KINDS
+    other than ``off``."""
 
+    kind: str = "advantage"
     prior: float = 1.0  # the trust of a row with no evidence
     rate: float = 1.0  # sharpness: the verdict is Phi(rate * gap / standard error)
     memory: float = 1000.0  # cap on a row's information sum x^2 (about 4000 samples at pi = 0.5)
@@ -85,6 +98,9 @@ class TrustSettings:
                                  f"got {v!r}")
         if self.memory <= 0:
             raise ValueError(f"trust memory must be > 0, got {self.memory!r}")
+        if self.kind not in TRUST_KINDS or self.kind == "off":
+            raise ValueError(f"trust kind must be one of {', '.join(TRUST_KINDS[1:])}, "
+                             f"got {self.kind!r}")
 
 
 @dataclass(frozen=True)
@@ -171,6 +187,7 @@ class Trust:
         else:
             self._signs = _np(preference.signs, np.float64)  # [E, D]
         self._sums = np.zeros((len(self.SUMS), E))
+        self.last_contrast: tuple[np.ndarray, np.ndarray] | None = None
         self._seen = np.zeros(E)
         self.updates = 0
         self._t = np.full(E, self.settings.prior)
@@ -218,12 +235,15 @@ class Trust:
         """
         soft = evidence.is_floating_point()
         adv = _np(advantages, np.float64).reshape(-1)
+        self.last_contrast = None
         if adv.size < 2:
             return
         adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
         ev = _np(evidence, np.float64) if soft else _np(evidence).reshape(-1).astype(np.int64)
         f, pi = self._follow(ev, actions, policy, soft)
         x = f - pi
+        # this rollout's per-sample contrast and advantage (read by the per-sample kinds)
+        self.last_contrast = ((ev * x).sum(1) if soft else x, adv)
         E = self._sums.shape[1]
         if soft:
             w = ev * self._opinion  # [N, E]
@@ -248,8 +268,9 @@ class Trust:
         self._t = t
         self._trust = torch.from_numpy(t)
 
-    def _compute(self) -> np.ndarray:
-        s = self.settings
+    def row_stats(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per row: the gap D_e (0 without evidence), its standard error se_e, whether it
+        has evidence, and the evidence weight w_e = I_e / (I_e + INFORMATION_PRIOR)."""
         n, sxx, sxy, syy = self._sums
         has = sxx > 1e-9
         sxx_safe = np.maximum(sxx, 1e-300)
@@ -258,8 +279,15 @@ class Trust:
         # advantages are normalised) so that a handful of samples cannot look certain
         resid = (np.maximum(syy - gap * sxy, 0.0) + VARIANCE_PRIOR) / (n - 1.0 + VARIANCE_PRIOR)
         se = np.sqrt(resid) / np.sqrt(sxx_safe)
-        verdict = np.where(has, ndtr(s.rate * gap / se), 0.5)
-        w = self._seen / (self._seen + INFORMATION_PRIOR)
+        return gap, se, has, self._seen / (self._seen + INFORMATION_PRIOR)
+
+    def _compute(self) -> np.ndarray:
+        s = self.settings
+        gap, se, has, w = self.row_stats()
+        z = np.where(has, s.rate * gap / se, 0.0)
+        verdict = ndtr(z)
+        if s.kind == "gated":  # leave the prior only as far as the evidence is significant
+            w = w * gate(z)
         return np.clip((1.0 - w) * s.prior + w * verdict, 0.0, 1.0)
 
     # ------------------------------------------------------------ what it says
@@ -301,7 +329,8 @@ class Trust:
     # ------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
         return {"sums": self.sums.clone(), "seen": self.seen.clone(), "updates": self.updates,
-                "settings": [self.settings.prior, self.settings.rate, self.settings.memory]}
+                "settings": [self.settings.prior, self.settings.rate, self.settings.memory],
+                "kind": self.settings.kind}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         sums = torch.as_tensor(state["sums"], dtype=torch.float64)
@@ -366,6 +395,15 @@ class IntuitionTrust:
         self.trust.load_state_dict(state)
 
 
+def make_trust(intuition: Any, settings: TrustSettings) -> IntuitionTrust:
+    """The run's trust object for ``settings.kind`` (every kind has IntuitionTrust's interface)."""
+    if settings.kind == "critic":
+        from shire_dsl.guide.critic import CriticTrust  # torch modules: only where used
+
+        return CriticTrust(intuition, settings)
+    return IntuitionTrust(intuition, settings)
+
+
 def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
                      file_kind: str | None = None, file_prior: float | None = None,
                      file_rate: float | None = None, memory: float | None = None
@@ -382,6 +420,6 @@ def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
     def first(*values: float | None) -> float:
         return float(next(v for v in values if v is not None))
 
-    return TrustSettings(prior=first(prior, file_prior, base.prior),
+    return TrustSettings(kind=kind, prior=first(prior, file_prior, base.prior),
                          rate=first(rate, file_rate, base.rate),
                          memory=first(memory, base.memory))

@@ -127,7 +127,7 @@ class PPOConfig(BaseModel):
     intuition_schedule: str | None = None
     intuition_detach: bool = False
     # Per-evidence-row trust learned from the advantages (None: the file's, else the default)
-    intuition_trust: Literal["off", "advantage"] | None = None
+    intuition_trust: Literal["off", "advantage", "gated", "critic"] | None = None
     intuition_trust_prior: float | None = Field(None, ge=0, le=1)
     intuition_trust_rate: float | None = Field(None, gt=0)
     intuition_trust_memory: float | None = Field(None, gt=0)

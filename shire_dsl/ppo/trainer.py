@@ -124,14 +124,14 @@ class PPO:
         self.trust = None
         if aux is not None:
             new_trust = getattr(aux, "new_trust", None)  # optional: see AuxiliaryLoss
-            if new_trust is None and config.intuition_trust == "advantage":
+            if new_trust is None and config.intuition_trust not in (None, "off"):
                 raise ValueError(f"intuition_trust: the auxiliary loss {aux!r} has no new_trust()")
             if new_trust is not None:
                 self.trust = new_trust(config.intuition_trust, config.intuition_trust_prior,
                                        config.intuition_trust_rate, config.intuition_trust_memory)
             t = self.trust.settings if self.trust is not None else None
             config = config.model_copy(update={  # the config saved with the run says what ran
-                "intuition_trust": "advantage" if t else "off",
+                "intuition_trust": t.kind if t else "off",
                 "intuition_trust_prior": t.prior if t else None,
                 "intuition_trust_rate": t.rate if t else None,
                 "intuition_trust_memory": t.memory if t else None})
