@@ -189,11 +189,14 @@ class CriticTrust(IntuitionTrust):
 
     # ------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
+        """The per-row state plus ``critic``: tensors and plain values only (it loads with
+        ``torch.load(weights_only=True)``, as SB3 loads a saved policy)."""
         state = self.trust.state_dict()
+        t = torch.from_numpy
         state["critic"] = {
-            "seed": self.seed, "generator": self._gen.get_state(), "rows": self._rows.copy(),
+            "seed": self.seed, "generator": self._gen.get_state(), "rows": t(self._rows.copy()),
             "obs": None if self._obs_mean is None else
-            [self._obs_n, self._obs_mean.copy(), self._obs_m2.copy()],
+            [self._obs_n, t(self._obs_mean.copy()), t(self._obs_m2.copy())],
             "heads": None if self.heads is None else
             {k: v.detach().clone() for k, v in self.heads.state_dict().items()},
             "optim": None if self.optim is None else self.optim.state_dict()}
@@ -206,11 +209,11 @@ class CriticTrust(IntuitionTrust):
             self._rows = self.trust.trust.numpy().copy()
             return
         self._gen.set_state(c["generator"])
-        self._rows = np.asarray(c["rows"], dtype=np.float64).copy()
+        self._rows = _np(torch.as_tensor(c["rows"]), np.float64).copy()
         if c["obs"] is not None:
             self._obs_n = float(c["obs"][0])
-            self._obs_mean = np.asarray(c["obs"][1], dtype=np.float64).copy()
-            self._obs_m2 = np.asarray(c["obs"][2], dtype=np.float64).copy()
+            self._obs_mean = _np(torch.as_tensor(c["obs"][1]), np.float64).copy()
+            self._obs_m2 = _np(torch.as_tensor(c["obs"][2]), np.float64).copy()
         if c["heads"] is not None:
             d = c["heads"]["w1"].shape[1]
             self.heads = HeadEnsemble(d, torch.Generator().manual_seed(0))

@@ -231,7 +231,7 @@ class LossDecl:
     coef: Expr | None = None
     schedule: str | None = None  # "constant" | "linear" | "until_reward"
     schedule_value: Expr | None = None
-    trust: str | None = None  # "off" | "advantage"
+    trust: str | None = None  # "off" | "advantage" | "gated" | "critic"
     trust_settings: tuple[TrustSetting, ...] = ()
     span: Span = _span()
     # Where each option was written, for "given twice" errors and formatting order.

@@ -103,7 +103,7 @@ class LossSpec:
     schedule: str = "constant"  # "constant" | "linear" | "until_reward"
     schedule_value: float | None = None
     # Per-evidence-row trust (see shire_dsl.guide.trust); None: the runtime's default.
-    trust: str | None = None  # "off" | "advantage"
+    trust: str | None = None  # "off" | "advantage" | "gated" | "critic"
     trust_prior: float | None = None
     trust_rate: float | None = None
 

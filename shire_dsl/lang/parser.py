@@ -279,7 +279,7 @@ _TERMINAL_WORDS = {
     "STRING": 'a string such as "CartPole-v1"',
     "LOSS_KIND": "'hinge' or 'cross_entropy'",
     "SCHEDULE_KIND": "'constant', 'linear' or 'until_reward'",
-    "TRUST_KIND": "'off' or 'advantage'",
+    "TRUST_KIND": "'off', 'advantage', 'gated' or 'critic'",
     "COMP_OP": "a comparison",
     "ADD_OP": "'+' or '-'",
     "MUL_OP": "'*' or '/'",

@@ -34,8 +34,8 @@ class IntuitionCallback(BaseCallback):
         intuition file's. ``until_reward`` reads the mean return of SB3's last 100 episodes.
     :param trust: per-evidence-row trust (``shire_dsl.guide.trust``), updated once per
         rollout from its actions and advantages: None takes the intuition file's ``trust``
-        option (the compiler's default where it has none), ``"off"`` or ``"advantage"``
-        choose; a callable ``(rows, actions, advantages) -> rows`` replaces it with one's own
+        option (the compiler's default where it has none); a kind (``"off"``, ``"advantage"``,
+        ``"gated"``, ``"critic"``: docs/trust.md) chooses; a callable ``(rows, actions, advantages) -> rows`` replaces it with one's own
         (rows, actions and advantages flattened in the buffer's sample order, on the policy's
         device). Subclasses may override :meth:`update_trust` instead. The trust's evidence
         is copied into the policy's buffers after every rollout, so ``model.save()`` keeps it

@@ -14,6 +14,7 @@ observation tensor it yields, so that a row can never meet another sample's outp
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +91,9 @@ class IntuitionPolicy(ActorCriticPolicy):
                              torch.zeros(len(Trust.SUMS), n_evidence, dtype=torch.float64))
         self.register_buffer("intuition_trust_seen", torch.zeros(n_evidence, dtype=torch.float64))
         self.register_buffer("intuition_trust_updates", torch.zeros((), dtype=torch.int64))
+        # A per-sample kind's own model (``trust critic``: its heads, optimiser, generator):
+        # saved as the module's extra state (tensors and plain values only).
+        self._trust_extra: dict[str, Any] | None = None
         self._bound: tuple[torch.Tensor, torch.Tensor] | None = None
         self._loss_sum = torch.zeros(())
         self._loss_count = 0
@@ -109,15 +113,31 @@ class IntuitionPolicy(ActorCriticPolicy):
         updates = int(self.intuition_trust_updates)
         if updates == 0:
             return None
-        return {"sums": self.intuition_trust_sums.cpu(), "seen": self.intuition_trust_seen.cpu(),
-                "updates": updates}
+        state = {"sums": self.intuition_trust_sums.cpu(), "seen": self.intuition_trust_seen.cpu(),
+                 "updates": updates}
+        if self._trust_extra is not None:
+            state["critic"] = self._trust_extra
+        return state
 
     def keep_trust_state(self, state: dict[str, Any]) -> None:
-        """Store a trust's ``state_dict()`` in the policy's buffers."""
+        """Store a trust's ``state_dict()`` in the policy's buffers (and extra state)."""
         with torch.no_grad():
             self.intuition_trust_sums.copy_(torch.as_tensor(state["sums"]))
             self.intuition_trust_seen.copy_(torch.as_tensor(state["seen"]))
             self.intuition_trust_updates.fill_(int(state["updates"]))
+        self._trust_extra = state.get("critic")
+
+    def get_extra_state(self) -> dict[str, Any]:
+        return {"trust_critic": self._trust_extra}
+
+    def set_extra_state(self, state: Any) -> None:
+        self._trust_extra = state.get("trust_critic") if isinstance(state, dict) else None
+
+    def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False):
+        # a policy saved before trust had extra state still loads (its kind needed none)
+        if "_extra_state" not in state_dict:
+            state_dict = {**state_dict, "_extra_state": None}
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     # -- the rows of one minibatch -------------------------------------------------------
     def bind_rows(self, obs: torch.Tensor, rows: torch.Tensor) -> None:

@@ -94,3 +94,36 @@ def test_an_entropy_bonus_decayed_to_zero_at_once_trains_like_none():
     kept = train(resolve_config("CartPole-v1", overrides=dict(base, ent_coef=0.5)))
     assert [r["policy_loss"] for r in decayed.metrics] == [r["policy_loss"] for r in none.metrics]
     assert [r["policy_loss"] for r in kept.metrics] != [r["policy_loss"] for r in none.metrics]
+
+
+@pytest.mark.parametrize("kind", ["gated", "critic"])
+def test_the_new_kinds_resume_with_identical_trust(tmp_path: Path, kind: str):
+    """The new kinds' whole state (critic: heads, optimiser, generator, statistics) is in
+    the checkpoint: loaded, it gives exactly the trust the run last wrote, and --resume
+    continues from it (the environments restart, so the runs after it are not compared)."""
+    half = ROOT / "benchmarks" / "controls" / "cartpole_angvel_halfwrong.intuit"
+    run = tmp_path / "run"
+    assert main(["train", "--env", "CartPole-v1", "--intuition", str(half), "--steps", "1536",
+                 "--seed", "4", "--out", str(run), "-q", "--set", "checkpoint_every=1",
+                 "--set", "final_eval_episodes=0", "--set", f"intuition_trust={kind}"]) == 0
+    with open(run / TRUST_FILE, newline="") as fh:
+        rows = list(csv.reader(fh))
+    state = load_checkpoint(run / CHECKPOINT_FILE)["trust"]
+    assert state["kind"] == kind and ("critic" in state) == (kind == "critic")
+    trust = shire_dsl.load(half).new_trust(kind)
+    trust.load_state_dict(state)
+    assert trust.values().tolist() == [float(x) for x in rows[-1][2:]]  # identical, not approx
+    again = shire_dsl.load(half).new_trust(kind)
+    again.load_state_dict(trust.state_dict())
+    assert again.state_dict()["sums"].equal(state["sums"])
+    if kind == "critic":
+        for k, v in state["critic"]["heads"].items():
+            assert again.state_dict()["critic"]["heads"][k].equal(v)
+
+    cfg = (run / "config.toml").read_text()
+    (run / "config.toml").write_text(cfg.replace("total_steps = 1536", "total_steps = 2048"))
+    assert main(["train", "--resume", str(run), "-q"]) == 0
+    resumed = load_checkpoint(run / CHECKPOINT_FILE)["trust"]
+    assert resumed["updates"] == 8
+    with open(run / TRUST_FILE, newline="") as fh:
+        assert list(csv.reader(fh))[:7] == rows

@@ -277,6 +277,26 @@ def test_save_and_load_keep_the_trust_s_evidence(tmp_path):
     assert not torch.equal(fresh.trust.state_dict()["seen"], state["seen"])
 
 
+def test_save_and_load_keep_the_critic_trust_s_heads(tmp_path):
+    """trust critic: its heads, optimiser and generator travel with model.save(); a callback
+    after PPO.load continues from them exactly as the saving callback would have."""
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1", 2), n_steps=64, batch_size=128, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), seed=0, device="cpu")
+    callback = IntuitionCallback(trust="critic")
+    model.learn(256, callback=callback)
+    state = callback.trust.state_dict()
+    assert state["critic"]["heads"] is not None
+    model.save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", env=_venv("CartPole-v1", 2), device="cpu")
+    kept = loaded.policy.trust_state()
+    assert torch.equal(kept["critic"]["heads"]["w1"], state["critic"]["heads"]["w1"])
+    assert torch.equal(kept["critic"]["generator"], state["critic"]["generator"])
+    fresh = IntuitionCallback(trust="critic")
+    loaded.learn(128, callback=fresh, reset_num_timesteps=False)
+    assert fresh.trust.state_dict()["updates"] == 3
+    assert fresh.trust.state_dict()["critic"]["heads"]["w1"].shape == state["critic"]["heads"]["w1"].shape
+
+
 def test_training_without_the_callback_is_an_error_not_a_silent_no_op():
     model = PPO(IntuitionPolicy, _venv("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
                 policy_kwargs=dict(intuition=CARTPOLE), device="cpu")

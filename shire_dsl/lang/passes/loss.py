@@ -60,7 +60,7 @@ def run(ctx: Context, decl: ast.LossDecl | None, action_nodes: tuple[str, ...]) 
             continue
         if decl.trust == "off":
             ctx.error(f"trust off takes no {setting.key}", setting.span,
-                      "write 'trust advantage' to learn a trust per evidence row")
+                      "write 'trust advantage', 'trust gated' or 'trust critic' to learn one")
         if setting.key == "prior":
             value = ctx.constant(setting.value, "trust prior", nonnegative=True)
             if value is not None and value > 1:
