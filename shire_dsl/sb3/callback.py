@@ -32,14 +32,15 @@ class IntuitionCallback(BaseCallback):
 
     :param schedule: ``constant``, ``linear:N`` or ``until_reward:R``; None takes the
         intuition file's. ``until_reward`` reads the mean return of SB3's last 100 episodes.
-    :param trust: per-evidence-row trust (``shire_dsl.guide.trust``), updated once per
-        rollout from its actions and advantages: None takes the intuition file's ``trust``
-        option (the compiler's default where it has none); a kind (``"off"``, ``"advantage"``,
-        ``"gated"``, ``"critic"``: docs/trust.md) chooses; a callable ``(rows, actions, advantages) -> rows`` replaces it with one's own
-        (rows, actions and advantages flattened in the buffer's sample order, on the policy's
-        device). Subclasses may override :meth:`update_trust` instead. The trust's evidence
-        is copied into the policy's buffers after every rollout, so ``model.save()`` keeps it
-        and a new callback after ``PPO.load`` continues from it.
+    :param trust: the trust (``shire_dsl.guide.trust``), updated once per rollout from its
+        actions and advantages: None takes the intuition file's ``trust`` option (the
+        compiler's default where it has none); a kind (``"off"``, ``"advantage"``,
+        ``"gated"``, ``"critic"``: docs/trust.md) chooses; a callable ``(rows, actions,
+        advantages) -> rows`` replaces it with one's own (rows, actions and advantages
+        flattened in the buffer's sample order, on the policy's device). Subclasses may
+        override :meth:`update_trust` instead. The trust's state is copied into the policy
+        after every rollout (buffers; critic's heads as its extra state), so ``model.save()``
+        keeps it and a new callback after ``PPO.load`` continues from it.
     :param agreement: log ``train/agreement`` (one forward pass over the rollout, shared
         with the trust).
     """
