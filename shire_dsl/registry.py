@@ -79,6 +79,11 @@ CONTROL_ROWS: tuple[Row, ...] = (
         "cartpole_angvel_swapped.intuit", 8192, math.nan, 2.07, math.nan, math.nan, 2, True),
     Row("MountainCar (control: against the velocity)", "MountainCar-v0",
         "mountaincar_against.intuit", 510e3, math.nan, 150.96, math.nan, math.nan, 2, True),
+    # Partly wrong: the intuitions people write are right in some rows and wrong in others.
+    Row("CartPole (control: angular velocity, two of four rows wrong)", "CartPole-v1",
+        "cartpole_angvel_halfwrong.intuit", 8192, math.nan, 2.07, math.nan, math.nan, 3, True),
+    Row("MountainCar (control: one row right, one wrong)", "MountainCar-v0",
+        "mountaincar_halfwrong.intuit", 510e3, math.nan, 150.96, math.nan, math.nan, 2, True),
 )
 ALL_ROWS: tuple[Row, ...] = PAPER_ROWS + CONTROL_ROWS
 

@@ -38,6 +38,8 @@ ROW_KEYS = {
     "taxi": "Taxi",
     "control_cartpole": "CartPole (control: angular velocity, rows swapped)",
     "control_mountaincar": "MountainCar (control: against the velocity)",
+    "control_cartpole_halfwrong": "CartPole (control: angular velocity, two of four rows wrong)",
+    "control_mountaincar_halfwrong": "MountainCar (control: one row right, one wrong)",
 }
 
 

@@ -217,3 +217,25 @@ def test_no_gain_between_two_variants_that_never_solved():
     row = next(line for line in table1(recs, [PAPER_ROWS[0]]).splitlines()
                if line.startswith("| CartPole |"))
     assert "| – |" in row and "+0.0" not in row
+
+
+def test_partly_wrong_controls_are_control_rows_in_two_environments():
+    """Issue 15: at least two partly wrong controls, in two environments, each with a right
+    and a wrong row, run as control rows next to the all-wrong ones."""
+    from shire_dsl.guide.intuition import load
+    from shire_dsl.registry import CONTROL_ROWS
+
+    controls = Path(__file__).resolve().parents[2] / "benchmarks" / "controls"
+    partly = {"control_cartpole_halfwrong": "cartpole_angvel_halfwrong.intuit",
+              "control_mountaincar_halfwrong": "mountaincar_halfwrong.intuit"}
+    envs = set()
+    for key, file in partly.items():
+        row = row_by_key(key)
+        assert row in CONTROL_ROWS and row.control and "control" in row.label
+        assert row.intuition == file
+        envs.add(row.env_id)
+        load(controls / file)  # it checks and compiles
+    assert len(envs) == 2
+    # the all-wrong controls are still there
+    assert {"cartpole_angvel_swapped.intuit", "mountaincar_against.intuit"} <= {
+        r.intuition for r in CONTROL_ROWS}
