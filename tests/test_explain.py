@@ -162,6 +162,15 @@ def test_render_trust_column_header_matches_its_rows(order):
     assert [r[col - 4:col] for r in rows] == ["0.90", "0.20"]
 
 
+def test_render_names_the_trust_kind_of_a_per_sample_run():
+    """trust.csv has one number per row for every kind; explain says what it means."""
+    ex = _synthetic("a", [0.9, 0.2])
+    ex.trust_kind = "critic"
+    first = render([ex]).splitlines()[0]
+    assert "trust critic (per sample, the row's mean over the last rollout)" in first
+    assert ex.as_dict()["trust_kind"] == "critic"
+
+
 def test_explain_side_by_side(two_runs, capsys, tmp_path):
     vanilla, shire = two_runs
     png = tmp_path / "explain.png"

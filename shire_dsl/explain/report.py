@@ -121,6 +121,7 @@ class Explanation:
     combos: list[ComboStats] = field(default_factory=list)
     steps: int = 0
     scored_against: str = OWN  # why this intuition: its own, the other run's, --intuition
+    trust_kind: str | None = None  # the run's trust kind (config), where it is shown
 
     @property
     def agreement(self) -> float:
@@ -130,7 +131,7 @@ class Explanation:
     def as_dict(self) -> dict[str, Any]:
         return {
             "run_dir": self.run_dir, "env_id": self.env_id, "intuition": self.intuition_file,
-            "scored_against": self.scored_against,
+            "scored_against": self.scored_against, "trust_kind": self.trust_kind,
             "episodes": self.episodes, "steps": self.steps, "mean_return": self.mean_return,
             "agreement": None if math.isnan(self.agreement) else self.agreement,
             "labels": list(self.labels),
@@ -338,11 +339,25 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
     combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
     returns, steps = _tabulate(agent, intuition, combos, episodes, seed)
+    kind = None
     if why == OWN:  # trust is the run's own, in the rows of the intuition it trained with
         for c, t in zip(combos, final_trust(run_dir, len(combos)) or (), strict=False):
             c.trust = t
+        kind = getattr(config, "intuition_trust", None) if _has_trust_values(combos) else None
     return Explanation(str(run_dir), config.env_id, str(path), episodes, float(np.mean(returns)),
-                       action_labels(intuition), combos, steps, why)
+                       action_labels(intuition), combos, steps, why, kind)
+
+
+# How explain names each trust kind's column (trust.csv holds one number per row for all).
+TRUST_KIND_NOTES = {
+    "advantage": "per row",
+    "gated": "per row, significance-gated",
+    "critic": "per sample, the row's mean over the last rollout",
+}
+
+
+def _has_trust_values(combos: list[ComboStats]) -> bool:
+    return any(c.trust is not None for c in combos)
 
 
 def final_trust(run_dir: str | Path, n_evidence: int) -> list[float] | None:
@@ -380,7 +395,9 @@ def render(explanations: list[Explanation]) -> str:
         agr = "n/a" if math.isnan(ex.agreement) else f"{ex.agreement:.1%}"
         lines.append(f"{ex.run_dir}: {ex.env_id}, {ex.episodes} episodes, {ex.steps} steps, "
                      f"mean return {ex.mean_return:.1f}, agreement on confident rows {agr}; "
-                     f"scored against {ex.intuition_file}: {ex.scored_against}")
+                     f"scored against {ex.intuition_file}: {ex.scored_against}"
+                     + (f"; trust {ex.trust_kind} ({TRUST_KIND_NOTES.get(ex.trust_kind, '')})"
+                        if ex.trust_kind else ""))
     lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
     state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
     head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"

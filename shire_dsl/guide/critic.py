@@ -11,15 +11,16 @@ The rule, once per rollout (``CriticTrust.step``):
 2. Each sample gets a verdict from the heads as they were *before* this rollout (so a
    sample is never judged by a head that has fitted its own noise):
 
-       v_i = Phi(rate * (D_e + m_i) / sqrt(se_e^2 + s_i^2)),
-       t_i = (1 - w_e) * prior + w_e * v_i,
+       z_i = rate * (D_e + m_i) / sqrt(se_e^2 + s_i^2),
+       t_i = prior + w_e * g(z_i) * (Phi(z_i) - prior),
 
-   m_i and s_i^2 the mean and variance of h(s_i) over an ensemble of K = 4 heads. Where
-   the heads agree on nothing (s_i large) the verdict fades to one half; where they have
-   learnt nothing (h = 0: at the start, every head's last layer is zero) it is exactly the
-   per-row verdict of ``trust advantage``. So the per-row verdict is the per-sample one's
-   prior: as decisive where the row's evidence is decisive, and a wrong row never gets the
-   prior's full pull while the heads warm up.
+   m_i and s_i^2 the mean and variance of h(s_i) over an ensemble of K = 4 heads, and
+   g the significance gate of ``trust gated`` (0 below one standard error, 1 from two on,
+   linear between). Where the heads agree on nothing (s_i large) the sample keeps the
+   prior; where they have learnt nothing (h = 0: at the start, every head's last layer is
+   zero) it is exactly the per-row verdict of ``trust gated``. So the per-row verdict is
+   the per-sample one's prior: as decisive where the row's evidence is decisive, and a
+   wrong row loses its pull as soon as its row's evidence is significant, heads or not.
 3. Then the heads learn from the rollout: with x_i = f_i - pi_i (following minus the
    policy's probability of following, as in the per-row estimator) and the residual
    r_i = A_i - x_i D_e of the normalised advantage, each head k minimises
@@ -47,7 +48,7 @@ import torch
 from scipy.special import ndtr
 
 from shire_dsl.guide.policy_output import PolicyOutput
-from shire_dsl.guide.trust import IntuitionTrust, TrustSettings, _np
+from shire_dsl.guide.trust import IntuitionTrust, TrustSettings, _np, gate
 
 HEADS = 4  # ensemble size: its spread is the per-sample uncertainty
 HIDDEN = 32
@@ -167,8 +168,9 @@ class CriticTrust(IntuitionTrust):
             h = self.heads(z).numpy()  # [K, N]: the heads before this rollout
         m, s2 = h.mean(0), h.var(0, ddof=1)
         s = self.settings
-        v = ndtr(s.rate * (gap + m) / np.maximum(np.sqrt(np.square(se) + s2), 1e-12))
-        t = np.clip((1.0 - w) * s.prior + w * v, 0.0, 1.0)
+        zs = s.rate * (gap + m) / np.maximum(np.sqrt(np.square(se) + s2), 1e-12)
+        w = w * gate(zs)  # as ``gated``: leave the prior only as far as zs is significant
+        t = np.clip((1.0 - w) * s.prior + w * ndtr(zs), 0.0, 1.0)
         t = np.where(op > 0, t, s.prior)
         self._summarise(evidence, t)
         self.last_weights = t  # this rollout's per-sample verdicts (tests, diagnostics)

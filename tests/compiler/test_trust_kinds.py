@@ -99,9 +99,9 @@ def test_critic_splits_a_row_that_is_right_in_half_its_states(intuition):
 
 
 def test_critic_starts_as_the_per_row_verdict(intuition):
-    """Untrained heads (their last layer is zero) leave the per-row verdict as it is."""
+    """Untrained heads (their last layer is zero) leave the gated per-row verdict as it is."""
     critic = intuition.new_trust("critic")
-    plain = intuition.new_trust("advantage")
+    plain = intuition.new_trust("gated")
     obs, actions, adv, out = _rollout(256, wrong_left, seed=0)
     a = critic.step(intuition.prepare(obs), obs, actions, adv, out)
     b = plain.step(intuition.prepare(obs), obs, actions, adv, out)
