@@ -15,12 +15,14 @@ The rule, once per rollout (``CriticTrust.step``):
        t_i = prior + w_e * g(z_i) * (Phi(z_i) - prior),
 
    m_i and s_i^2 the mean and variance of h(s_i) over an ensemble of K = 4 heads, and
-   g the significance gate of ``trust gated`` (0 below one standard error, 1 from two on,
-   linear between). Where the heads agree on nothing (s_i large) the sample keeps the
-   prior; where they have learnt nothing (h = 0: at the start, every head's last layer is
-   zero) it is exactly the per-row verdict of ``trust gated``. So the per-row verdict is
-   the per-sample one's prior: as decisive where the row's evidence is decisive, and a
-   wrong row loses its pull as soon as its row's evidence is significant, heads or not.
+   g the significance gate of ``trust gated`` (0 below one standard error, 1 from two
+   on, linear between), never below the gate the sample's row has reached (it latches).
+   Where the heads agree on nothing (s_i large) a sample keeps the prior or, once its
+   row's gate is open, goes towards one half. Where they have learnt nothing (h = 0: at
+   the start every head's last layer is zero) it is exactly ``trust gated``'s per-row
+   verdict. So the per-row verdict is the per-sample one's prior: as decisive where the
+   row's evidence is decisive, and a wrong row loses its pull as soon as its row's
+   evidence is significant, heads or not.
 3. Then the heads learn from the rollout: with x_i = f_i - pi_i (following minus the
    policy's probability of following, as in the per-row estimator) and the residual
    r_i = A_i - x_i D_e of the normalised advantage, each head k minimises
@@ -124,12 +126,13 @@ class CriticTrust(IntuitionTrust):
     def _per_sample(self, evidence: torch.Tensor) -> tuple[np.ndarray, ...]:
         """Each sample's row quantities (membership-weighted for soft evidence)."""
         gap, se, has, w = self.trust.row_stats()
-        op = self.trust._opinion
+        op, opened = self.trust._opinion, self.trust.opened
         if evidence.is_floating_point():
             m = _np(evidence, np.float64)
-            return m @ gap, np.sqrt(m @ np.square(se * has)), m @ (w * has), m @ op
+            return (m @ gap, np.sqrt(m @ np.square(se * has)), m @ (w * has), m @ op,
+                    m @ opened)
         e = _np(evidence).reshape(-1).astype(np.int64, copy=False)
-        return gap[e], se[e] * has[e], w[e] * has[e], op[e]
+        return gap[e], se[e] * has[e], w[e] * has[e], op[e], opened[e]
 
     def _train(self, z: torch.Tensor, x: np.ndarray, r: np.ndarray, keep: np.ndarray) -> None:
         idx = torch.from_numpy(np.flatnonzero(keep))
@@ -163,13 +166,15 @@ class CriticTrust(IntuitionTrust):
         if self.heads is None:
             self.heads = HeadEnsemble(z.shape[1], self._gen)
             self.optim = torch.optim.Adam(self.heads.parameters(), lr=LR)
-        gap, se, w, op = self._per_sample(evidence)
+        gap, se, w, op, opened = self._per_sample(evidence)
         with torch.no_grad():
             h = self.heads(z).numpy()  # [K, N]: the heads before this rollout
         m, s2 = h.mean(0), h.var(0, ddof=1)
         s = self.settings
         zs = s.rate * (gap + m) / np.maximum(np.sqrt(np.square(se) + s2), 1e-12)
-        w = w * gate(zs)  # as ``gated``: leave the prior only as far as zs is significant
+        # as ``gated``: leave the prior only as far as zs is significant, or the row's
+        # evidence ever was (the row's gate latches open)
+        w = w * np.maximum(gate(zs), opened)
         t = np.clip((1.0 - w) * s.prior + w * ndtr(zs), 0.0, 1.0)
         t = np.where(op > 0, t, s.prior)
         self._summarise(evidence, t)

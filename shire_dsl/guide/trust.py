@@ -59,7 +59,7 @@ from scipy.special import ndtr
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 
 # off: a constant pull. advantage: the per-row verdict above. gated: the same verdict, but a
-# row leaves its prior only as far as its evidence is significant (see ``gate``).
+# row leaves its prior only as far as its evidence has been significant (``gate``, latched).
 # critic: a per-sample verdict, the per-row one refined by a learned head (guide/critic.py).
 TRUST_KINDS = ("off", "advantage", "gated", "critic")
 # What a loss clause without a trust option gets (chosen by measurement: see docs/trust.md).
@@ -189,6 +189,7 @@ class Trust:
         self._sums = np.zeros((len(self.SUMS), E))
         self.last_contrast: tuple[np.ndarray, np.ndarray] | None = None
         self._seen = np.zeros(E)
+        self._opened = np.zeros(E)  # gated: the widest gate each row has reached (it latches)
         self.updates = 0
         self._t = np.full(E, self.settings.prior)
         self._trust = torch.from_numpy(self._t)
@@ -262,6 +263,7 @@ class Trust:
             sums = sums * np.where(info > memory, memory / np.maximum(info, 1e-300), 1.0)
         self._sums = sums
         self.updates += 1
+        self._opened = np.maximum(self._opened, gate(self.z()))
         self._set(self._compute())
 
     def _set(self, t: np.ndarray) -> None:
@@ -281,14 +283,23 @@ class Trust:
         se = np.sqrt(resid) / np.sqrt(sxx_safe)
         return gap, se, has, self._seen / (self._seen + INFORMATION_PRIOR)
 
+    def z(self) -> np.ndarray:
+        """Per row, rate * D_e / se_e: the evidence in standard errors (0 without any)."""
+        gap, se, has, _ = self.row_stats()
+        return np.where(has, self.settings.rate * gap / se, 0.0)
+
+    @property
+    def opened(self) -> np.ndarray:
+        """Per row, the widest significance gate reached so far (``gated``; it never closes)."""
+        return self._opened
+
     def _compute(self) -> np.ndarray:
         s = self.settings
-        gap, se, has, w = self.row_stats()
-        z = np.where(has, s.rate * gap / se, 0.0)
-        verdict = ndtr(z)
-        if s.kind == "gated":  # leave the prior only as far as the evidence is significant
-            w = w * gate(z)
-        return np.clip((1.0 - w) * s.prior + w * verdict, 0.0, 1.0)
+        _, _, _, w = self.row_stats()
+        z = self.z()
+        if s.kind == "gated":  # leave the prior only as far as the evidence was significant
+            w = w * self._opened
+        return np.clip((1.0 - w) * s.prior + w * ndtr(z), 0.0, 1.0)
 
     # ------------------------------------------------------------ what it says
     @property
@@ -330,7 +341,7 @@ class Trust:
     def state_dict(self) -> dict[str, Any]:
         return {"sums": self.sums.clone(), "seen": self.seen.clone(), "updates": self.updates,
                 "settings": [self.settings.prior, self.settings.rate, self.settings.memory],
-                "kind": self.settings.kind}
+                "kind": self.settings.kind, "opened": torch.from_numpy(self._opened.copy())}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         sums = torch.as_tensor(state["sums"], dtype=torch.float64)
@@ -340,6 +351,9 @@ class Trust:
         self._sums = sums.numpy().copy()
         self._seen = torch.as_tensor(state["seen"], dtype=torch.float64).numpy().copy()
         self.updates = int(state["updates"])
+        opened = state.get("opened")  # absent in states saved before gated: from the sums
+        self._opened = (torch.as_tensor(opened, dtype=torch.float64).numpy().copy()
+                        if opened is not None else gate(self.z()))
         self._set(self._compute())
 
 

@@ -121,3 +121,13 @@ def test_state_round_trips_and_continues_identically(intuition, kind):
     assert again.values().tolist() == first.values().tolist()
     assert isinstance(again, CriticTrust) == (kind == "critic")
     assert np.isfinite(again.mean())
+
+
+def test_gated_does_not_return_to_the_prior_once_its_evidence_was_significant(intuition):
+    """A wrong row, cut on clear evidence, whose gap then fades (the policy has learnt to
+    act well there): its gate stays open, so it goes towards one half, not back to 1."""
+    trust = _run(intuition.new_trust("gated"), intuition, wrong_left, 3)
+    assert trust.values()[0] < 0.05
+    fade = _run(trust, intuition, lambda x, u: torch.where(x <= 0, 0.0, 1.0).to(torch.float64), 20)
+    assert fade.trust.opened[0] == 1.0
+    assert fade.values()[0] < 0.9
