@@ -131,3 +131,14 @@ def test_gated_does_not_return_to_the_prior_once_its_evidence_was_significant(in
     fade = _run(trust, intuition, lambda x, u: torch.where(x <= 0, 0.0, 1.0).to(torch.float64), 20)
     assert fade.trust.opened[0] == 1.0
     assert fade.values()[0] < 0.9
+
+
+@pytest.mark.parametrize("kind", ["gated", "critic"])
+def test_the_language_takes_the_new_kinds_and_the_run_gets_them(kind):
+    loss = compile_source(SOURCE.replace("coef 1.0", f"coef 1.0 trust {kind} prior 0.8"))
+    assert loss.checked.loss.trust == kind and loss.checked.loss.trust_prior == 0.8
+    trust = loss.new_trust()
+    assert trust.settings.kind == kind and trust.settings.prior == 0.8
+    assert loss.new_trust("off") is None
+    assert (loss.new_trust("advantage").settings.kind, loss.new_trust().settings.kind) == (
+        "advantage", kind)
