@@ -113,3 +113,12 @@ def _kernel(path: str) -> str:
     from shire_dsl.guide import load
 
     return load(path).kernel_source
+
+
+def test_the_docs_intuit_blocks_lex_without_errors():
+    docs = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    fence = re.compile(r"```intuit\n(.*?)```", re.S)
+    blocks = [b for p in docs for b in fence.findall(p.read_text(encoding="utf-8"))]
+    assert blocks
+    for block in blocks:
+        assert [v for t, v in IntuitLexer().get_tokens(block) if t is Error] == [], block
