@@ -108,3 +108,20 @@ def test_env_kwargs_add_up_across_the_layers(tmp_path, capsys):
                  "--env-kwargs", "success_rate=0.9", "--intuition", str(FROZEN), "--print-config"]) == 0
     out = capsys.readouterr().out
     assert '[env_kwargs]\nmap_name = "8x8"\nis_slippery = false\nsuccess_rate = 0.9\n' in out
+
+
+def test_sb3_policy_takes_env_kwargs(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from shire_dsl.sb3 import IntuitionPolicy
+
+    venv = DummyVecEnv([lambda: gym.make("FrozenLake-v1", map_name="8x8")])
+    kw = dict(intuition=str(FROZEN), env_kwargs={"map_name": "8x8"})
+    model = PPO(IntuitionPolicy, venv, policy_kwargs=kw, n_steps=64, batch_size=64, device="cpu")
+    model.save(tmp_path / "m.zip")
+    assert PPO.load(tmp_path / "m.zip", device="cpu").policy.env_kwargs == {"map_name": "8x8"}
+    with pytest.raises(ShireError, match="Discrete\\(16\\)"):
+        PPO(IntuitionPolicy, venv, policy_kwargs=dict(intuition=str(FROZEN)), device="cpu")

@@ -70,14 +70,18 @@ class IntuitionPolicy(ActorCriticPolicy):
         model's ``policy_kwargs``, so that ``model.save()`` keeps the intuition itself).
     :param intuition_coef: λ; None takes the ``coef`` of the intuition's ``loss`` line.
         The callback's schedule updates it once per rollout.
+    :param env_kwargs: the ``gymnasium.make`` keyword arguments the env was made with, where
+        they change its spaces: the intuition is checked against the env they make.
     Every other argument is ``ActorCriticPolicy``'s.
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, lr_schedule,
-                 *args: Any, intuition: str, intuition_coef: float | None = None, **kwargs: Any):
+                 *args: Any, intuition: str, intuition_coef: float | None = None,
+                 env_kwargs: dict[str, Any] | None = None, **kwargs: Any):
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self.intuition_source, file = read_intuition(intuition)
-        self.intuition = compile_source(self.intuition_source, file)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.intuition = compile_source(self.intuition_source, file, self.env_kwargs)
         self.term = intuition_term(self.intuition)
         self.base_coef = float(self.term.coef if intuition_coef is None else intuition_coef)
         self.intuition_coef = self.base_coef
@@ -101,6 +105,8 @@ class IntuitionPolicy(ActorCriticPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(intuition=self.intuition_source, intuition_coef=self.base_coef)
+        if self.env_kwargs:
+            data.update(env_kwargs=self.env_kwargs)
         return data
 
     # -- the trust's evidence, saved with the model --------------------------------------
