@@ -187,3 +187,18 @@ def test_the_docs_name_every_zoo_key():
     doc = (Path(__file__).resolve().parents[2] / "docs" / "configuration.md").read_text()
     for key in zoo.ZOO_KEYS:
         assert f"`{key}" in doc, key
+
+
+@pytest.mark.parametrize("env_id", [
+    "CartPole-v1", "MountainCar-v0", "Acrobot-v1",
+    pytest.param("LunarLander-v3", marks=pytest.mark.slow),  # one rollout is 16 x 1024 steps
+])
+def test_the_zoos_entries_train(env_id, tmp_path):
+    import json
+
+    run = tmp_path / "run"
+    assert main(["train", "--hyperparams", str(ZOO_FILE), "--env", env_id, "--steps", "1", "--seed", "0",
+                 "--out", str(run), "-q", "--set", "final_eval_episodes=0"]) == 0
+    result = json.loads((run / "result.json").read_text())
+    assert result["total_steps"] == EXPECTED[env_id]["num_envs"] * plan(
+        "--hyperparams", str(ZOO_FILE), "--env", env_id).num_steps  # one whole rollout
