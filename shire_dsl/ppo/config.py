@@ -229,9 +229,26 @@ def read_hyperparams(path: str | Path, key: str) -> dict[str, Any]:
     from shire_dsl.ppo import zoo
 
     try:
-        return zoo.entry_values(zoo.read_entry(path, key), FIELDS)
+        entry = zoo.read_entry(path, key)
+        values = zoo.entry_values(entry, FIELDS)
     except zoo.ZooError as exc:
         raise ConfigError(str(exc)) from None
+    _check_entry(entry, values, zoo.field_origins(entry, FIELDS))
+    return values
+
+
+def _check_entry(entry: Any, values: dict[str, Any], origins: dict[str, str]) -> None:
+    """A value out of range (``gamma: 2``) named at its Zoo key's line. Errors between keys
+    (a batch larger than the rollout) wait for the layers above, which may fix them."""
+    try:
+        PPOConfig(**{**values, "env_id": entry.key})
+    except ValidationError as exc:
+        for err in exc.errors():
+            field = str(err["loc"][0]) if err["loc"] else ""
+            if field in origins:
+                where, msg = origins[field], err["msg"].removeprefix("Value error, ")
+                raise ConfigError(f"{entry.where(where)}: {entry.key}: {where}: {msg} "
+                                  f"(as {field} = {err.get('input')!r})") from None
 
 
 def shipped_hyperparams() -> Path:

@@ -302,3 +302,15 @@ def entry_values(entry: ZooEntry, fields: frozenset[str]) -> dict[str, Any]:
             raise ZooError(f"{entry.where(key)}: {entry.key}: the Zoo key {key!r} has no counterpart "
                            "in shire's PPO (remove it, or see docs/configuration.md)")
     return out
+
+
+def field_origins(entry: ZooEntry, fields: frozenset[str]) -> dict[str, str]:
+    """For each config field an entry sets, the entry's key that set it."""
+    out: dict[str, str] = {}
+    for key, value in entry.values.items():
+        try:
+            mapped = ZOO_KEYS[key](value) if key in ZOO_KEYS else {key: value}
+        except ValueError:
+            continue
+        out.update(dict.fromkeys(mapped, key))
+    return {f: k for f, k in out.items() if f in fields}

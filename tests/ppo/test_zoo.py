@@ -202,3 +202,24 @@ def test_the_zoos_entries_train(env_id, tmp_path):
     result = json.loads((run / "result.json").read_text())
     assert result["total_steps"] == EXPECTED[env_id]["num_envs"] * plan(
         "--hyperparams", str(ZOO_FILE), "--env", env_id).num_steps  # one whole rollout
+
+
+@pytest.mark.parametrize(("line", "message"), [
+    ("  gamma: 2\n", ":3: X-v0: gamma: Input should be less than or equal to 1 (as gamma = 2.0)"),
+    ("  clip_range: lin_-0.2\n",
+     ":3: X-v0: clip_range: Input should be greater than 0 (as clip_coef = -0.2)"),
+    ("  solve_window: 0\n", ":3: X-v0: solve_window: Input should be greater than or equal to 1"),
+])
+def test_values_out_of_range_are_named_at_their_line(tmp_path, line, message):
+    f = tmp_path / "bad.yml"
+    f.write_text("X-v0:\n  n_steps: 8\n" + line)
+    with pytest.raises(ConfigError) as info:
+        read_hyperparams(f, "X-v0")
+    assert str(info.value).startswith(str(f)) and message in str(info.value), str(info.value)
+
+
+def test_a_batch_larger_than_the_entrys_rollout_can_be_fixed_by_a_flag(tmp_path):
+    f = tmp_path / "b.yml"
+    f.write_text("CartPole-v1:\n  n_envs: 1\n  n_steps: 32\n  batch_size: 64\n")
+    assert read_hyperparams(f, "CartPole-v1")["batch_size"] == 64
+    assert plan("--hyperparams", str(f), "--env", "CartPole-v1", "--set", "batch_size=32").batch_size == 32
