@@ -89,6 +89,13 @@ def test_explain_uses_the_runs_kwargs_and_takes_more(frozen_run, capsys):
     assert "the policy does not fit FrozenLake-v1 made with env kwargs" in capsys.readouterr().err
 
 
+def test_eval_takes_kwargs(frozen_run, capsys):
+    assert main(["eval", str(frozen_run), "--episodes", "2", "--env-kwargs", "is_slippery=false"]) == 0
+    assert "FrozenLake-v1: return" in capsys.readouterr().out
+    assert main(["eval", str(frozen_run), "--env-kwargs", "map_name=4x4"]) == 2
+    assert "does not fit" in capsys.readouterr().err
+
+
 def test_export_takes_kwargs(frozen_run, tmp_path, capsys):
     assert main(["export", str(frozen_run), "--torchscript", str(tmp_path / "p.pt"),
                  "--env-kwargs", "is_slippery=false"]) == 0

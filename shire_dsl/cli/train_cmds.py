@@ -110,6 +110,7 @@ def _eval_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--stochastic", action="store_true", default=None,
                    help="sample actions instead of taking the most likely one (default: as "
                         "the run's eval_deterministic says)")
+    env_kwargs.add_flag(e, "laid over the run's own env_kwargs (the env it is evaluated on)")
     e.add_argument("--record", metavar="NAME",
                    help="also save the episodes as the local Minari dataset NAME (e.g. "
                         "cartpole/ppo-v0; under MINARI_DATASETS_PATH), for shire fit --dataset")
@@ -326,8 +327,8 @@ def run_eval(args: argparse.Namespace) -> int:
     if not (run_dir / "config.toml").is_file():
         raise UsageError(f"{run_dir}: not a run directory (no config.toml)")
     try:
-        agent = load_agent(run_dir)
-    except (ConfigError, FileNotFoundError) as exc:
+        agent = load_agent(run_dir, env_kwargs.parse(args.env_kwargs))
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     if args.record:
         return _record(agent, run_dir, args)
