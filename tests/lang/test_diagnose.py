@@ -78,7 +78,8 @@ def test_the_threshold_is_a_share_above_a_quarter():
 def test_shire_check_prints_it(capsys):
     assert main(["check", str(LUNAR)]) == 0
     out, err = capsys.readouterr()
-    line = next(i for i, s in enumerate(LUNAR.read_text().splitlines(), 1) if s.strip() == "actions discrete {")
+    lines = LUNAR.read_text().splitlines()
+    line = next(i for i, s in enumerate(lines, 1) if s.strip() == "actions discrete {")
     assert f"{LUNAR}:{line}:3: warning: 8 of 8 evidence rows" in err
     assert out.startswith(f"{LUNAR}: ok:")
     assert main(["check", "--no-warnings", str(LUNAR)]) == 0
