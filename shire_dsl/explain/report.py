@@ -74,11 +74,13 @@ def _episode(env, act, seed: int, max_steps: int | None) -> float:
 
 
 def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
-                      max_steps: int | None = None) -> RolloutResult:
-    """Mean return of acting greedily on ``intuition`` alone, and of a random policy."""
+                      max_steps: int | None = None,
+                      env_kwargs: dict[str, Any] | None = None) -> RolloutResult:
+    """Mean return of acting greedily on ``intuition`` alone, and of a random policy, on
+    ``gymnasium.make(env_id, **env_kwargs)`` (check the intuition with the same kwargs)."""
     import gymnasium as gym
 
-    env = gym.make(intuition.env_id)
+    env = gym.make(intuition.env_id, **dict(env_kwargs or {}))
     try:
         ours = [_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
                          max_steps) for i in range(episodes)]
@@ -121,6 +123,7 @@ class Explanation:
     combos: list[ComboStats] = field(default_factory=list)
     steps: int = 0
     scored_against: str = OWN  # why this intuition: its own, the other run's, --intuition
+    trust_kind: str | None = None  # the run's trust kind (config), where it is shown
 
     @property
     def agreement(self) -> float:
@@ -130,7 +133,7 @@ class Explanation:
     def as_dict(self) -> dict[str, Any]:
         return {
             "run_dir": self.run_dir, "env_id": self.env_id, "intuition": self.intuition_file,
-            "scored_against": self.scored_against,
+            "scored_against": self.scored_against, "trust_kind": self.trust_kind,
             "episodes": self.episodes, "steps": self.steps, "mean_return": self.mean_return,
             "agreement": None if math.isnan(self.agreement) else self.agreement,
             "labels": list(self.labels),
@@ -317,9 +320,10 @@ def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: i
 
 
 def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
-                intuition_path: str | Path | None = None, why: str | None = None
-                ) -> Explanation:
-    """Roll out a run's greedy policy and tabulate it by abstract-state combination.
+                intuition_path: str | Path | None = None, why: str | None = None,
+                env_kwargs: dict[str, Any] | None = None) -> Explanation:
+    """Roll out a run's greedy policy and tabulate it by abstract-state combination, on the
+    env it trained on (``env_kwargs`` laid over the run's own).
 
     Without ``intuition_path`` the run is scored as :func:`scoring_intuitions` says."""
 
@@ -331,18 +335,32 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
     elif why is None:
         why = scoring_intuitions([run_dir], intuition_path)[0][1]
     path = intuition_path
-    agent = load_agent(run_dir)
+    agent = load_agent(run_dir, env_kwargs)
     config = agent.config
-    intuition = shire_dsl.load(path)
+    intuition = shire_dsl.load(path, env_kwargs=config.env_kwargs)
     if intuition.env_id != config.env_id:
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
     combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
     returns, steps = _tabulate(agent, intuition, combos, episodes, seed)
+    kind = None
     if why == OWN:  # trust is the run's own, in the rows of the intuition it trained with
         for c, t in zip(combos, final_trust(run_dir, len(combos)) or (), strict=False):
             c.trust = t
+        kind = getattr(config, "intuition_trust", None) if _has_trust_values(combos) else None
     return Explanation(str(run_dir), config.env_id, str(path), episodes, float(np.mean(returns)),
-                       action_labels(intuition), combos, steps, why)
+                       action_labels(intuition), combos, steps, why, kind)
+
+
+# How explain names each trust kind's column (trust.csv holds one number per row for all).
+TRUST_KIND_NOTES = {
+    "advantage": "per row",
+    "gated": "per row, significance-gated",
+    "critic": "per sample, the row's mean over the last rollout",
+}
+
+
+def _has_trust_values(combos: list[ComboStats]) -> bool:
+    return any(c.trust is not None for c in combos)
 
 
 def final_trust(run_dir: str | Path, n_evidence: int) -> list[float] | None:
@@ -380,7 +398,9 @@ def render(explanations: list[Explanation]) -> str:
         agr = "n/a" if math.isnan(ex.agreement) else f"{ex.agreement:.1%}"
         lines.append(f"{ex.run_dir}: {ex.env_id}, {ex.episodes} episodes, {ex.steps} steps, "
                      f"mean return {ex.mean_return:.1f}, agreement on confident rows {agr}; "
-                     f"scored against {ex.intuition_file}: {ex.scored_against}")
+                     f"scored against {ex.intuition_file}: {ex.scored_against}"
+                     + (f"; trust {ex.trust_kind} ({TRUST_KIND_NOTES.get(ex.trust_kind, '')})"
+                        if ex.trust_kind else ""))
     lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
     state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
     head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"
