@@ -6,31 +6,38 @@
 set -euo pipefail
 R=benchmarks/results/fit
 RUNS=${RUNS:-/tmp/fitruns}
-SEEDS=${SEEDS:-"0 1 2 3 4"}
 mkdir -p "$R/runs" "$RUNS"
 
 train() {  # name env intuition-or-empty seed max-steps
   local name=$1 env=$2 intuit=$3 seed=$4 steps=$5
   [ -f "$R/runs/$name.json" ] && return 0
-  rm -rf "${RUNS:?}/$name"
-  shire train --env "$env" ${intuit:+--intuition "$intuit"} --stop-on-solve --seed "$seed" \
-    --steps "$steps" --out "$RUNS/$name" -q > "$RUNS/$name.log" 2>&1
+  if [ ! -f "$RUNS/$name/result.json" ]; then
+    rm -rf "${RUNS:?}/$name"
+    shire train --env "$env" ${intuit:+--intuition "$intuit"} --stop-on-solve --seed "$seed" \
+      --steps "$steps" --out "$RUNS/$name" -q > "$RUNS/$name.log" 2>&1
+  fi
   cp "$RUNS/$name/result.json" "$R/runs/$name.json"
 }
 
-loop() {  # tag env written.intuit max-steps
+fit() {  # tag env written.intuit max-steps: the vanilla run of seed 0, the fit, the rollouts
   local tag=$1 env=$2 written=$3 steps=$4
   train "$tag-vanilla-s0" "$env" "" 0 "$steps"
   shire fit "$written" --run "$RUNS/$tag-vanilla-s0" --episodes 20 --seed 1000 --diff \
     -o "$R/${tag}_fitted.intuit" 2> "$R/${tag}_diff.txt"
   shire rollout "$written" "$R/${tag}_fitted.intuit" --episodes 100 --seed 5000 --json \
     > "$R/${tag}_rollout.jsonl"
-  for s in $SEEDS; do
+}
+
+seeds() {  # tag env max-steps seeds...: vanilla and the fitted file, seed by seed
+  local tag=$1 env=$2 steps=$3
+  shift 3
+  for s in "$@"; do
     train "$tag-vanilla-s$s" "$env" "" "$s" "$steps"
     train "$tag-fitted-s$s" "$env" "$R/${tag}_fitted.intuit" "$s" "$steps"
-    [ "$tag" = cartpole ] && train "$tag-written-s$s" "$env" "$written" "$s" "$steps"
   done
 }
 
-loop cartpole CartPole-v1 intuitions/cartpole.intuit 200000
-loop acrobot Acrobot-v1 "$R/acrobot.intuit" 300000
+fit cartpole CartPole-v1 intuitions/cartpole.intuit 200000
+fit acrobot Acrobot-v1 "$R/acrobot.intuit" 300000
+seeds cartpole CartPole-v1 200000 0 1 2 3 4
+seeds acrobot Acrobot-v1 300000 0 1 2 3 4

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import shire_dsl
-from shire_dsl.compiler import compile_source
+from shire_dsl.guide import compile_source
 from shire_dsl.fit.data import checked_pairs
 from shire_dsl.fit.estimate import fit_intuition
 from shire_dsl.fit.write import diff_text, fitted_text, rounded
