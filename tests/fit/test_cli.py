@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from shire_dsl.cli import main
-from shire_dsl.guide import compile_source
 from shire_dsl.explain import rollout_intuition
+from shire_dsl.guide import compile_source
 from shire_dsl.lang import check_file, format_source
 
 ROOT = Path(__file__).resolve().parents[2]

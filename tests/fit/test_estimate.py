@@ -11,9 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from shire_dsl.guide import compile_source
 from shire_dsl.fit.data import checked_pairs
 from shire_dsl.fit.estimate import fit_intuition
+from shire_dsl.guide import compile_source
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", FutureWarning)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import shire_dsl
-from shire_dsl.guide import compile_source
 from shire_dsl.fit.data import checked_pairs
 from shire_dsl.fit.estimate import fit_intuition
 from shire_dsl.fit.write import diff_text, fitted_text, rounded
+from shire_dsl.guide import compile_source
 from shire_dsl.lang import check_source, format_source
 
 ROOT = Path(__file__).resolve().parents[2]
