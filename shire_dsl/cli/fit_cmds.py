@@ -98,9 +98,12 @@ def run_fit(args: argparse.Namespace) -> int:
     intuition = _load(args.intuit)
     try:
         pairs = _source(args, intuition, fit_data)
+    except fit_data.DataError as exc:
+        raise UsageError(str(exc)) from None
+    try:
         fit = fit_intuition(intuition, pairs, args.prior_strength)
         text = fitted_text(intuition, fit, args.digits)
-    except (fit_data.DataError, FitError) as exc:
+    except FitError as exc:
         raise UsageError(str(exc)) from None
     except ShireError as exc:  # observations the kernel cannot encode (NaN, range)
         raise UsageError(f"{pairs.origin}: {exc.diagnostics[0].message}") from None

@@ -54,6 +54,11 @@ def _check_obs(obs: np.ndarray, env, origin: str) -> np.ndarray:
             raise DataError(f"{origin}: observation {_first_bad(~np.isfinite(obs))} is NaN or inf")
         if obs.dtype.kind not in "iub" and (obs != np.floor(obs)).any():
             raise DataError(f"{origin}: observations must be whole numbers for {env.describe_obs()}")
+        bad = (obs < 0) | (obs >= env.obs_n)
+        if bad.any():
+            i = _first_bad(bad)
+            raise DataError(f"{origin}: observation {i} is {obs[i].item()!r}, outside "
+                            f"{env.describe_obs()} (0 to {env.obs_n - 1})")
         return obs.astype(np.int64)
     if obs.ndim != 2 or obs.shape[1] != env.obs_n:
         raise DataError(f"{origin}: observations have shape {list(obs.shape)}, but {env.env_id} "

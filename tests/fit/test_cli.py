@@ -3,6 +3,7 @@ clear line, exit 2, no traceback."""
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 from pathlib import Path
 
@@ -76,6 +77,8 @@ def test_fit_from_npz_and_the_default_output_is_stdout(tmp_path, capsys):
 
 
 def test_minari_both_ways(run_dir, tmp_path, monkeypatch, capsys):
+    pytest.importorskip("minari")
+    pytest.importorskip("jax")  # minari.DataCollector's
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     assert main(["eval", str(run_dir), "--episodes", "3", "--record", "cartpole/test-v0"]) == 0
     assert "recorded as Minari dataset 'cartpole/test-v0'" in capsys.readouterr().out
@@ -115,7 +118,8 @@ def test_bad_input_is_one_line_without_traceback(run_dir, tmp_path, capsys):
                    "action 0 is 7"),
         "checkpoint": (["--run", str(no_ckpt)], "no checkpoint.pt"),
         "not a run": (["--run", str(tmp_path)], "not a run directory"),
-        "minari": (["--dataset", "none/here-v0"], "cannot load it"),
+        "minari": (["--dataset", "none/here-v0"], "cannot load it"
+                   if importlib.util.find_spec("minari") else "Minari is not installed"),
     }
     for what, (flags, message) in cases.items():
         assert main(["fit", CARTPOLE, *flags]) == 2, what
