@@ -8,13 +8,13 @@ R=benchmarks/results/fit
 RUNS=${RUNS:-/tmp/fitruns}
 mkdir -p "$R/runs" "$RUNS"
 
-train() {  # name env intuition-or-empty seed max-steps
+train() {  # name env intuition-or-empty seed steps-or-empty (empty: the preset's)
   local name=$1 env=$2 intuit=$3 seed=$4 steps=$5
   [ -f "$R/runs/$name.json" ] && return 0
   if [ ! -f "$RUNS/$name/result.json" ]; then
     rm -rf "${RUNS:?}/$name"
     shire train --env "$env" ${intuit:+--intuition "$intuit"} --stop-on-solve --seed "$seed" \
-      --steps "$steps" --out "$RUNS/$name" -q > "$RUNS/$name.log" 2>&1
+      ${steps:+--steps "$steps"} --out "$RUNS/$name" -q > "$RUNS/$name.log" 2>&1
   fi
   cp "$RUNS/$name/result.json" "$R/runs/$name.json"
 }
@@ -22,6 +22,7 @@ train() {  # name env intuition-or-empty seed max-steps
 fit() {  # tag env written.intuit max-steps: the vanilla run of seed 0, the fit, the rollouts
   local tag=$1 env=$2 written=$3 steps=$4
   train "$tag-vanilla-s0" "$env" "" 0 "$steps"
+  [ -f "$R/${tag}_rollout.jsonl" ] && return 0
   shire fit "$written" --run "$RUNS/$tag-vanilla-s0" --episodes 20 --seed 1000 --diff \
     -o "$R/${tag}_fitted.intuit" 2> "$R/${tag}_diff.txt"
   shire rollout "$written" "$R/${tag}_fitted.intuit" --episodes 100 --seed 5000 --json \
@@ -37,7 +38,9 @@ seeds() {  # tag env max-steps seeds...: vanilla and the fitted file, seed by se
   done
 }
 
-fit cartpole CartPole-v1 intuitions/cartpole.intuit 200000
-fit acrobot Acrobot-v1 "$R/acrobot.intuit" 300000
-seeds cartpole CartPole-v1 200000 0 1 2 3 4
-seeds acrobot Acrobot-v1 300000 0 1 2 3 4
+# CartPole anneals its learning rate over total_steps: every run keeps the preset's 100k.
+# Acrobot has no preset (the built-in defaults, no annealing): a 500k cap.
+fit cartpole CartPole-v1 intuitions/cartpole.intuit ""
+fit acrobot Acrobot-v1 "$R/acrobot.intuit" 500000
+seeds cartpole CartPole-v1 "" ${CARTPOLE_SEEDS:-0 1 2 3 4}
+seeds acrobot Acrobot-v1 500000 ${ACROBOT_SEEDS:-0 1 2 3 4}
