@@ -77,7 +77,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "without training")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     t.set_defaults(func=run_train)
+    _register_eval(sub)
 
+
+def _register_eval(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="evaluate a trained run's policy",
                        description="Run evaluation episodes with the saved policy of a run "
                                    "directory and print the mean and std of the return. With "
