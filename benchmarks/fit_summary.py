@@ -52,7 +52,7 @@ def rollouts(tag: str) -> list[str]:
 
 def runs(tag: str) -> list[str]:
     table: dict[str, dict[int, int | None]] = {}
-    for f in sorted((R / "runs").glob(f"{tag}-*-s*.json")):
+    for f in sorted((R / "runs").glob(f"{tag}-*-s[0-9]*.json")):
         arm, seed = f.stem.removeprefix(f"{tag}-").rsplit("-s", 1)
         r = json.loads(f.read_text())
         table.setdefault(arm, {})[int(seed)] = r["steps_to_solve"] if r["solved"] else None
