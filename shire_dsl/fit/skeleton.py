@@ -9,6 +9,7 @@ rolls out as written and pulls on nothing until the author replaces the example.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -136,8 +137,8 @@ def skeleton_text(shape: EnvShape, env_kwargs: dict[str, Any] | None = None) -> 
     observe, value, at = _observe(shape)
     kwargs = ""
     if env_kwargs:
-        pairs = " ".join(f"--env-kwargs {k}={v!r}" for k, v in env_kwargs.items())
-        kwargs = f"\n# Made with env kwargs {env_kwargs}: train with {pairs}."
+        pairs = " ".join(f"--env-kwargs {k}={json.dumps(v)}" for k, v in env_kwargs.items())
+        kwargs = f"\n# Made with env kwargs {json.dumps(env_kwargs)}: train with {pairs}."
     body = [
         f'description "TODO: what this intuition knows about {shape.env_id}, in one sentence."',
         "", *observe, "",
