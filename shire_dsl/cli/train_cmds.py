@@ -37,6 +37,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                "(default 10) more training episodes. Set any of them with --set, e.g. "
                "--set solve_window=10.",
     )
+    _env_flags(t)
+    _intuition_flags(t)
+    _run_flags(t)
+    t.set_defaults(func=run_train)
+    _eval_parser(sub)
+
+
+def _env_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--env", metavar="ENV",
                    help="Gymnasium environment id, e.g. CartPole-v1, or module:Env-vN to import "
                         "the module that registers it")
@@ -48,6 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--hyperparams-key", metavar="KEY",
                    help="the entry of --hyperparams to read (default: --env; without --env the "
                         "key is the env id)")
+
+
+def _intuition_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--intuition", metavar="FILE",
                    help="an .intuit file, or 'default' for the shipped one for ENV")
     t.add_argument("--intuition-coef", type=float, metavar="X",
@@ -56,6 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="constant | linear:N | until_reward:R (overrides the file)")
     t.add_argument("--intuition-detach", action="store_true", default=None,
                    help="add the intuition loss with its gradient cut (a control run)")
+
+
+def _run_flags(t: argparse.ArgumentParser) -> None:
     t.add_argument("--steps", type=int, metavar="N", help="total environment steps")
     t.add_argument("--seed", type=int, metavar="S")
     t.add_argument("--config", metavar="FILE", help="a TOML run config")
@@ -76,11 +90,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="print the resolved config (as config.toml would hold it) and exit "
                         "without training")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    t.set_defaults(func=run_train)
-    _register_eval(sub)
 
 
-def _register_eval(sub: argparse._SubParsersAction) -> None:
+def _eval_parser(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="evaluate a trained run's policy",
                        description="Run evaluation episodes with the saved policy of a run "
                                    "directory and print the mean and std of the return. With "
@@ -98,6 +110,7 @@ def _register_eval(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--stochastic", action="store_true", default=None,
                    help="sample actions instead of taking the most likely one (default: as "
                         "the run's eval_deterministic says)")
+    env_kwargs.add_flag(e, "laid over the run's own env_kwargs (the env it is evaluated on)")
     e.add_argument("--record", metavar="NAME",
                    help="also save the episodes as the local Minari dataset NAME (e.g. "
                         "cartpole/ppo-v0; under MINARI_DATASETS_PATH), for shire fit --dataset")
@@ -234,9 +247,8 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
     try:
         file_values = read_config_file(args.config) if args.config else {}
         overrides = _gather_overrides(args)
-        if "env_kwargs" in overrides and isinstance(file_values.get("env_kwargs"), dict):
-            overrides["env_kwargs"] = {**file_values["env_kwargs"], **overrides["env_kwargs"]}
         preset, env_id = _preset(args, overrides.get("env_id") or file_values.get("env_id"))
+        _merge_env_kwargs(preset, file_values, overrides)
         intuition = (args.intuition or overrides.pop("intuition", None)
                      or file_values.pop("intuition", None) or (preset or {}).pop("intuition", None))
         path = None
@@ -257,6 +269,16 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
     return config, aux
 
 
+def _merge_env_kwargs(*layers: dict[str, Any] | None) -> None:
+    """Env kwargs add up across the layers (a later one wins per key) instead of replacing
+    the table: the merged table goes into the last layer given one."""
+    tables = [layer["env_kwargs"] for layer in layers
+              if layer and isinstance(layer.get("env_kwargs"), dict)]
+    last = next((layer for layer in reversed(layers) if layer and "env_kwargs" in layer), None)
+    if len(tables) > 1 and last is not None:
+        last["env_kwargs"] = {k: v for table in tables for k, v in table.items()}
+
+
 def _declared_env(path: Path) -> str:
     """The env an .intuit file declares (parsed only: it is checked once the kwargs are known)."""
     from shire_dsl.lang import ShireError
@@ -270,13 +292,13 @@ def _declared_env(path: Path) -> str:
 
 
 def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
-    from shire_dsl.ppo import PPO
+    from shire_dsl.ppo import Run
 
     try:  # bad combinations of config and env surface here, before any training
-        ppo = PPO(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
+        run = Run(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
     except (ValueError, FileExistsError) as exc:
         raise UsageError(str(exc)) from None
-    out = ppo.run()
+    out = run.run()
     r = out.result
     print(f"run: {run_dir}")
     if r["solved_reward"] is None:
@@ -305,8 +327,8 @@ def run_eval(args: argparse.Namespace) -> int:
     if not (run_dir / "config.toml").is_file():
         raise UsageError(f"{run_dir}: not a run directory (no config.toml)")
     try:
-        agent = load_agent(run_dir)
-    except (ConfigError, FileNotFoundError) as exc:
+        agent = load_agent(run_dir, env_kwargs.parse(args.env_kwargs))
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     if args.record:
         return _record(agent, run_dir, args)
