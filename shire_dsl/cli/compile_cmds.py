@@ -11,7 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import expand_paths
 from shire_dsl.io.fsio import fsync_dir, fsync_file, write_atomic
 
@@ -43,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trace one observation: comma-separated values of a Box observation, or "
                         "the integer of a Discrete one (write --obs=-0.1,0,... when the first "
                         "value is negative)")
+    env_kwargs.add_flag(i, "the file is checked against, and --obs read for, the env these make")
     i.set_defaults(func=run_inspect)
 
 
@@ -167,33 +168,41 @@ def run_inspect(args: argparse.Namespace) -> int:
     from shire_dsl.lang import ShireError
 
     obs = parse_obs(args.obs) if args.obs is not None else None
+    kwargs = env_kwargs.parse(args.env_kwargs)
     path = expand_paths([args.path])
     if len(path) != 1:
         raise UsageError(f"{args.path}: inspect takes one file, not a directory of {len(path)}")
     try:
-        intuition = load(path[0])
+        intuition = load(path[0], env_kwargs=kwargs)
     except ShireError as exc:
         _print_errors(path[0], exc)
         return 1
 
-    sections = []
+    sections: list[tuple[str, str | None]] = []  # (text, the language that colours it on a terminal)
     if not (args.dot or args.kernel or obs is not None):
         ir = intuition.ir
-        sections += [describe.graph_text(ir), "CPTs:\n" + describe.cpt_text(ir),
-                     describe.table_text(ir, intuition.table)]
+        sections += [(describe.graph_text(ir), "intuit"), ("CPTs:\n" + describe.cpt_text(ir), "intuit"),
+                     (describe.table_text(ir, intuition.table), "intuit")]
     if args.dot:
-        sections.append(describe.graph_dot(intuition.ir))
+        sections.append((describe.graph_dot(intuition.ir), None))
     if args.kernel:
-        sections.append(intuition.kernel_source.rstrip())
+        sections.append((intuition.kernel_source.rstrip(), "python"))
     if obs is not None:
         row = _obs_row(intuition, obs)
         try:
-            sections.append(trace(intuition, row).render())
+            sections.append((trace(intuition, row).render(), "intuit"))
         except ShireError as exc:
             print(exc.render(), file=sys.stderr)
             return 1
-    _emit("\n\n".join(sections))
+    _emit("\n\n".join(_coloured(text, language) for text, language in sections))
     return 0
+
+
+def _coloured(text: str, language: str | None) -> str:
+    """``text`` highlighted when stdout is a terminal and Pygments is installed."""
+    from shire_dsl.lsp.highlight import highlight, wants_colour
+
+    return highlight(text, language) if language and wants_colour(sys.stdout) else text
 
 
 def _emit(text: str) -> None:
