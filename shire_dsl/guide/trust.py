@@ -62,8 +62,9 @@ from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, Pol
 # row leaves its prior only as far as its evidence has been significant (``gate``, latched).
 # critic: a per-sample verdict, the per-row one refined by a learned head (guide/critic.py).
 TRUST_KINDS = ("off", "advantage", "gated", "critic")
-# What a loss clause without a trust option gets (chosen by measurement: see docs/trust.md).
-DEFAULT_KIND = "advantage"
+# What a loss clause without a trust option gets, chosen on the tuning seeds (CartPole:
+# right, partly wrong and all wrong files; benchmarks/results/trust_tuning/TUNING.md).
+DEFAULT_KIND = "gated"
 
 # Pseudo-samples of unit variance in a row's residual variance (see Trust._compute).
 VARIANCE_PRIOR = 10.0
