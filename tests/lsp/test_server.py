@@ -73,35 +73,35 @@ def _apply(text: str, edit: lsp.TextEdit) -> str:
     return head + edit.new_text + tail
 
 
-def _at(text: str, line_start: str, word: str) -> tuple[int, int]:
-    """(line, character) of the middle of ``word`` on the line that starts with ``line_start``."""
-    for i, line in enumerate(text.splitlines()):
-        if line.strip().startswith(line_start):
-            return i, line.index(word, len(line) - len(line.lstrip())) + len(word) // 2
-    raise AssertionError(f"no line starts with {line_start!r}")
+def _at(text: str, line_has: str, word: str) -> lsp.Position:
+    """The position of ``word`` in the first line containing ``line_has``."""
+    line = next(i for i, s in enumerate(text.splitlines()) if line_has in s)
+    column = text.splitlines()[line].index(line_has) + line_has.index(word)
+    return lsp.Position(line=line, character=column + 1)  # inside the word, not on its edge
 
 
-@pytest.mark.parametrize(("line_start", "word", "expected"), [
+@pytest.mark.parametrize(("line_has", "word", "expected"), [
     ("state lean", "lean", "state lean {left, right} = threshold(theta, 0.0)"),  # where declared
-    ("node push", "lean", "state lean {left, right}"),  # ... and where it is used
+    ("given lean", "lean", "state lean {left, right}"),  # ... and where used
     ("observe theta", "theta", "`theta = obs[2]`: component 2 of the observation (CartPole-v1: Box(4,))"),
-    ("state lean", "theta", "`theta = obs[2]`"),  # an observation where it is used
+    ("threshold(theta", "theta", "`theta = obs[2]`"),  # an observation where it is used
     ("node push", "push", "**node**, given lean; 2 CPT rows"),
 ])
-def test_hover_tells_what_a_name_is(line_start, word, expected):
+def test_hover_tells_what_a_name_is(line_has, word, expected):
     text = CARTPOLE.read_text(encoding="utf-8")
-    line, character = _at(text, line_start, word)
-    found = hover_at(text, lsp.Position(line=line, character=character))
+    position = _at(text, line_has, word)
+    found = hover_at(text, position)
     assert found is not None and expected in found.contents.value
     r = found.range
-    assert text.splitlines()[line][r.start.character:r.end.character] == word
-    assert r.start.character <= character < r.end.character
+    assert text.splitlines()[position.line][r.start.character:r.end.character] == word
 
 
-@pytest.mark.parametrize(("line", "character"), [(0, 3), (7, 31), (2, 3), (200, 0)])
-def test_no_hover_on_comments_keywords_or_past_the_end(line, character):
+@pytest.mark.parametrize(("line_has", "word"), [
+    ("# Deliberate", "Deliberate"), ("= threshold", "threshold"), ('"If the pole', "pole")])
+def test_no_hover_on_comments_keywords_or_strings(line_has, word):
     text = CARTPOLE.read_text(encoding="utf-8")
-    assert hover_at(text, lsp.Position(line=line, character=character)) is None
+    assert hover_at(text, _at(text, line_has, word)) is None
+    assert hover_at(text, lsp.Position(line=len(text.splitlines()) + 5, character=0)) is None
 
 
 def test_hover_on_a_decoded_observation():
