@@ -76,7 +76,7 @@ _FOLD = {
     "floor": lambda x: float(math.floor(x)) if math.isfinite(x) else x,
     "sin": math.sin,
     "cos": math.cos,
-    "exp": lambda x: math.exp(x) if x < 709 else math.inf,
+    "exp": lambda x: math.exp(x) if x < 709.78 else math.inf,  # 709.78: exp's double overflow
     "wrap": _wrap,
     "atan2": math.atan2,
     "hypot": math.hypot,
@@ -110,26 +110,60 @@ def fold(expr: ast.Expr) -> float:
         if expr.id in CONSTANTS:
             return CONSTANTS[expr.id]
         raise NotConstant(expr)
+    if isinstance(expr, ast.Call) and expr.func.name not in _FOLD:
+        raise NotConstant(expr)
+    return fold_node(expr, [fold(c) for c in children(expr)])
+
+
+def children(expr: ast.Expr) -> tuple[ast.Expr, ...]:
+    """The operands of an operator or call; () for a number or a name."""
     if isinstance(expr, ast.Unary):
-        v = fold(expr.operand)
-        if expr.op == "-":
-            return -v
-        if expr.op == "+":
-            return v
-        return float(not v)
+        return (expr.operand,)
     if isinstance(expr, ast.Binary):
-        a, b = fold(expr.left), fold(expr.right)
-        return _binary(expr.op, a, b)
+        return (expr.left, expr.right)
     if isinstance(expr, ast.Call):
-        fn = _FOLD.get(expr.func.name)
-        if fn is None:
-            raise NotConstant(expr)
-        args = [fold(a) for a in expr.args]
-        try:
-            return float(fn(*args))
-        except (ValueError, OverflowError, TypeError):
-            return math.nan
-    raise NotConstant(expr)
+        return expr.args
+    return ()
+
+
+def fold_node(expr: ast.Unary | ast.Binary | ast.Call, args: list[float]) -> float:
+    """The value of one operator or call whose operands folded to ``args``."""
+    if isinstance(expr, ast.Unary):
+        (v,) = args
+        return -v if expr.op == "-" else v if expr.op == "+" else float(not v)
+    if isinstance(expr, ast.Binary):
+        return _binary(expr.op, *args)
+    fn = _FOLD.get(expr.func.name)
+    if fn is None:
+        raise NotConstant(expr)
+    try:
+        return float(fn(*args))
+    except (ValueError, OverflowError, TypeError):
+        return math.nan
+
+
+def why_not_finite(expr: ast.Expr) -> tuple[ast.Expr, str]:
+    """For a constant expression that folds to inf or NaN: the innermost part that does,
+    and a hint saying why (division by zero, sqrt of a negative number, ...)."""
+    parts = children(expr)
+    values = [fold(c) for c in parts]
+    for part, v in zip(parts, values, strict=True):
+        if not math.isfinite(v):
+            return why_not_finite(part)
+    name = expr.func.name if isinstance(expr, ast.Call) else getattr(expr, "op", "")
+    if name == "/" and values[1] == 0:
+        why = "division by zero (1 / 0 is inf, 0 / 0 is NaN); divide by a nonzero constant"
+    elif name == "sqrt":
+        why = "sqrt of a negative number is NaN; take the root of a number >= 0"
+    elif name == "exp":
+        why = "exp(x) overflows a double above x = 709.78; use a smaller exponent"
+    elif name == "mod" and values[1] == 0:
+        why = "mod(x, 0) is NaN; take the remainder by a nonzero constant"
+    elif name in ("+", "-", "*", "/", "hypot"):
+        why = "the result overflows a double (about 1.8e308); use smaller numbers"
+    else:
+        why = "a constant must fold to a finite number"
+    return expr, why
 
 
 def _binary(op: str, a: float, b: float) -> float:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from shire_dsl.lang import ast
 from shire_dsl.lang.envs import EnvSpaces
 from shire_dsl.lang.errors import Diagnostic, Span, close_matches, did_you_mean
-from shire_dsl.lang.functions import CONSTANTS, FUNCTIONS, NotConstant, fold
+from shire_dsl.lang.functions import CONSTANTS, FUNCTIONS, NotConstant, fold, why_not_finite
 
 WILDCARD = "_"  # in a CPT row key: any state of that parent
 
@@ -115,7 +115,8 @@ class Context:
                        "use a number such as 0.5 (pi and arithmetic are allowed)")
             return None
         if not math.isfinite(value):
-            self.error(f"{what} is not a finite number", expr.span,
+            self.error(f"{what} is not a finite number", expr.span, why_not_finite(expr)[1]
+                       if not isinstance(expr, ast.Number) else
                        "thresholds, probabilities and loss options must be finite")
             return None
         if positive and value <= 0:

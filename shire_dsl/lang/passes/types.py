@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from shire_dsl.lang import ast, limits
-from shire_dsl.lang.functions import CONSTANTS, FUNCTIONS
+from shire_dsl.lang.functions import CONSTANTS, FUNCTIONS, children, fold, fold_node, why_not_finite
 from shire_dsl.lang.model import AbstractState, LetVar
 from shire_dsl.lang.passes.context import Context, fmt
 from shire_dsl.lang.passes.scope import Declarations
@@ -26,7 +26,7 @@ def run(ctx: Context, decls: Declarations) -> tuple[list[LetVar], list[AbstractS
     inlined: dict[str, tuple[int, int]] = {}  # bool let -> (depth, size) once inlined
     for item in ctx.tree.items:  # in source order: a let's type is known before it is read
         if isinstance(item, ast.Let):
-            t = expr_type(ctx, item.value)
+            t = run_time_type(ctx, item.value)
             if id(item) in decls.declared:
                 ctx.symbols[item.name.name].type = t or "number"
                 lets.append(LetVar(item.name.name, item.value, t or "number", item.name.span))
@@ -74,6 +74,36 @@ def _inlined_conditions(ctx: Context, item: ast.StateDecl, st: AbstractState,
                       "numbers in fewer steps")
             ok = False
     return st if ok else None
+
+
+def run_time_type(ctx: Context, expr: ast.Expr) -> str | None:
+    """The type of a run-time expression (a let, an encoder's input, a case condition),
+    after holding each of its constant parts to a finite value."""
+    t = expr_type(ctx, expr)
+    if t is not None:
+        _fold_finite(ctx, expr)
+    return t
+
+
+def _fold_finite(ctx: Context, expr: ast.Expr) -> float | None:
+    """The value of ``expr`` if it is constant, else None; a constant part that folds to
+    inf or NaN (``1 / 0``, ``sqrt(-1)``) is reported once, at the innermost such part,
+    since a kernel could only fail on it at run time."""
+    if isinstance(expr, ast.Number):
+        return expr.value
+    if isinstance(expr, ast.Name):
+        return CONSTANTS.get(expr.id)
+    values = [_fold_finite(ctx, c) for c in children(expr)]
+    if any(v is None for v in values):
+        return None
+    value = fold_node(expr, values)
+    if math.isfinite(value):
+        return value
+    part, why = why_not_finite(expr)
+    value = fold(part)
+    word = "NaN" if math.isnan(value) else "inf" if value > 0 else "-inf"
+    ctx.error(f"this constant folds to {word}, not a finite number", part.span, why)
+    return None
 
 
 def expr_type(ctx: Context, expr: ast.Expr) -> str | None:
@@ -146,7 +176,7 @@ def _state(ctx: Context, item: ast.StateDecl, names: tuple[str, ...],
     softness = ctx.constant(item.softness, "softness", positive=True)
     bad = item.softness is not None and softness is None
     if isinstance(enc, ast.Threshold):
-        t = expr_type(ctx, enc.value)
+        t = run_time_type(ctx, enc.value)
         expect(ctx, enc.value, t, "number", "threshold()")
         at = ctx.constant(enc.at, "threshold")
         if len(names) != 2:
@@ -158,7 +188,7 @@ def _state(ctx: Context, item: ast.StateDecl, names: tuple[str, ...],
         return AbstractState(item.name.name, names, "threshold", enc.value, (at,),
                              softness=softness, span=item.name.span)
     if isinstance(enc, ast.Bins):
-        t = expr_type(ctx, enc.value)
+        t = run_time_type(ctx, enc.value)
         expect(ctx, enc.value, t, "number", "bins()")
         edges = [ctx.constant(e, "bin edge") for e in enc.edges]
         if all(e is not None for e in edges):
@@ -200,7 +230,7 @@ def _cases(ctx: Context, item: ast.StateDecl, enc: ast.Cases, names: tuple[str, 
                           "cases are tried in order; later cases would never be reached")
                 bad = True
         else:
-            t = expr_type(ctx, case.condition)
+            t = run_time_type(ctx, case.condition)
             if expect(ctx, case.condition, t, "bool", "a case") is None:
                 bad = True
         cases.append((names.index(case.state.name) if case.state.name in names else -1,
