@@ -350,13 +350,15 @@ def _syntax_hint(exc: UnexpectedToken) -> str | None:
     return None
 
 
-_EXPRS = (ast.Number, ast.Name, ast.Unary, ast.Binary, ast.Call)
+# The nodes that nest a level: an operator or a call (a number or a name is a leaf).
+_LEVELS = (ast.Unary, ast.Binary, ast.Call)
 
 
 def _too_deep(tree: ast.IntuitionFile) -> Diagnostic | None:
     """The first expression nested deeper than ``MAX_NESTING``, as an error; else None.
 
-    An explicit stack of (node, depth); depth counts expression nodes from the outermost."""
+    An explicit stack of (node, depth); depth counts the operators and calls from the
+    outermost, so that ``MAX_NESTING`` of them (a 101-term sum, 100 unary minuses) pass."""
     stack: list[tuple[object, int]] = [(tree, 0)]
     while stack:
         node, depth = stack.pop()
@@ -365,7 +367,7 @@ def _too_deep(tree: ast.IntuitionFile) -> Diagnostic | None:
             continue
         if not dataclasses.is_dataclass(node):
             continue
-        if isinstance(node, _EXPRS):
+        if isinstance(node, _LEVELS):
             depth += 1
             if depth > MAX_NESTING:
                 return _nesting_error(node)

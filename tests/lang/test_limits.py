@@ -14,6 +14,7 @@ from shire_dsl.lang.envs import UnknownEnv
 ROOT = Path(__file__).resolve().parents[2]
 CARTPOLE = (ROOT / "intuitions" / "cartpole.intuit").read_text()
 BAD = Path(__file__).parent / "bad"
+DOC = (ROOT / "docs" / "language.md").read_text()
 
 LET = '''intuition s for "CartPole-v1" {
   observe x = obs[0]
@@ -56,11 +57,79 @@ def test_deep_parentheses_alone_are_fine():
     assert checked.lets[0].expr.id == "x"
 
 
-def test_nesting_limit_is_exact():
-    check_source(LET % " + ".join(["x"] * limits.MAX_NESTING), "t.intuit")  # depth 100
-    assert error(LET % " + ".join(["x"] * (limits.MAX_NESTING + 1)))[:2] == (3, 11)
-    check_source(LET % ("-" * (limits.MAX_NESTING - 1) + "x"), "t.intuit")
-    assert error(LET % ("-" * limits.MAX_NESTING + "x"))[:2] == (3, 11 + limits.MAX_NESTING)
+@pytest.mark.parametrize("shape", ["sum", "minus", "not", "abs", "mixed"])
+def test_nesting_limit_is_where_the_doc_says(shape: str):
+    """docs/language.md: 100 levels, each operator, unary minus, 'not' and call one level."""
+    def nested(levels: int) -> str:
+        if shape == "sum":
+            return " + ".join(["x"] * (levels + 1))  # a chain of `levels` operators
+        if shape == "minus":
+            return "-" * levels + "x"
+        if shape == "not":  # a call, levels - 2 nots and a comparison
+            return "where(" + "not " * (levels - 2) + "x > 0, x, 0)"
+        if shape == "abs":
+            return "abs(" * levels + "x" + ")" * levels
+        return "-abs(" * (levels // 2) + "x" + ")" * (levels // 2)
+    assert "| expression nesting | 100 levels" in DOC and limits.MAX_NESTING == 100
+    checked = check_source(LET % nested(100), "t.intuit")
+    assert checked.lets[0].name == "y"
+    line, column, message = error(LET % nested(102 if shape == "mixed" else 101))
+    assert line == 3 and message == "expression nests more than 100 levels deep"
+    assert column == {"sum": 11, "minus": 111, "not": 17 + 4 * 99, "abs": 411, "mixed": 11 + 5 * 50}[shape]
+
+
+def test_file_size_limit_is_exact(tmp_path: Path):
+    assert "| file size | 64 KiB (65,536 bytes)" in DOC
+    at = tmp_path / "at.intuit"
+    at.write_bytes(CARTPOLE.encode() + b"#" * (limits.MAX_FILE_BYTES - len(CARTPOLE.encode())))
+    assert at.stat().st_size == 65_536
+    check_file(at)
+    past = tmp_path / "past.intuit"
+    past.write_bytes(at.read_bytes() + b"#")
+    with pytest.raises(ShireError, match="file is 65537 bytes, more than the limit of 65536"):
+        check_file(past)
+
+
+def _evidence_file(first: int, second: int) -> str:
+    """Two bins states of ``first`` and ``second`` states: first x second evidence rows."""
+    def bins(name: str, n: int) -> str:
+        states = ", ".join(f"s{i}" for i in range(n))
+        edges = ", ".join(str(i) for i in range(1, n))
+        return f"  state {name} {{{states}}} = bins(x, [{edges}])\n"
+    return ('intuition s for "CartPole-v1" {\n  observe x = obs[0]\n' + bins("a", first)
+            + bins("b", second) + "  node p {l, r} given a, b { default: 0.5, 0.5 }\n"
+            "  actions discrete { 0: p=l  1: p=r }\n}\n")
+
+
+def test_evidence_limit_is_exact():
+    assert "| evidence combinations (rows of the compiled table) | 1,048,576 |" in DOC
+    assert limits.MAX_EVIDENCE == 1024 * 1024
+    check_source(_evidence_file(1024, 1024), "t.intuit")  # 1,048,576 rows: accepted
+    # the smallest count past it that two bins states can make: 1024 x 1025
+    with pytest.raises(ShireError) as info:
+        check_source(_evidence_file(1024, 1025), "t.intuit")
+    assert (5, 8, "the abstract states up to node 'p' give 1049600 evidence combinations, more "
+            "than the limit of 1048576") in [(d.span.line, d.span.column, d.message)
+                                             for d in info.value.errors]
+
+
+def _configs_file(n: int) -> str:
+    """One action node of ``n`` states: n action configurations."""
+    states = ", ".join(f"c{i}" for i in range(n))
+    row = ", ".join(["1"] + ["0"] * (n - 1))
+    return ('intuition s for "CartPole-v1" {\n  observe x = obs[0]\n'
+            "  state lean {left, right} = threshold(x, 0.0)\n"
+            f"  node push {{{states}}} given lean {{ default: {row} }}\n"
+            "  actions discrete { 0: push=c0  1: push=c1 }\n}\n")
+
+
+def test_action_configuration_limit_is_exact():
+    assert "| action configurations (its columns) | 4,096 |" in DOC and limits.MAX_CONFIGS == 4096
+    check_source(_configs_file(4096), "t.intuit")
+    line, column, message = error(_configs_file(4097))
+    assert (line, column) == (4, 8) and message == (
+        "the action nodes up to 'push' give 4097 action configurations, more than the limit "
+        "of 4096")
 
 
 def test_41_two_state_parents_without_default_are_refused_before_enumeration():

@@ -42,9 +42,12 @@ def run(ctx: Context, decls: Declarations) -> tuple[list[LetVar], list[AbstractS
 
 
 def _inlined(expr: ast.Expr, inlined: dict[str, tuple[int, int]]) -> tuple[int, int]:
-    """Depth and node count of ``expr`` with the bool lets it names written in place."""
+    """Depth (operators and calls, as the parser counts) and node count of ``expr`` with
+    the bool lets it names written in place."""
     if isinstance(expr, ast.Name):
-        return inlined.get(expr.id, (1, 1))
+        return inlined.get(expr.id, (0, 1))
+    if isinstance(expr, ast.Number):
+        return 0, 1
     if isinstance(expr, ast.Unary):
         d, n = _inlined(expr.operand, inlined)
         return d + 1, n + 1
