@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
@@ -29,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "policy's, then the agreement rate on confident rows. Two run directories "
                     "(e.g. vanilla and SHIRE) are shown side by side.")
     e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
-    e.add_argument("--episodes", type=int, default=10, metavar="N")
+    e.add_argument("--episodes", type=int, metavar="N", help="episodes to roll out (default 10; "
+                   "20 with --suggest)")
     e.add_argument("--seed", type=int, default=10_000, metavar="S")
     e.add_argument("--intuition", metavar="FILE|NAME",
                    help="score every run against this intuition: a path, a shipped name or "
@@ -37,6 +39,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "a vanilla run against the other run's, or the env's shipped one)")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
+    e.add_argument("--suggest", action="store_true",
+                   help="for each distrusted row, or one whose verdict flips inside it, the value "
+                        "and threshold that split it, as .intuit text (docs/explain.md)")
+    e.add_argument("--suggest-out", metavar="FILE",
+                   help="with --suggest: write the intuition with the best convincing split applied")
     e.set_defaults(func=run_explain)
 
 
@@ -85,6 +92,10 @@ def run_explain(args: argparse.Namespace) -> int:
     from shire_dsl.explain import explain_run, plot, render, scoring_intuitions
 
     _positive("--episodes", args.episodes)
+    if args.suggest_out and not args.suggest:
+        raise UsageError("--suggest-out needs --suggest")
+    if args.suggest and (len(args.run_dirs) > 1 or args.plot):
+        raise UsageError("--suggest takes one run directory and no --plot")
     if len(args.run_dirs) > 2:
         raise UsageError("explain takes one or two run directories")
     for d in args.run_dirs:
@@ -99,9 +110,11 @@ def run_explain(args: argparse.Namespace) -> int:
     override = None
     if args.intuition:
         override = resolve_intuition_path(args.intuition, next(iter(envs.values())))
+    if args.suggest:
+        return _run_suggest(args, override)
     try:
         chosen = scoring_intuitions(args.run_dirs, override)
-        explanations = [explain_run(d, args.episodes, args.seed, path, why)
+        explanations = [explain_run(d, args.episodes or 10, args.seed, path, why)
                         for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -111,4 +124,22 @@ def run_explain(args: argparse.Namespace) -> int:
         print(render(explanations))
     if args.plot:
         print(f"wrote {plot(explanations, Path(args.plot))}")
+    return 0
+
+
+def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
+    from shire_dsl.explain.suggest import render, suggest_run
+
+    try:
+        s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(json.dumps(s.as_dict(), indent=2) if args.json else render(s))
+    if args.suggest_out:
+        out = sys.stderr if args.json else sys.stdout
+        if s.refined is None:
+            print(f"no convincing split: {args.suggest_out} not written", file=out)
+            return 0
+        Path(args.suggest_out).write_text(s.refined, encoding="utf-8")
+        print(f"wrote {args.suggest_out} (the split of row {s.best.label} applied)", file=out)
     return 0
