@@ -69,6 +69,8 @@ def graph_text(ir: IntuitionIR) -> str:
     weights = ", ".join(f"{n} {_num(w)}" for n, w in loss.weights)
     schedule = loss.schedule + (f" {_num(loss.schedule_value)}" if loss.schedule_value is not None
                                 else "")
+    if loss.schedule_window is not None:
+        schedule += f" over {loss.schedule_window} episodes"
     margin = f" margin {_num(loss.margin)}" if loss.kind == "hinge" else ""
     out.append(f"loss: {loss.kind}{margin} weight {weights}, coef {_num(loss.coef)}, "
                f"schedule {schedule}")

@@ -20,10 +20,12 @@ import torch
 
 from shire_dsl.guide.policy_output import PolicyOutput
 
+# The training episodes whose mean return until_reward compares with R, unless the schedule
+# says `over N episodes` (``until_reward:R:N``): one definition, the language's.
+from shire_dsl.lang.model import UNTIL_REWARD_WINDOW
+
 ScheduleKind = Literal["constant", "linear", "until_reward"]
 SCHEDULE_KINDS: tuple[str, ...] = ("constant", "linear", "until_reward")
-# Training episodes whose mean return until_reward compares with R (see CoefSchedule).
-UNTIL_REWARD_WINDOW = 10
 
 
 @runtime_checkable
@@ -69,14 +71,20 @@ class AuxiliaryLoss(Protocol):
     def agreement(self, rows: torch.Tensor, output: PolicyOutput) -> torch.Tensor: ...
 
 
-def parse_schedule(text: str) -> tuple[ScheduleKind, float | None]:
-    """Parse ``constant``, ``linear:N`` or ``until_reward:R``; raise ValueError with a hint."""
+def parse_schedule(text: str) -> tuple[ScheduleKind, float | None, int | None]:
+    """Parse ``constant``, ``linear:N`` or ``until_reward:R[:N]`` into (kind, value,
+    window): the window is until_reward's N episodes (``UNTIL_REWARD_WINDOW`` if not
+    given), None for the others. Raise ValueError with a hint."""
     name, sep, arg = text.strip().partition(":")
     name = name.strip()
     if name == "constant":
         if sep:
             raise ValueError(f"schedule 'constant' takes no value (got {text!r})")
-        return "constant", None
+        return "constant", None, None
+    window = None
+    if name == "until_reward":
+        arg, _, episodes = arg.partition(":")
+        window = _window(text, episodes) if episodes.strip() else UNTIL_REWARD_WINDOW
     if name not in ("linear", "until_reward"):
         raise ValueError(
             f"unknown schedule {text!r}; expected constant, linear:N or until_reward:R"
@@ -92,14 +100,27 @@ def parse_schedule(text: str) -> tuple[ScheduleKind, float | None]:
         raise ValueError(f"schedule {text!r}: value must be finite")
     if name == "linear" and value <= 0:
         raise ValueError(f"schedule {text!r}: the number of steps must be > 0")
-    return name, value  # type: ignore[return-value]
+    return name, value, window  # type: ignore[return-value]
 
 
-def format_schedule(kind: str, value: float | None) -> str:
-    """Inverse of :func:`parse_schedule`."""
+def _window(text: str, episodes: str) -> int:
+    try:
+        n = int(episodes)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"schedule {text!r}: the window {episodes.strip()!r} must be a whole "
+                         "number of episodes >= 1, as in until_reward:200:10")
+    return n
+
+
+def format_schedule(kind: str, value: float | None, window: int | None = None) -> str:
+    """Inverse of :func:`parse_schedule` (the default window is left out)."""
     if kind == "constant" or value is None:
         return kind
     shown = int(value) if kind == "linear" and float(value).is_integer() else value
+    if kind == "until_reward" and window not in (None, UNTIL_REWARD_WINDOW):
+        return f"{kind}:{shown}:{window}"
     return f"{kind}:{shown}"
 
 
@@ -108,17 +129,24 @@ class CoefSchedule:
     """λ(t): constant, linear decay to zero over N steps, or on until a reward is reached.
 
     ``until_reward`` switches the loss off for good (latched) the first time the mean
-    return of the last ``UNTIL_REWARD_WINDOW`` (10) training episodes reaches R. The
-    authors' released code averages 100 episodes; but a pull that itself holds the policy
-    a little below R keeps a 100-episode mean below R for good (the switch never fires),
-    while a 10-episode mean crosses R as soon as the policy can reach it at all. The latch
-    is part of the checkpoint.
+    return of the last ``window`` training episodes (``recent_mean``) reaches R. The
+    default window is 10 (``UNTIL_REWARD_WINDOW``): the authors' released code averages
+    100, but a pull that itself holds the policy a little below R keeps a 100-episode mean
+    below R for good, while a 10-episode mean crosses R as soon as the policy can reach it.
+    The latch is part of the checkpoint.
     """
 
     coef: float
     kind: ScheduleKind = "constant"
     value: float | None = None
     latched_off: bool = False
+    window: int = UNTIL_REWARD_WINDOW
+
+    def recent_mean(self, returns) -> float | None:
+        """The mean of the last ``window`` of ``returns`` (finished training episodes, oldest
+        first; all of them while fewer have finished); None before the first."""
+        recent = list(returns)[-self.window:]
+        return float(sum(recent) / len(recent)) if recent else None
 
     def __call__(self, step: int, recent_return_mean: float | None) -> float:
         if self.kind == "linear":

@@ -83,6 +83,11 @@ class IntuitionLoss:
         return self.checked.loss.schedule_value
 
     @property
+    def schedule_window(self) -> int | None:
+        """until_reward's window of training episodes (None for other schedules)."""
+        return self.checked.loss.schedule_window
+
+    @property
     def soft(self) -> bool:
         return self.ir.soft
 

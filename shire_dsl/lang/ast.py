@@ -231,6 +231,7 @@ class LossDecl:
     coef: Expr | None = None
     schedule: str | None = None  # "constant" | "linear" | "until_reward"
     schedule_value: Expr | None = None
+    schedule_window: Expr | None = None  # until_reward R over N episodes: N
     trust: str | None = None  # "off" | "advantage"
     trust_settings: tuple[TrustSetting, ...] = ()
     span: Span = _span()

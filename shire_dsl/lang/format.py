@@ -130,6 +130,8 @@ def _item(item: ast.Item) -> list[_Line]:
             parts.append(f"coef {expr_text(item.coef)}")
         if item.schedule is not None:
             value = f" {expr_text(item.schedule_value)}" if item.schedule_value is not None else ""
+            if item.schedule_window is not None:
+                value += f" over {expr_text(item.schedule_window)} episodes"
             parts.append(f"schedule {item.schedule}{value}")
         if item.trust is not None:
             parts.append(" ".join([f"trust {item.trust}", *(

@@ -94,6 +94,11 @@ class BoxActionMap:
     lines: tuple[int, ...] = ()
 
 
+# `schedule until_reward R` without `over N episodes`: the mean return of the last 10
+# training episodes is compared with R, in `shire train` and the SB3 callback alike.
+UNTIL_REWARD_WINDOW = 10
+
+
 @dataclass(frozen=True)
 class LossSpec:
     kind: str = "hinge"  # "hinge" | "cross_entropy"
@@ -102,6 +107,8 @@ class LossSpec:
     coef: float = 1.0
     schedule: str = "constant"  # "constant" | "linear" | "until_reward"
     schedule_value: float | None = None
+    # until_reward: the training episodes whose mean return is compared with R (None otherwise).
+    schedule_window: int | None = None
     # Per-evidence-row trust (see shire_dsl.guide.trust); None: the runtime's default.
     trust: str | None = None  # "off" | "advantage"
     trust_prior: float | None = None

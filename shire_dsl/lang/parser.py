@@ -197,7 +197,7 @@ class _ToAst(Transformer_NonRecursive):
                 continue
             spans.append((key, span))
             if key == "schedule":
-                fields["schedule"], fields["schedule_value"] = value
+                fields["schedule"], fields["schedule_value"], fields["schedule_window"] = value
             elif key == "trust":
                 fields["trust"], fields["trust_settings"] = value
             else:
@@ -222,8 +222,8 @@ class _ToAst(Transformer_NonRecursive):
         return "coef", children[0], _meta_span(meta)
 
     def schedule(self, meta, children):
-        kind, value = children
-        return "schedule", (str(kind), value), _meta_span(meta)
+        kind, value, window = children
+        return "schedule", (str(kind), value, window), _meta_span(meta)
 
     def trust(self, meta, children):
         kind, *settings = children

@@ -68,10 +68,11 @@ def resolve_intuition(config: PPOConfig, aux: AuxiliaryLoss | None) -> tuple[PPO
     schedule = config.intuition_schedule
     if schedule is None:
         kind = getattr(aux, "schedule", "constant") or "constant"
-        schedule = format_schedule(kind, getattr(aux, "schedule_value", None))
-    kind, value = parse_schedule(schedule)
+        schedule = format_schedule(kind, getattr(aux, "schedule_value", None),
+                                   getattr(aux, "schedule_window", None))
+    kind, value, window = parse_schedule(schedule)
     config = config.model_copy(update={"intuition_coef": coef, "intuition_schedule": schedule})
-    return config, CoefSchedule(coef, kind, value)
+    return config, CoefSchedule(coef, kind, value, window=window or UNTIL_REWARD_WINDOW)
 
 
 @dataclass
@@ -169,7 +170,8 @@ class PPO:
         self.update_idx = 0
         self.wall_offset = 0.0
         self.episode_count = 0
-        self.ep_returns: deque[float] = deque(maxlen=max(RETURN_WINDOW, c.solve_window))
+        window = self.schedule.window if self.schedule is not None else 0
+        self.ep_returns: deque[float] = deque(maxlen=max(RETURN_WINDOW, c.solve_window, window))
         self.ep_lengths: deque[int] = deque(maxlen=RETURN_WINDOW)
         self.solve = _SolveState()
         self.metrics: list[dict[str, Any]] = []
@@ -558,7 +560,7 @@ class PPO:
                 coef = 0.0
                 if self.aux is not None:
                     # only until_reward reads the return (a list and a mean per update otherwise)
-                    recent = (self._return_mean(UNTIL_REWARD_WINDOW)
+                    recent = (self.schedule.recent_mean(self.ep_returns)
                               if self.schedule.kind == "until_reward" else None)
                     coef = self.schedule(self.global_step, recent)
                     raw = torch.from_numpy(

@@ -42,9 +42,10 @@ class IntuitionTerm:
         return float(self._loss.coef)
 
     @property
-    def schedule(self) -> tuple[str, float | None]:
-        """The file's λ schedule: (``constant`` | ``linear`` | ``until_reward``, its value)."""
-        return self._loss.schedule, self._loss.schedule_value
+    def schedule(self) -> tuple[str, float | None, int | None]:
+        """The file's λ schedule: (``constant`` | ``linear`` | ``until_reward``, its value,
+        until_reward's window of episodes)."""
+        return self._loss.schedule, self._loss.schedule_value, self._loss.schedule_window
 
     def check_observations(self, sample: torch.Tensor) -> None:
         """Raise the compiler's ObservationError if the intuition cannot read ``sample`` [1, ...]."""

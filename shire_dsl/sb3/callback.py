@@ -13,12 +13,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
-from shire_dsl.guide.aux import CoefSchedule, parse_schedule
+from shire_dsl.guide.aux import UNTIL_REWARD_WINDOW, CoefSchedule, parse_schedule
 from shire_dsl.sb3._adapter import TrustTerm
 from shire_dsl.sb3.buffer import IntuitionRolloutBuffer
 from shire_dsl.sb3.policy import IntuitionPolicy
@@ -31,7 +30,8 @@ class IntuitionCallback(BaseCallback):
     """Schedules, prepares and logs the intuition loss of an :class:`IntuitionPolicy`.
 
     :param schedule: ``constant``, ``linear:N`` or ``until_reward:R``; None takes the
-        intuition file's. ``until_reward`` reads the mean return of SB3's last 100 episodes.
+        intuition file's. ``until_reward:R[:N]`` reads the mean return of the
+        last N (default 10) finished episodes, as ``shire train`` does.
     :param trust: per-evidence-row trust (``shire_dsl.guide.trust``), updated once per
         rollout from its actions and advantages: None takes the intuition file's ``trust``
         option (the compiler's default where it has none), ``"off"`` or ``"advantage"``
@@ -74,10 +74,15 @@ class IntuitionCallback(BaseCallback):
             self.model.rollout_buffer_class = IntuitionRolloutBuffer
         buffer.link(policy, self.model.get_vec_normalize_env())
         if self.schedule_text is not None:
-            kind, value = parse_schedule(self.schedule_text)
+            kind, value, window = parse_schedule(self.schedule_text)
         else:
-            kind, value = policy.term.schedule
-        self.schedule = CoefSchedule(policy.base_coef, kind, value)
+            kind, value, window = policy.term.schedule
+        self.schedule = CoefSchedule(policy.base_coef, kind, value,
+                                     window=window or UNTIL_REWARD_WINDOW)
+        kept = self.model.ep_info_buffer.maxlen if self.model.ep_info_buffer is not None else None
+        if kind == "until_reward" and kept is not None and kept < self.schedule.window:
+            raise ValueError(f"until_reward over {self.schedule.window} episodes needs the "
+                             f"model's stats_window_size >= {self.schedule.window} (it is {kept})")
         if self.trust_hook is None and self.trust is None:
             self.trust = policy.term.new_trust(self.trust_kind)
             saved = policy.trust_state()  # a loaded model's: continue from its evidence
@@ -99,10 +104,9 @@ class IntuitionCallback(BaseCallback):
         return rows
 
     def _recent_return(self) -> float | None:
-        episodes = self.model.ep_info_buffer
-        if not episodes:
-            return None
-        return float(np.mean([e["r"] for e in episodes]))
+        """until_reward's mean: the same window of finished episodes as ``shire train``'s."""
+        assert self.schedule is not None
+        return self.schedule.recent_mean(e["r"] for e in self.model.ep_info_buffer or ())
 
     def _on_rollout_end(self) -> None:
         policy: IntuitionPolicy = self.model.policy

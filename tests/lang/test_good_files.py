@@ -71,6 +71,7 @@ def test_checked_model_resolves_everything():
     assert c.action_map.assignments == ((0,), (1,))
     assert c.loss.kind == "cross_entropy" and c.loss.weights == (("push", 2.0),)
     assert (c.loss.schedule, c.loss.schedule_value, c.loss.coef) == ("until_reward", 195.0, 0.5)
+    assert c.loss.schedule_window == 10  # the default window: the last 10 training episodes
     assert c.n_evidence == 6 and c.n_configs == 2
 
 
@@ -84,3 +85,16 @@ def test_taxi_decode_digits():
     c = check_file(ROOT / "intuitions" / "taxi.intuit")
     digits = {o.name: (o.divisor, o.radix) for o in c.observations}
     assert digits == {"row": (100, 5), "col": (20, 5), "passenger": (4, 5), "destination": (1, 4)}
+
+
+def test_until_reward_over_n_episodes_is_the_window_and_formats_back():
+    from shire_dsl.lang import format_source
+
+    text = CARTPOLE.replace("until_reward 195", "until_reward 195 over 100 episodes")
+    c = check_source(text)
+    assert (c.loss.schedule, c.loss.schedule_value, c.loss.schedule_window) == (
+        "until_reward", 195.0, 100)
+    assert "schedule until_reward 195 over 100 episodes" in format_source(text)
+    assert check_source(format_source(text)).loss == c.loss
+    assert check_source(CARTPOLE.replace("until_reward 195", "linear 1000")).loss.schedule_window \
+        is None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -18,6 +19,8 @@ from shire_dsl.ppo.config import (
     parse_override,
     read_config_file,
 )
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_presets_follow_the_zoo():
@@ -156,9 +159,10 @@ def test_bad_values_name_the_key(values, needle):
 
 
 def test_schedules():
-    assert parse_schedule("constant") == ("constant", None)
-    assert parse_schedule("linear:1000") == ("linear", 1000.0)
-    assert parse_schedule("until_reward:195.5") == ("until_reward", 195.5)
+    assert parse_schedule("constant") == ("constant", None, None)
+    assert parse_schedule("linear:1000") == ("linear", 1000.0, None)
+    assert parse_schedule("until_reward:195.5") == ("until_reward", 195.5, 10)
+    assert parse_schedule("until_reward:195.5:100") == ("until_reward", 195.5, 100)
     for bad in ("linear", "linear:-3", "until_reward:x", "cosine:3", "constant:1"):
         with pytest.raises(ValueError):
             parse_schedule(bad)
@@ -261,3 +265,29 @@ def test_example_run_configs_are_valid(monkeypatch, tmp_path):
         config = resolve_config(None, values)
         if config.intuition:
             assert resolve_intuition_path(config.intuition, config.env_id).is_file()
+
+
+def test_until_reward_window_is_one_definition_from_the_file_or_the_flag():
+    from shire_dsl.guide import compile_source
+    from shire_dsl.ppo.trainer import resolve_intuition
+
+    until = CoefSchedule(1.0, "until_reward", 100.0, window=3)
+    assert until.recent_mean([]) is None
+    assert until.recent_mean([500.0, 10.0, 20.0, 30.0]) == 20.0  # the last 3, not all 4
+    assert until.recent_mean([7.0]) == 7.0
+    base = resolve_config("CartPole-v1")
+    text = (ROOT / "intuitions" / "cartpole_angvel.intuit").read_text()
+    for loss, flag, window in [("schedule until_reward 90 over 30 episodes", None, 30),
+                               ("schedule until_reward 90", None, 10),
+                               ("schedule until_reward 90", "until_reward:80:40", 40)]:
+        aux = compile_source(_with_loss(text, loss), "x.intuit")
+        cfg = base.model_copy(update={"intuition_schedule": flag})
+        config, schedule = resolve_intuition(cfg, aux)
+        assert (schedule.kind, schedule.window) == ("until_reward", window)
+        assert parse_schedule(config.intuition_schedule)[2] == window  # saved with the run
+
+
+def _with_loss(text: str, clause: str) -> str:
+    lines = [ln for ln in text.splitlines() if not ln.strip().startswith("loss ")]
+    end = max(i for i, ln in enumerate(lines) if ln.strip() == "}")
+    return "\n".join([*lines[:end], f"  loss hinge {clause}", *lines[end:]]) + "\n"

@@ -312,3 +312,18 @@ def test_a_shipped_intuition_is_found_by_name_from_any_directory(tmp_path, monke
         assert model.policy.intuition_source == CARTPOLE
     with pytest.raises(FileNotFoundError, match="neither"):
         PPO(IntuitionPolicy, _venv("CartPole-v1"), policy_kwargs=dict(intuition="nope.intuit"))
+
+
+def test_until_reward_reads_the_same_window_as_shire_train():
+    from collections import deque
+
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), seed=0, device="cpu")
+    for text, window in [("until_reward:1000", 10), ("until_reward:1000:3", 3)]:
+        callback = IntuitionCallback(schedule=text, agreement=False)
+        model.learn(32, callback=callback)
+        assert callback.schedule.window == window
+        model.ep_info_buffer = deque([{"r": float(r)} for r in range(1, 21)], maxlen=100)
+        assert callback._recent_return() == np.mean(range(21 - window, 21))
+    with pytest.raises(ValueError, match="stats_window_size >= 500"):
+        model.learn(32, callback=IntuitionCallback(schedule="until_reward:1:500"))

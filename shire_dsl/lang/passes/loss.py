@@ -4,7 +4,7 @@ trust) resolved against the action nodes."""
 from __future__ import annotations
 
 from shire_dsl.lang import ast
-from shire_dsl.lang.model import LossSpec
+from shire_dsl.lang.model import UNTIL_REWARD_WINDOW, LossSpec
 from shire_dsl.lang.passes.context import Context, fmt, kind_word
 
 
@@ -53,6 +53,40 @@ def run(ctx: Context, decl: ast.LossDecl | None, action_nodes: tuple[str, ...]) 
                       decl.span, "for example: schedule until_reward 195")
         else:
             schedule_value = ctx.constant(decl.schedule_value, "reward")
+    window = _window(ctx, decl, schedule)
+    trust = _trust(ctx, decl)
+    return LossSpec(
+        kind=decl.kind,
+        margin=margin if margin is not None else 1.0,
+        weights=tuple((n, weights.get(n, 1.0)) for n in action_nodes),
+        coef=coef if coef is not None else 1.0,
+        schedule=schedule,
+        schedule_value=schedule_value,
+        schedule_window=window,
+        trust=decl.trust,
+        trust_prior=trust.get("prior"),
+        trust_rate=trust.get("rate"),
+    )
+
+
+def _window(ctx: Context, decl: ast.LossDecl, schedule: str) -> int | None:
+    """``until_reward R over N episodes``: N (``UNTIL_REWARD_WINDOW`` if not written)."""
+    if schedule != "until_reward":
+        if decl.schedule_window is not None:
+            ctx.error(f"schedule {schedule} takes no 'over N episodes'", decl.schedule_window.span,
+                      "only until_reward reads a window of training episodes")
+        return None
+    if decl.schedule_window is None:
+        return UNTIL_REWARD_WINDOW
+    n = ctx.constant(decl.schedule_window, "the until_reward window", positive=True)
+    if n is not None and not float(n).is_integer():
+        ctx.error(f"the until_reward window must be a whole number of episodes, got {fmt(n)}",
+                  decl.schedule_window.span, "for example: schedule until_reward 200 over 10 episodes")
+        return None
+    return None if n is None else int(n)
+
+
+def _trust(ctx: Context, decl: ast.LossDecl) -> dict[str, float | None]:
     trust: dict[str, float | None] = {}
     for setting in decl.trust_settings:
         if setting.key in trust:
@@ -70,14 +104,4 @@ def run(ctx: Context, decl: ast.LossDecl | None, action_nodes: tuple[str, ...]) 
         else:
             value = ctx.constant(setting.value, "trust rate", positive=True)
         trust[setting.key] = value
-    return LossSpec(
-        kind=decl.kind,
-        margin=margin if margin is not None else 1.0,
-        weights=tuple((n, weights.get(n, 1.0)) for n in action_nodes),
-        coef=coef if coef is not None else 1.0,
-        schedule=schedule,
-        schedule_value=schedule_value,
-        trust=decl.trust,
-        trust_prior=trust.get("prior"),
-        trust_rate=trust.get("rate"),
-    )
+    return trust
