@@ -56,7 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="constant | linear:N | until_reward:R (overrides the file)")
     t.add_argument("--intuition-detach", action="store_true", default=None,
                    help="add the intuition loss with its gradient cut (a control run)")
-    t.add_argument("--steps", type=int, metavar="N", help="total environment steps")
+    t.add_argument("--steps", type=int, metavar="N",
+                   help="total environment steps, rounded up to whole rollouts of num_envs x "
+                        "num_steps (a line says so when it is) (default: the env's preset)")
     t.add_argument("--seed", type=int, metavar="S")
     t.add_argument("--config", metavar="FILE", help="a TOML run config")
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -269,6 +271,9 @@ def _declared_env(path: Path) -> str:
 def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
     from shire_dsl.ppo import PPO
 
+    note = config.rounding_note()
+    if note and not quiet and not resume:
+        print(note, file=sys.stderr)
     try:  # bad combinations of config and env surface here, before any training
         ppo = PPO(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
     except (ValueError, FileExistsError) as exc:

@@ -151,6 +151,18 @@ class PPOConfig(BaseModel):
         return -(-self.total_steps // self.rollout_size)
 
     @property
+    def steps_run(self) -> int:
+        """The steps a run takes: ``total_steps`` rounded up to whole rollouts."""
+        return self.num_updates * self.rollout_size
+
+    def rounding_note(self) -> str | None:
+        """One line saying how ``total_steps`` was rounded up, or None if it was not."""
+        if self.steps_run == self.total_steps:
+            return None
+        return (f"{self.total_steps:,} steps \u2192 {self.steps_run:,}: whole rollouts of "
+                f"{self.num_envs} \u00d7 {self.num_steps:,}")
+
+    @property
     def resolved_solved_reward(self) -> float | None:
         if self.solved_reward is not None:
             return self.solved_reward

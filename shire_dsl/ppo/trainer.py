@@ -132,7 +132,7 @@ class PPO:
         self.config = c = config
         self.aux = aux
         self.run_dir = Path(run_dir) if run_dir is not None else None
-        self.progress = runlog.Progress(c.total_steps, progress, stream)
+        self.progress = runlog.Progress(c.steps_run, progress, stream)
 
         self.envs = make_vec_env(c.env_id, c.num_envs, c.vector_env, c.env_kwargs)
         self.space = space = space_info(

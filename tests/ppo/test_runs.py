@@ -328,3 +328,29 @@ def test_eval_help_says_which_seeds(capsys):
     with pytest.raises(SystemExit):
         main(["eval", "--help"])
     assert "seed + 500,000" in " ".join(capsys.readouterr().out.split())
+
+
+def test_steps_rounded_up_to_whole_rollouts_say_so_once(tmp_path, capsys):
+    cfg = resolve_config("CartPole-v1", overrides=dict(total_steps=1000))
+    rollout = cfg.num_envs * cfg.num_steps
+    assert rollout > 1000 or 1000 % rollout  # the preset cannot run exactly 1,000
+    run = tmp_path / "r"
+    assert main(["train", "--env", "CartPole-v1", "--steps", "1000", "--out", str(run),
+                 "--set", "final_eval_episodes=0"]) == 0
+    err = capsys.readouterr().err
+    line = (f"1,000 steps \u2192 {cfg.steps_run:,}: whole rollouts of {cfg.num_envs} \u00d7 "
+            f"{cfg.num_steps:,}")
+    assert err.count(line) == 1
+    assert f"/{cfg.steps_run:,}" in err and "/1,000" not in err  # the bar counts what runs
+    assert json.loads((run / "result.json").read_text())["total_steps"] == cfg.steps_run
+    assert main(["train", "--env", "CartPole-v1", "--steps", "1000", "-q", "--out",
+                 str(tmp_path / "q"), "--set", "final_eval_episodes=0"]) == 0
+    assert "whole rollouts" not in capsys.readouterr().err
+    exact = resolve_config("CartPole-v1", overrides=dict(total_steps=2 * rollout))
+    assert exact.rounding_note() is None and exact.steps_run == 2 * rollout
+
+
+def test_train_help_says_steps_are_rounded(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    assert "rounded up to whole rollouts" in " ".join(capsys.readouterr().out.split())
