@@ -269,7 +269,7 @@ def test_example_run_configs_are_valid(monkeypatch, tmp_path):
 
 def test_until_reward_window_is_one_definition_from_the_file_or_the_flag():
     from shire_dsl.guide import compile_source
-    from shire_dsl.ppo.trainer import resolve_intuition
+    from shire_dsl.ppo.run import resolve_intuition
 
     until = CoefSchedule(1.0, "until_reward", 100.0, window=3)
     assert until.recent_mean([]) is None
