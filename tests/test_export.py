@@ -110,8 +110,8 @@ def test_help_says_torchscript_is_deprecated(capsys):
     with pytest.raises(SystemExit):
         main(["export", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "--pt2 FILE" in text and "torch.export.load(FILE).module()" in text
-    assert "deprecated by PyTorch in favour of torch.export" in text
+    assert "FILE.pt2 (torch.export" in text and "torch.export.load(FILE).module()" in text
+    assert "TorchScript, deprecated by PyTorch: prefer .pt2" in text
 
 
 def test_sb3_export_predicts_the_policy_s_actions(cartpole_run, tmp_path):

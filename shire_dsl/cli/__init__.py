@@ -46,6 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    from shire_dsl.cli.vocab import HelpFormatter
+
+    for command in sub.choices.values():  # --help shows every default, in every command
+        command.formatter_class = HelpFormatter
     return parser
 
 

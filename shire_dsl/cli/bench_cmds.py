@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
+from shire_dsl.cli.vocab import add_out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "(OUT/runs.jsonl) are skipped and killed runs continue from their "
                     "checkpoint. Writes OUT/table1.md, OUT/table2.md and "
                     "OUT/learning_curves.png.")
-    b.add_argument("--out", default="bench", metavar="DIR", help="grid directory (default: bench)")
+    add_out(b, "DIR", "grid directory", default="bench")
     b.add_argument("--rows", nargs="+", choices=list(ROW_KEYS), metavar="ROW",
                    help=f"rows to run: {', '.join(ROW_KEYS)} (default: every paper row, and the "
                         "control rows when --controls-dir exists)")
@@ -36,8 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="step budget for an env (repeatable); default twice the paper's vanilla "
                         "steps-to-solve")
     b.add_argument("--set", dest="overrides", action="append", default=[], metavar="ENV:KEY=VALUE",
-                   help="train config override for one env's runs (repeatable), "
-                        "e.g. CartPole-v1:n_epochs=10")
+                   help="train config override for one env's runs (repeatable), e.g. "
+                        "CartPole-v1:n_epochs=10: `shire train --set KEY=VALUE` with the env "
+                        "named first, since a grid trains several (docs/cli.md)")
     b.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="runs at once (default: the number of CPUs)")
     b.add_argument("--executor", choices=["local", "ray"], default="local",

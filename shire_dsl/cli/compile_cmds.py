@@ -12,7 +12,8 @@ import tempfile
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
-from shire_dsl.cli.lang_cmds import expand_paths
+from shire_dsl.cli.lang_cmds import INTUITION_PATHS, expand_paths
+from shire_dsl.cli.vocab import add_out, add_quiet
 from shire_dsl.io.fsio import fsync_dir, fsync_file, write_atomic
 
 
@@ -25,9 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "and other BIF readers). Outputs are written atomically: into a temporary "
                     "directory beside DIR, then moved into place, so a failed compile leaves "
                     "nothing half-written. Exit 1 if a file has errors (then nothing is written).")
-    c.add_argument("paths", nargs="+", metavar="FILE|DIR")
-    c.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
-    c.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    c.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
+    add_out(c, "DIR", "output directory (required)", old=("--output",))
+    add_quiet(c)
     c.set_defaults(func=run_compile)
 
     i = sub.add_parser(
@@ -36,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "table (evidence combination -> distribution over action configurations). "
                     "--dot, --kernel and --obs print those views instead (in that order when "
                     "combined).")
-    i.add_argument("path", metavar="FILE")
+    i.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME",
+                   help=INTUITION_PATHS + "; each is inspected in turn")
     i.add_argument("--dot", action="store_true", help="the graph in Graphviz DOT")
     i.add_argument("--kernel", action="store_true", help="the generated kernel's source")
     i.add_argument("--obs", metavar="V1,V2,...",
@@ -62,7 +64,9 @@ def run_compile(args: argparse.Namespace) -> int:
     from shire_dsl.guide import load
     from shire_dsl.lang import ShireError
 
-    out = Path(args.output)
+    if args.out is None:
+        raise UsageError("-o/--out DIR is required: the directory to write into")
+    out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: exists and is not a directory")
     paths = expand_paths(args.paths)
@@ -161,19 +165,26 @@ def parse_obs(text: str) -> list[float]:
 
 
 def run_inspect(args: argparse.Namespace) -> int:
+    obs = parse_obs(args.obs) if args.obs is not None else None
+    paths = expand_paths(args.paths)
+    status = 0
+    for path in paths:
+        if len(paths) > 1:
+            _emit(f"== {path}")
+        status = max(status, _inspect_one(path, args, obs))
+    return status
+
+
+def _inspect_one(path: Path, args: argparse.Namespace, obs: list[float] | None) -> int:
     from shire_dsl.explain import describe
     from shire_dsl.explain.trace import trace
     from shire_dsl.guide import load
     from shire_dsl.lang import ShireError
 
-    obs = parse_obs(args.obs) if args.obs is not None else None
-    path = expand_paths([args.path])
-    if len(path) != 1:
-        raise UsageError(f"{args.path}: inspect takes one file, not a directory of {len(path)}")
     try:
-        intuition = load(path[0])
+        intuition = load(path)
     except ShireError as exc:
-        _print_errors(path[0], exc)
+        _print_errors(path, exc)
         return 1
 
     sections: list[tuple[str, str | None]] = []  # (text, the language that colours it on a terminal)

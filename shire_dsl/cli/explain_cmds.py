@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
+from shire_dsl.cli.lang_cmds import INTUITION_PATHS
+from shire_dsl.cli.vocab import add_format, add_out, add_quiet
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,11 +18,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Roll out the intuition as a policy (the argmax of its action distribution "
                     "mapped to an env action) and a uniformly random policy on the same seeds; "
                     "print both mean returns.")
-    r.add_argument("paths", nargs="+", metavar="FILE|DIR")
-    r.add_argument("--episodes", type=int, default=10, metavar="N")
+    r.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
+    r.add_argument("--episodes", type=int, default=10, metavar="N", help="episodes per policy")
     r.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode")
-    r.add_argument("--max-steps", type=int, metavar="N", help="cut episodes at N steps")
-    r.add_argument("--json", action="store_true", help="one JSON object per file")
+    r.add_argument("--max-steps", type=int, metavar="N",
+                   help="cut episodes at N steps (default: the env's own limit)")
+    add_format(r, "one JSON object per file")
     r.set_defaults(func=run_rollout)
 
     e = sub.add_parser(
@@ -32,18 +35,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
     e.add_argument("--episodes", type=int, metavar="N", help="episodes to roll out (default 10; "
                    "20 with --suggest)")
-    e.add_argument("--seed", type=int, default=10_000, metavar="S")
+    e.add_argument("--seed", type=int, default=10_000, metavar="S", help="seed of the first episode")
     e.add_argument("--intuition", metavar="FILE|NAME",
                    help="score every run against this intuition: a path, a shipped name or "
                         "'default' (default: each run against the intuition it trained with; "
                         "a vanilla run against the other run's, or the env's shipped one)")
-    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_format(e, "a JSON list, one object per run")
     e.add_argument("--plot", metavar="PNG", help="also write a bar chart")
+    add_quiet(e)
     e.add_argument("--suggest", action="store_true",
                    help="for each distrusted row, or one whose verdict flips inside it, the value "
                         "and threshold that split it, as .intuit text (docs/explain.md)")
-    e.add_argument("--suggest-out", metavar="FILE",
-                   help="with --suggest: write the intuition with the best convincing split applied")
+    add_out(e, "FILE", "with --suggest: write the intuition with the best convincing split "
+                       "applied", old=("--suggest-out",))
     e.set_defaults(func=run_explain)
 
 
@@ -69,7 +73,7 @@ def run_rollout(args: argparse.Namespace) -> int:
             status = 1
             continue
         res = rollout_intuition(intuition, args.episodes, args.seed, args.max_steps)
-        if args.json:
+        if args.format == "json":
             print(json.dumps({"file": str(path), **res.as_dict()}))
         else:
             print(f"{path}: {res.env_id}: intuition {res.intuition_mean:.1f} "
@@ -92,8 +96,8 @@ def run_explain(args: argparse.Namespace) -> int:
     from shire_dsl.explain import explain_run, plot, render, scoring_intuitions
 
     _positive("--episodes", args.episodes)
-    if args.suggest_out and not args.suggest:
-        raise UsageError("--suggest-out needs --suggest")
+    if args.out and not args.suggest:
+        raise UsageError("-o/--out FILE needs --suggest (it writes the refined intuition)")
     if args.suggest and (len(args.run_dirs) > 1 or args.plot):
         raise UsageError("--suggest takes one run directory and no --plot")
     if len(args.run_dirs) > 2:
@@ -118,12 +122,14 @@ def run_explain(args: argparse.Namespace) -> int:
                         for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    if args.json:
+    if args.format == "json":
         print(json.dumps([ex.as_dict() for ex in explanations], indent=2))
     else:
         print(render(explanations))
     if args.plot:
-        print(f"wrote {plot(explanations, Path(args.plot))}")
+        wrote = plot(explanations, Path(args.plot))
+        if not args.quiet:
+            print(f"wrote {wrote}", file=sys.stderr if args.format == "json" else sys.stdout)
     return 0
 
 
@@ -134,12 +140,14 @@ def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
         s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    print(json.dumps(s.as_dict(), indent=2) if args.json else render(s))
-    if args.suggest_out:
-        out = sys.stderr if args.json else sys.stdout
+    as_json = args.format == "json"
+    print(json.dumps(s.as_dict(), indent=2) if as_json else render(s))
+    if args.out:
+        out = sys.stderr if as_json else sys.stdout
         if s.refined is None:
-            print(f"no convincing split: {args.suggest_out} not written", file=out)
+            print(f"no convincing split: {args.out} not written", file=out)
             return 0
-        Path(args.suggest_out).write_text(s.refined, encoding="utf-8")
-        print(f"wrote {args.suggest_out} (the split of row {s.best.label} applied)", file=out)
+        Path(args.out).write_text(s.refined, encoding="utf-8")
+        if not args.quiet:
+            print(f"wrote {args.out} (the split of row {s.best.label} applied)", file=out)
     return 0

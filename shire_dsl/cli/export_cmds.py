@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
+from shire_dsl.cli.vocab import add_quiet, alias
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,24 +20,41 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "bounds). The batch dimension is dynamic.",
     )
     x.add_argument("run_dir", metavar="RUN_DIR")
-    x.add_argument("--onnx", metavar="FILE", type=Path,
-                   help="write ONNX (needs pip install 'shire-dsl[export]')")
-    x.add_argument("--pt2", metavar="FILE", type=Path,
-                   help="write a torch.export program (.pt2), loadable with "
-                        "torch.export.load(FILE).module()")
-    x.add_argument("--torchscript", metavar="FILE", type=Path,
-                   help="write TorchScript (deprecated by PyTorch in favour of torch.export: "
-                        "prefer --pt2; kept while torch ships TorchScript)")
-    x.add_argument("--sb3", metavar="DIR", type=Path,
-                   help="write an SB3 PPO model.zip (+ vecnormalize.pkl if the run normalised "
-                        "observations); needs stable-baselines3")
+    x.add_argument("-o", "--out", dest="targets", action="append", type=Path, default=[],
+                   metavar="PATH",
+                   help="write here, the format by the name (repeatable): FILE.onnx (ONNX, "
+                        "needs pip install 'shire-dsl[export]'), FILE.pt2 (torch.export, load "
+                        "with torch.export.load(FILE).module()), FILE.pt (TorchScript, "
+                        "deprecated by PyTorch: prefer .pt2), or a directory (an SB3 PPO "
+                        "model.zip, + vecnormalize.pkl if the run normalised observations; "
+                        "needs stable-baselines3)")
+    add_quiet(x)
+    for kind, what in (("onnx", "FILE.onnx"), ("pt2", "FILE.pt2"), ("torchscript", "FILE.pt"),
+                       ("sb3", "DIR")):
+        alias(x, f"--{kind}", f"-o {what}", kind, type=Path, metavar="PATH")
     x.set_defaults(func=run_export)
 
 
+KINDS = ("onnx", "pt2", "torchscript", "sb3")
+_SUFFIXES = {".onnx": "onnx", ".pt2": "pt2", ".pt": "torchscript", ".ts": "torchscript"}
+
+
+def _kind(path: Path) -> str:
+    """The export format a name asks for: by its suffix; no suffix (or a directory): SB3."""
+    if path.suffix.lower() in _SUFFIXES:
+        return _SUFFIXES[path.suffix.lower()]
+    if path.suffix and not path.is_dir():
+        raise UsageError(f"-o {path}: unknown export format {path.suffix!r} (name a .onnx, .pt2 "
+                         "or .pt file, or a directory for an SB3 model)")
+    return "sb3"
+
+
 def run_export(args: argparse.Namespace) -> int:
-    if not (args.onnx or args.pt2 or args.torchscript or args.sb3):
-        raise UsageError("nothing to export: give --onnx FILE, --pt2 FILE, --torchscript FILE "
-                         "and/or --sb3 DIR")
+    targets = [(_kind(p), p) for p in args.targets] + [
+        (k, getattr(args, k)) for k in KINDS if getattr(args, k, None) is not None]
+    if not targets:
+        raise UsageError("nothing to export: give -o FILE.onnx, -o FILE.pt2, -o FILE.pt and/or "
+                         "-o DIR (an SB3 model)")
     from shire_dsl.export import (
         DeployedPolicy,
         export_onnx,
@@ -54,16 +72,14 @@ def run_export(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
     policy = DeployedPolicy(agent)
+    writers = {"pt2": lambda p: [export_pt2(policy, p)],
+               "torchscript": lambda p: [export_torchscript(policy, p)],
+               "onnx": lambda p: [export_onnx(policy, p)], "sb3": lambda p: export_sb3(agent, p)}
     try:
-        if args.pt2:
-            print(f"wrote {export_pt2(policy, args.pt2)}")
-        if args.torchscript:
-            print(f"wrote {export_torchscript(policy, args.torchscript)}")
-        if args.onnx:
-            print(f"wrote {export_onnx(policy, args.onnx)}")
-        if args.sb3:
-            for path in export_sb3(agent, args.sb3):
-                print(f"wrote {path}")
+        for kind, path in targets:
+            for wrote in writers[kind](path):
+                if not args.quiet:
+                    print(f"wrote {wrote}")
     except ModuleNotFoundError as exc:
         raise UsageError(str(exc)) from None
     return 0

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
+from shire_dsl.cli.vocab import add_out, add_quiet, note
 from shire_dsl.io.fsio import write_atomic
 
 
@@ -20,7 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "uniform rows. It passes `shire check` and `shire rollout` as written.")
     n.add_argument("--env", required=True, metavar="ENV",
                    help="Gymnasium id, e.g. Acrobot-v1, or module:Env-vN")
-    n.add_argument("-o", "--output", metavar="FILE", help="write here (default: stdout)")
+    add_out(n, "FILE", "write here (default: stdout)", old=("--output",))
+    add_quiet(n)
     n.add_argument("--env-kwargs", metavar="JSON", help='gymnasium.make keywords, e.g. \'{"g": 9.0}\'')
     n.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     n.set_defaults(func=run_new)
@@ -38,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--run", metavar="RUN", help="roll out this run directory's greedy policy")
     src.add_argument("--dataset", metavar="NAME", help="a local Minari dataset id")
     src.add_argument("--npz", metavar="FILE", help="an .npz with `obs` [N, ...] and `actions` [N, ...]")
-    f.add_argument("-o", "--output", metavar="OUT", help="write the fitted file here (default: stdout)")
+    add_out(f, "OUT", "write the fitted file here (default: stdout)", old=("--output",))
+    add_quiet(f)
     f.add_argument("--prior-strength", type=float, default=10.0, metavar="N",
                    help="pseudo-samples each written row is worth (default 10; 0: maximum likelihood)")
     f.add_argument("--episodes", type=int, default=20, metavar="N",
@@ -71,15 +74,14 @@ def run_new(args: argparse.Namespace) -> int:
         text = skeleton_text(env_shape(args.env, kwargs), kwargs)
     except SkeletonError as exc:
         raise UsageError(str(exc)) from None
-    if args.output is None:
+    if args.out is None:
         sys.stdout.write(text)
         return 0
-    out = Path(args.output)
+    out = Path(args.out)
     if out.exists() and not args.force:
         raise UsageError(f"-o {out}: exists (pass --force to overwrite it)")
     write_atomic(out, text)
-    print(f"{out}: skeleton for {args.env}; next: shire check {out} && shire rollout {out}",
-          file=sys.stderr)
+    note(args, f"{out}: skeleton for {args.env}; next: shire check {out} && shire rollout {out}")
     return 0
 
 
@@ -106,11 +108,11 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError(f"{pairs.origin}: {exc.diagnostics[0].message}") from None
     if args.diff:
         print(diff_text(intuition, fit), file=sys.stderr)
-    if args.output is None:
+    if args.out is None:
         sys.stdout.write(text)
     else:
-        write_atomic(Path(args.output), text)
-        print(f"{args.output}: fitted from {pairs.origin} ({pairs.n} samples)", file=sys.stderr)
+        write_atomic(Path(args.out), text)
+        note(args, f"{args.out}: fitted from {pairs.origin} ({pairs.n} samples)")
     return 0
 
 

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError
+from shire_dsl.cli.vocab import add_quiet, note
 from shire_dsl.io.fsio import write_atomic  # beside the target, fsynced, renamed over it
 
 
@@ -14,18 +15,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("check", help="check .intuit files and print a summary of each",
                        description="Parse and check .intuit files (directories are searched "
                                    "for *.intuit). Exit 0 if all are valid, 1 on errors.")
-    p.add_argument("paths", nargs="+", metavar="FILE|DIR")
-    p.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    p.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
+    add_quiet(p)
     p.add_argument("--no-warnings", action="store_true", help="do not print warnings")
     p.add_argument("--format", choices=("text", "json"), default="text",
-                   help="text (default): diagnostics on stderr, a summary per file on stdout; "
-                        "json: one JSON list of every diagnostic on stdout (for editors and CI)")
+                   help="text: diagnostics on stderr, a summary per file on stdout; json: one "
+                        "JSON list of every diagnostic on stdout (for editors and CI)")
     p.set_defaults(func=run_check)
 
     f = sub.add_parser("fmt", help="print the canonical form of an .intuit file",
                        description="Print the canonical form; --write rewrites the file in place "
                                    "(atomically), --check exits 1 if it is not canonical.")
-    f.add_argument("paths", nargs="+", metavar="FILE")
+    f.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
+    add_quiet(f)
     mode = f.add_mutually_exclusive_group()
     mode.add_argument("-w", "--write", action="store_true", help="rewrite the files in place")
     mode.add_argument("--check", action="store_true",
@@ -33,8 +35,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.set_defaults(func=run_fmt)
 
 
+INTUITION_PATHS = (".intuit files, directories (searched for *.intuit) or shipped intuitions by "
+                   "name, e.g. cartpole")
+
+
 def expand_paths(paths: list[str]) -> list[Path]:
-    """Files as given, directories expanded to their *.intuit files (sorted)."""
+    """Files as given, directories expanded to their *.intuit files (sorted), and shipped
+    intuitions by name (``cartpole``, ``cartpole.intuit``)."""
+    from shire_dsl import registry
+
     out: list[Path] = []
     for raw in paths:
         p = Path(raw)
@@ -46,7 +55,11 @@ def expand_paths(paths: list[str]) -> list[Path]:
         elif p.exists():
             out.append(p)
         else:
-            raise UsageError(f"{raw}: no such file or directory")
+            try:
+                out.append(registry.resolve_intuition(raw))
+            except LookupError as exc:
+                raise UsageError(str(exc).replace("no such file", "no such file or directory",
+                                                  1)) from None
     return out
 
 
@@ -81,11 +94,10 @@ def run_check(args: argparse.Namespace) -> int:
             continue
         warnings = [] if args.no_warnings else [*checked.warnings, *_table_warnings(checked)]
         found += warnings
-        if args.format == "text":
+        if args.format == "text" and not args.quiet:  # -q: errors only
             for w in warnings:
                 print(w.render(), file=sys.stderr)
-            if not args.quiet:
-                print(summary(checked))
+            print(summary(checked))
     if args.format == "json":
         print(json.dumps([d.to_json() for d in found], indent=2))
     return 1 if failed else 0
@@ -120,7 +132,7 @@ def run_fmt(args: argparse.Namespace) -> int:
         elif args.write:
             if formatted != text:
                 write_atomic(path, formatted)
-                print(f"{path}: reformatted", file=sys.stderr)
+                note(args, f"{path}: reformatted")
         else:
             sys.stdout.write(formatted)
     return status

@@ -11,6 +11,7 @@ from typing import Any
 
 from shire_dsl import registry
 from shire_dsl.cli import UsageError, env_kwargs
+from shire_dsl.cli.vocab import add_format, add_out, add_quiet
 
 # Flags that change the config; --resume continues with the saved config, so not with these.
 _CONFIG_FLAGS = ("env", "env_kwargs", "hyperparams", "hyperparams_key", "intuition", "intuition_coef",
@@ -48,36 +49,40 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--hyperparams-key", metavar="KEY",
                    help="the entry of --hyperparams to read (default: --env; without --env the "
                         "key is the env id)")
-    t.add_argument("--intuition", metavar="FILE",
-                   help="an .intuit file, or 'default' for the shipped one for ENV")
+    t.add_argument("--intuition", metavar="FILE|NAME",
+                   help="an .intuit file, a shipped intuition by name (e.g. cartpole), or "
+                        "'default' for the shipped one for ENV (default: none, a vanilla run)")
     t.add_argument("--intuition-coef", type=float, metavar="X",
                    help="coefficient of the intuition loss (overrides the file)")
     t.add_argument("--intuition-schedule", metavar="S",
-                   help="constant | linear:N | until_reward:R (overrides the file)")
+                   help="constant | linear:N | until_reward:R[:N episodes, default 10] "
+                        "(default: the file's)")
     t.add_argument("--intuition-detach", action="store_true", default=None,
                    help="add the intuition loss with its gradient cut (a control run)")
     t.add_argument("--steps", type=int, metavar="N",
                    help="total environment steps, rounded up to whole rollouts of num_envs x "
                         "num_steps (a line says so when it is) (default: the env's preset)")
-    t.add_argument("--seed", type=int, metavar="S")
+    t.add_argument("--seed", type=int, metavar="S", help="(default: the config's, 0)")
     t.add_argument("--config", metavar="FILE", help="a TOML run config")
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="set any config key (repeatable), e.g. --set n_epochs=4")
-    t.add_argument("--num-envs", type=int, metavar="N")
+                   help="set any config key (repeatable), e.g. --set n_epochs=4; `shire bench "
+                        "--set ENV:KEY=VALUE` sets one in the grid's runs of ENV (docs/cli.md)")
+    t.add_argument("--num-envs", type=int, metavar="N", help="parallel envs (default: the env's preset)")
     t.add_argument("--async", dest="vector_async", action="store_true", default=None,
                    help="step the envs in subprocesses (gymnasium AsyncVectorEnv)")
-    t.add_argument("--stop-on-solve", action="store_true", default=None,
-                   help="end the run at the confirmed solved state")
+    t.add_argument("--stop-on-solve", action=argparse.BooleanOptionalAction, default=None,
+                   help="end the run at the confirmed solved state, or not (default: the "
+                        "config's, off)")
     t.add_argument("--solved-reward", type=float, metavar="R",
                    help="override the Solved State Reward")
     t.add_argument("--tensorboard", action="store_true", default=None,
                    help="also write TensorBoard logs to RUN/tb")
-    t.add_argument("--out", metavar="DIR", help="run directory (default: runs/<env>-<tag>-s<seed>-<time>)")
+    add_out(t, "DIR", "run directory (default: runs/<env>-<tag>-s<seed>-<time>)")
     t.add_argument("--resume", metavar="DIR", help="continue a killed run from its checkpoint")
     t.add_argument("--print-config", action="store_true",
                    help="print the resolved config (as config.toml would hold it) and exit "
                         "without training")
-    t.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    add_quiet(t)
     t.set_defaults(func=run_train)
 
     e = sub.add_parser("eval", help="evaluate a trained run's policy",
@@ -100,6 +105,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--record", metavar="NAME",
                    help="also save the episodes as the local Minari dataset NAME (e.g. "
                         "cartpole/ppo-v0; under MINARI_DATASETS_PATH), for shire fit --dataset")
+    add_format(e, "one JSON object: mean, std, episodes, returns, mode, seed")
     e.set_defaults(func=run_eval)
 
 
@@ -316,6 +322,16 @@ def run_eval(args: argparse.Namespace) -> int:
     res = agent.evaluate(args.episodes, seed=args.seed, deterministic=deterministic)
     greedy = agent.config.eval_deterministic if deterministic is None else deterministic
     mode = "greedy" if greedy else "stochastic"
+    if args.format == "json":
+        import json
+
+        from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
+
+        seed = eval_seed(agent.config.seed, FINAL_EVAL) if args.seed is None else args.seed
+        print(json.dumps({"run_dir": str(run_dir), "env_id": agent.config.env_id, **res.as_dict(),
+                          "returns": list(res.returns), "mode": mode, "seed": seed,
+                          "policy_steps": agent.step}))
+        return 0
     print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
           f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
     sys.stdout.flush()
