@@ -11,7 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS, expand_paths
 from shire_dsl.cli.vocab import add_out, add_quiet
 from shire_dsl.io.fsio import fsync_dir, fsync_file, write_atomic
@@ -45,6 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trace one observation: comma-separated values of a Box observation, or "
                         "the integer of a Discrete one (write --obs=-0.1,0,... when the first "
                         "value is negative)")
+    env_kwargs.add_flag(i, "the file is checked against, and --obs read for, the env these make")
     i.set_defaults(func=run_inspect)
 
 
@@ -182,7 +183,7 @@ def _inspect_one(path: Path, args: argparse.Namespace, obs: list[float] | None) 
     from shire_dsl.lang import ShireError
 
     try:
-        intuition = load(path)
+        intuition = load(path, env_kwargs=env_kwargs.parse(args.env_kwargs))
     except ShireError as exc:
         _print_errors(path, exc)
         return 1

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.vocab import add_quiet, alias
 
 
@@ -32,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     for kind, what in (("onnx", "FILE.onnx"), ("pt2", "FILE.pt2"), ("torchscript", "FILE.pt"),
                        ("sb3", "DIR")):
         alias(x, f"--{kind}", f"-o {what}", kind, type=Path, metavar="PATH")
+    env_kwargs.add_flag(x, "laid over the run's own env_kwargs (the SB3 model's env)")
     x.set_defaults(func=run_export)
 
 
@@ -68,8 +69,8 @@ def run_export(args: argparse.Namespace) -> int:
     if not (Path(args.run_dir) / "config.toml").is_file():
         raise UsageError(f"{args.run_dir}: not a run directory (no config.toml)")
     try:
-        agent = load_agent(args.run_dir)
-    except (FileNotFoundError, ConfigError) as exc:
+        agent = load_agent(args.run_dir, env_kwargs.parse(args.env_kwargs))
+    except (FileNotFoundError, ConfigError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     policy = DeployedPolicy(agent)
     writers = {"pt2": lambda p: [export_pt2(policy, p)],

@@ -74,11 +74,13 @@ def _episode(env, act, seed: int, max_steps: int | None) -> float:
 
 
 def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
-                      max_steps: int | None = None) -> RolloutResult:
-    """Mean return of acting greedily on ``intuition`` alone, and of a random policy."""
+                      max_steps: int | None = None,
+                      env_kwargs: dict[str, Any] | None = None) -> RolloutResult:
+    """Mean return of acting greedily on ``intuition`` alone, and of a random policy, on
+    ``gymnasium.make(env_id, **env_kwargs)`` (check the intuition with the same kwargs)."""
     import gymnasium as gym
 
-    env = gym.make(intuition.env_id)
+    env = gym.make(intuition.env_id, **dict(env_kwargs or {}))
     try:
         ours = [_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
                          max_steps) for i in range(episodes)]
@@ -317,9 +319,10 @@ def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: i
 
 
 def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
-                intuition_path: str | Path | None = None, why: str | None = None
-                ) -> Explanation:
-    """Roll out a run's greedy policy and tabulate it by abstract-state combination.
+                intuition_path: str | Path | None = None, why: str | None = None,
+                env_kwargs: dict[str, Any] | None = None) -> Explanation:
+    """Roll out a run's greedy policy and tabulate it by abstract-state combination, on the
+    env it trained on (``env_kwargs`` laid over the run's own).
 
     Without ``intuition_path`` the run is scored as :func:`scoring_intuitions` says."""
 
@@ -331,9 +334,9 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
     elif why is None:
         why = scoring_intuitions([run_dir], intuition_path)[0][1]
     path = intuition_path
-    agent = load_agent(run_dir)
+    agent = load_agent(run_dir, env_kwargs)
     config = agent.config
-    intuition = shire_dsl.load(path)
+    intuition = shire_dsl.load(path, env_kwargs=config.env_kwargs)
     if intuition.env_id != config.env_id:
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
     combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
