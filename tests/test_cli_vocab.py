@@ -143,3 +143,15 @@ def test_export_old_flags_are_aliases_of_out():
     assert [_kind(p) for p in args.targets] == ["onnx", "pt2", "sb3"]
     assert _options(_commands()["export"])["--onnx"].help == argparse.SUPPRESS
     assert main(["export", "RUN", "-o", "p.zip2"]) == 2  # no such run: a usage error first
+
+
+def test_docs_cli_md_lists_every_command_and_flag():
+    doc = (ROOT / "docs" / "cli.md").read_text()
+    for name, parser in _commands().items():
+        assert f"### `shire {name}`" in doc, name
+        section = doc.split(f"### `shire {name}`")[1].split("### `shire ")[0]
+        for action in parser._actions:
+            if action.help == argparse.SUPPRESS or isinstance(action, argparse._HelpAction):
+                continue
+            for flag in action.option_strings:
+                assert f"`{flag}`" in section, (name, flag)
