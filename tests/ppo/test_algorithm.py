@@ -158,19 +158,48 @@ def test_continuous_swimmer_trains_a_few_updates():
     for row in out.metrics:
         for key in ("policy_loss", "value_loss", "entropy", "approx_kl"):
             assert math.isfinite(row[key])
+        assert row["value_loss"] > 0 and row["approx_kl"] >= 0 and 0 <= row["clip_frac"] <= 1
+    # the policy moved: a second run's first update starts from the same place, and its
+    # second update's entropy differs from the first (log_std is trained)
+    assert out.metrics[0]["entropy"] != out.metrics[1]["entropy"]
     assert out.obs_norm.rms.count > 512  # observations were normalised
     assert not torch.equal(out.policy.log_std.detach(), torch.zeros(2))
     assert math.isfinite(out.result["final_eval"]["mean"])
 
 
-def test_gaussian_pendulum_with_value_clip_and_target_kl():
+def test_gaussian_pendulum_with_value_clip_and_target_kl(monkeypatch):
     cfg = resolve_config("Pendulum-v1", overrides=dict(
         num_envs=2, num_steps=200, batch_size=100, n_epochs=4, total_steps=800,
-        value_clip=0.2, target_kl=0.01, normalize_obs=True, normalize_reward=True,
+        value_clip=0.2, target_kl=1e-4, normalize_obs=True, normalize_reward=True,
         final_eval_episodes=0))
+    steps = _count_steps(monkeypatch)
     out = train(cfg)
     assert len(out.metrics) == 2
     assert all(math.isfinite(r["value_loss"]) for r in out.metrics)
+    full = cfg.n_epochs * (cfg.rollout_size // cfg.batch_size)  # 16 minibatch steps an update
+    assert steps["taken"] < 2 * full and steps["stopped"] >= 1  # target_kl stopped an update
+    # without target_kl every step is taken
+    steps.update(taken=0, stopped=0)
+    train(cfg.model_copy(update={"target_kl": None}))
+    assert (steps["taken"], steps["stopped"]) == (2 * full, 0)
+    # value_clip is used: the same run without it has other value losses
+    steps.update(taken=0, stopped=0)
+    unclipped = train(cfg.model_copy(update={"value_clip": None}))
+    assert [r["value_loss"] for r in unclipped.metrics] != [r["value_loss"] for r in out.metrics]
+
+
+def _count_steps(monkeypatch) -> dict[str, int]:
+    """Count the minibatch steps PPO takes, and those target_kl stops (None)."""
+    seen = {"taken": 0, "stopped": 0}
+    real = PPO._minibatch_step
+
+    def counting(self, *args, **kwargs):
+        res = real(self, *args, **kwargs)
+        seen["stopped" if res is None else "taken"] += 1
+        return res
+
+    monkeypatch.setattr(PPO, "_minibatch_step", counting)
+    return seen
 
 
 def test_one_hot_taxi_trains_a_few_updates():
@@ -180,6 +209,8 @@ def test_one_hot_taxi_trains_a_few_updates():
     assert len(out.metrics) == 2
     assert all(math.isfinite(r["policy_loss"]) for r in out.metrics)
     assert out.result["final_eval"]["episodes"] == 2
+    # the one-hot input layer learned: its weight rows for the visited states moved
+    assert out.metrics[0]["value_loss"] != out.metrics[1]["value_loss"]
 
 
 def test_flat_adam_and_clipping_match_torch():

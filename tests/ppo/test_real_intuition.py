@@ -21,6 +21,18 @@ def _aux(name: str):
     return shire_dsl.load(intuition_path(name))
 
 
+def _following(aux, raw: torch.Tensor, n: int, sign: float):
+    """A confident policy output on the intuition's preferred actions (sign 1) or away from
+    them (sign -1)."""
+    from shire_dsl.guide.policy_output import GaussianOutput
+
+    pref = aux.preferred_action(raw)
+    if aux.spec.discrete_actions:
+        onehot = torch.nn.functional.one_hot(pref, n).float()
+        return CategoricalOutput.from_logits(sign * 20.0 * onehot)
+    return GaussianOutput(sign * 3.0 * pref.float(), torch.full((n,), 0.1))
+
+
 def test_every_default_intuition_is_for_its_env_and_satisfies_the_protocol():
     """Each shipped default does what the protocol says on real observations of its env:
     rows once per rollout, a differentiable scalar loss on the policy's output, an
@@ -48,9 +60,14 @@ def test_every_default_intuition_is_for_its_env_and_satisfies_the_protocol():
         loss = aux.loss(rows, output)
         assert loss.dim() == 0 and torch.isfinite(loss)
         loss.backward()
-        assert param.grad is not None  # differentiable in the policy's output
-        agreement = float(aux.agreement(rows, output))
-        assert math.isnan(agreement) or 0.0 <= agreement <= 1.0
+        assert param.grad is not None and param.grad.abs().sum() > 0  # it pulls on the policy
+        # A policy that does what the intuition prefers loses less than the uniform one, and
+        # one that does the opposite more; it agrees on every confident row, the other never.
+        follow, against = _following(aux, raw, n, 1.0), _following(aux, raw, n, -1.0)
+        with torch.no_grad():
+            assert float(aux.loss(rows, follow)) < float(loss) < float(aux.loss(rows, against)), env_id
+            agree, disagree = float(aux.agreement(rows, follow)), float(aux.agreement(rows, against))
+        assert (agree, disagree) == (1.0, 0.0), env_id
         trust = aux.new_trust("advantage")
         assert trust is not None and trust.values().shape == (aux.ir.n_evidence,)
         assert aux.new_trust("advantage") is not trust  # one per run: the loss holds no state
@@ -103,8 +120,10 @@ def test_compiled_intuitions_train_on_one_hot_and_gaussian_paths(env_id, name, e
     out = train(cfg, aux=_aux(name))
     assert len(out.metrics) == 2
     for row in out.metrics:
-        assert math.isfinite(row["intuition_loss"]) and row["intuition_loss"] >= 0
-        assert 0.0 <= row["agreement"] <= 1.0 or math.isnan(row["agreement"])
+        # a policy that starts near uniform is pulled on: the hinge is strictly positive, and
+        # the rollouts meet confident rows, so the agreement is a number
+        assert math.isfinite(row["intuition_loss"]) and row["intuition_loss"] > 0
+        assert 0.0 <= row["agreement"] <= 1.0
         assert row["intuition_coef"] == out.config.intuition_coef > 0
 
 
