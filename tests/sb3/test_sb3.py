@@ -287,7 +287,8 @@ def test_training_without_the_callback_is_an_error_not_a_silent_no_op():
 def test_an_intuition_for_other_observations_fails_at_construction():
     from shire_dsl.guide import ObservationError
 
-    with pytest.raises(ObservationError):
+    with pytest.raises(ObservationError, match=r"CartPole-v1 observations must be a batch of "
+                       r"shape \[B, 4\]; got shape \[1, 3\]"):
         PPO(IntuitionPolicy, _venv("Pendulum-v1"), policy_kwargs=dict(intuition=CARTPOLE), device="cpu")
 
 
@@ -327,3 +328,22 @@ def test_until_reward_reads_the_same_window_as_shire_train():
         assert callback._recent_return() == np.mean(range(21 - window, 21))
     with pytest.raises(ValueError, match="stats_window_size >= 500"):
         model.learn(32, callback=IntuitionCallback(schedule="until_reward:1:500"))
+
+
+@pytest.mark.parametrize("extra", [[], ["--normalize"]])
+def test_the_sb3_example_runs_end_to_end(tmp_path, extra):
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / "model"
+    proc = subprocess.run([sys.executable, str(root / "examples" / "sb3_cartpole.py"),
+                           "--steps", "512", "--out", str(out), *extra],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / "model.zip").is_file()
+    line = proc.stdout.strip().splitlines()[-1]
+    assert line.startswith("cartpole_angvel: eval return ")
+    mean = float(line.split("eval return ")[1].split()[0])
+    assert 8.0 <= mean <= 500.0  # a CartPole return, from the reloaded zip
+    assert "intuition_loss" in proc.stdout and "agreement" in proc.stdout  # in SB3's own log
