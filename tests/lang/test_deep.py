@@ -12,6 +12,8 @@ import random
 import tempfile
 from pathlib import Path
 
+import pytest
+import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -120,7 +122,16 @@ def test_compile_and_trace_whatever_the_checker_accepts(text: str):
         return
     intuition = compile_source(text, "deep.intuit")  # codegen walks the depth the checker let by
     assert intuition.table.shape == (4, 2)
-    trace(intuition, [0.1, 0.2, 0.3, -0.4]).render()
+    obs = [0.1, 0.2, 0.3, -0.4]
+    try:
+        t = trace(intuition, obs)
+    except ShireError as exc:  # a deep let that overflows at this observation: both refuse it
+        assert "inf" in exc.errors[0].message or "NaN" in exc.errors[0].message
+        return
+    # the trace's walk through the text lands where the generated kernel does
+    kernel_q = intuition.intuition(torch.tensor([obs], dtype=torch.float64))[0]
+    assert list(t.q.values()) == pytest.approx(kernel_q.tolist(), abs=1e-9)
+    assert t.render().startswith("trace of deep for CartPole-v1")
 
 
 @settings(max_examples=30, deadline=None,
@@ -130,7 +141,14 @@ def test_the_cli_commands_exit_0_or_1(text: str):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "deep.intuit"
         path.write_text(text)
-        codes = [main(["check", "-q", str(path)]), main(["fmt", "--check", str(path)]),
-                 main(["compile", "-q", "-o", str(Path(tmp) / "out"), str(path)]),
-                 main(["inspect", str(path), "--obs=0.1,0.2,0.3,-0.4"])]
-    assert all(c in (0, 1) for c in codes), codes  # 3 would be an internal error
+        check, fmt, compiled, inspected = (
+            main(["check", "-q", str(path)]), main(["fmt", "--check", str(path)]),
+            main(["compile", "-q", "-o", str(Path(tmp) / "out"), str(path)]),
+            main(["inspect", str(path), "--obs=0.1,0.2,0.3,-0.4"]))
+    # the commands agree: compile and inspect succeed exactly when check does (inspect may
+    # still refuse the one observation, with 1), and fmt only fails on a file check refuses
+    # or one it would rewrite; never 2 (usage) or 3 (internal)
+    assert compiled == check and fmt in (0, 1) and inspected in (check, 1)
+    assert check == 1 or inspected in (0, 1)
+    if check == 1:
+        assert inspected == 1

@@ -34,7 +34,12 @@ def test_run_directory_layout(tmp_path):
     rows = read_metrics(run / "metrics.csv")
     assert tuple(rows[0]) == METRICS_COLUMNS
     assert [int(r["update"]) for r in rows] == list(range(1, 9))
-    assert all(r["agreement"] and r["intuition_loss"] for r in rows)
+    for r, kept in zip(rows, out.metrics, strict=True):  # the file holds what train returned
+        agreement, loss = float(r["agreement"]), float(r["intuition_loss"])
+        assert 0.0 <= agreement <= 1.0 and math.isfinite(loss) and loss > 0  # "nan" fails here
+        assert agreement == pytest.approx(kept["agreement"]) and loss == pytest.approx(
+            kept["intuition_loss"])
+        assert float(r["intuition_coef"]) == 0.5
     result = json.loads((run / "result.json").read_text())
     assert result == json.loads(json.dumps(out.result))
     assert result["final_eval"]["episodes"] == 3 and result["intuition_coef"] == 0.5
