@@ -110,7 +110,7 @@ class LossSpec:
     # until_reward: the training episodes whose mean return is compared with R (None otherwise).
     schedule_window: int | None = None
     # Per-evidence-row trust (see shire_dsl.guide.trust); None: the runtime's default.
-    trust: str | None = None  # "off" | "advantage"
+    trust: str | None = None  # "off" | "advantage" | "gated" | "critic"
     trust_prior: float | None = None
     trust_rate: float | None = None
 

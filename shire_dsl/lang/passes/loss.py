@@ -94,7 +94,7 @@ def _trust(ctx: Context, decl: ast.LossDecl) -> dict[str, float | None]:
             continue
         if decl.trust == "off":
             ctx.error(f"trust off takes no {setting.key}", setting.span,
-                      "write 'trust advantage' to learn a trust per evidence row")
+                      "write 'trust advantage', 'trust gated' or 'trust critic' to learn one")
         if setting.key == "prior":
             value = ctx.constant(setting.value, "trust prior", nonnegative=True)
             if value is not None and value > 1:
