@@ -28,6 +28,8 @@ from shire_dsl.ppo.policy import ActorCritic
 
 CHECKPOINT_FORMAT = 1
 
+__all__ = ["Run", "TrainOutput", "eval_seed", "intuition_step", "resolve_intuition", "train"]
+
 
 def resolve_intuition(config: PPOConfig, aux: AuxiliaryLoss | None) -> tuple[PPOConfig, CoefSchedule | None]:
     """Fill ``intuition_coef``/``intuition_schedule`` from the aux object where the config
