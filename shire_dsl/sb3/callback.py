@@ -3,10 +3,11 @@
 At the start of training it makes sure the model collects into an
 :class:`~shire_dsl.sb3.buffer.IntuitionRolloutBuffer` linked to the policy and to the
 ``VecNormalize`` wrapper (if any), and that ``model.policy_kwargs`` carries the intuition's
-text. At the end of every rollout (after SB3 has computed the advantages, before it trains):
-λ(t) from the schedule, the rows of the intuition loss from the rollout's raw observations,
-per-evidence-row trust (or one's own hook), and ``train/intuition_loss``,
-``train/intuition_coef``, ``train/trust_mean`` and ``train/agreement`` through SB3's logger.
+text. At the end of every rollout (after SB3 has computed the advantages, before it trains)
+the intuition step our PPO takes too (:mod:`shire_dsl.guide.step`): λ(t) from the schedule,
+the rows of the intuition loss from the rollout's raw observations, per-evidence-row trust
+(or one's own hook), the agreement; then ``train/intuition_loss``, ``train/intuition_coef``,
+``train/trust_mean`` and ``train/agreement`` through SB3's logger.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
 from shire_dsl.guide.aux import CoefSchedule, parse_schedule
+from shire_dsl.guide.step import IntuitionStep, Rollout
 from shire_dsl.sb3._adapter import TrustTerm
 from shire_dsl.sb3.buffer import IntuitionRolloutBuffer
 from shire_dsl.sb3.policy import IntuitionPolicy
@@ -53,6 +55,7 @@ class IntuitionCallback(BaseCallback):
         self.trust: TrustTerm | None = None
         self.log_agreement = agreement
         self.schedule: CoefSchedule | None = None
+        self.intuition_step: IntuitionStep | None = None
 
     # -- setup ---------------------------------------------------------------------------
     def _init_callback(self) -> None:
@@ -83,6 +86,11 @@ class IntuitionCallback(BaseCallback):
             saved = policy.trust_state()  # a loaded model's: continue from its evidence
             if self.trust is not None and saved is not None:
                 self.trust.load_state_dict(saved)
+        custom = type(self).update_trust is not IntuitionCallback.update_trust
+        trusted = self.trust_hook is not None or self.trust is not None or custom
+        self.intuition_step = IntuitionStep(_PolicyIntuition(policy), self.schedule,
+                                            _CallbackTrust(self) if trusted else None,
+                                            self.log_agreement)
 
     def _on_step(self) -> bool:
         return True
@@ -107,31 +115,53 @@ class IntuitionCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         policy: IntuitionPolicy = self.model.policy
         buffer: IntuitionRolloutBuffer = self.model.rollout_buffer
-        assert self.schedule is not None
-        needs_return = self.schedule.kind == "until_reward"
-        coef = self.schedule(self.num_timesteps, self._recent_return() if needs_return else None)
-        policy.intuition_coef = coef
-
+        assert self.intuition_step is not None
         last_loss = policy.pop_intuition_loss()  # the previous train()'s minibatches
         if last_loss is not None:
             self.logger.record("train/intuition_loss", last_loss)
-        self.logger.record("train/intuition_coef", coef)
-
-        raw = buffer.raw_obs()
-        rows = policy.prepare_rows(raw)
-        # The rollout policy's output (before this rollout's update): trust and agreement.
-        dist = (policy.rollout_distribution(buffer.obs())
-                if self.log_agreement or self.trust is not None else None)
-        device = rows.device
+        device = policy.device
         actions = torch.as_tensor(buffer.swap_and_flatten(buffer.actions), device=device)
         if isinstance(self.model.action_space, spaces.Discrete):
             actions = actions.reshape(-1).long()
         advantages = torch.as_tensor(
             buffer.swap_and_flatten(buffer.advantages), device=device).reshape(-1)
-        trained_rows = self.update_trust(rows, raw, actions, advantages, dist)
-        buffer.intuition_rows = trained_rows if coef > 0 else None
+        # The rollout policy's output (before this rollout's update): trust and agreement.
+        rollout = Rollout(buffer.raw_obs().to(device), actions, advantages,
+                          lambda: policy.rollout_distribution(buffer.obs()))
+        out = self.intuition_step(rollout, self.num_timesteps, self._recent_return)
+        policy.intuition_coef = out.coef
+        buffer.intuition_rows = out.rows if out.coef > 0 else None
         if self.trust is not None:
             policy.keep_trust_state(self.trust.state_dict())  # saved with the model
-            self.logger.record("train/trust_mean", self.trust.mean())
-        if self.log_agreement and dist is not None:
-            self.logger.record("train/agreement", policy.agreement(rows, dist))
+        for key, value in out.log().items():
+            if value is not None:
+                self.logger.record(f"train/{key}", value)
+
+
+class _PolicyIntuition:
+    """The policy's intuition as the intuition step reads it (rows on the policy's device)."""
+
+    def __init__(self, policy: IntuitionPolicy):
+        self.policy = policy
+
+    def prepare(self, raw_obs: torch.Tensor) -> torch.Tensor:
+        return self.policy.prepare_rows(raw_obs)
+
+    def agreement(self, rows: torch.Tensor, dist: torch.distributions.Distribution) -> float:
+        return self.policy.agreement(rows, dist)
+
+
+class _CallbackTrust:
+    """The callback's :meth:`IntuitionCallback.update_trust` in the trust's place of the
+    intuition step (so that a hook, a subclass or a replaced method is what runs)."""
+
+    def __init__(self, callback: IntuitionCallback):
+        self.callback = callback
+
+    def step(self, rows: torch.Tensor, raw_obs: torch.Tensor, actions: torch.Tensor,
+             advantages: torch.Tensor, dist: torch.distributions.Distribution) -> torch.Tensor:
+        return self.callback.update_trust(rows, raw_obs, actions, advantages, dist)
+
+    def mean(self) -> float | None:
+        trust = self.callback.trust
+        return None if trust is None else trust.mean()

@@ -23,7 +23,6 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 
 from shire_dsl import registry
 from shire_dsl.guide import compile_source
-from shire_dsl.guide.trust import Trust
 from shire_dsl.sb3._adapter import intuition_term
 
 
@@ -82,14 +81,10 @@ class IntuitionPolicy(ActorCriticPolicy):
         self.base_coef = float(self.term.coef if intuition_coef is None else intuition_coef)
         self.intuition_coef = self.base_coef
         self._check_spaces(observation_space)
-        # The per-evidence-row trust's running evidence: IntuitionCallback copies it here after
-        # every rollout, so that model.save() and PPO.load() carry it (as buffers of the
-        # state dict) and a run continued after loading keeps its verdicts.
-        n_evidence = self.intuition.ir.n_evidence
-        self.register_buffer("intuition_trust_sums",
-                             torch.zeros(len(Trust.SUMS), n_evidence, dtype=torch.float64))
-        self.register_buffer("intuition_trust_seen", torch.zeros(n_evidence, dtype=torch.float64))
-        self.register_buffer("intuition_trust_updates", torch.zeros((), dtype=torch.int64))
+        # The trust's state_dict(), whatever its kind: IntuitionCallback copies it here after
+        # every rollout, so that model.save() and PPO.load() carry it (as the module's extra
+        # state) and a run continued after loading keeps its verdicts.
+        self._trust_state: dict[str, Any] | None = None
         self._bound: tuple[torch.Tensor, torch.Tensor] | None = None
         self._loss_sum = torch.zeros(())
         self._loss_count = 0
@@ -106,18 +101,28 @@ class IntuitionPolicy(ActorCriticPolicy):
     # -- the trust's evidence, saved with the model --------------------------------------
     def trust_state(self) -> dict[str, Any] | None:
         """The trust state kept by :meth:`keep_trust_state` (None before any rollout)."""
-        updates = int(self.intuition_trust_updates)
-        if updates == 0:
-            return None
-        return {"sums": self.intuition_trust_sums.cpu(), "seen": self.intuition_trust_seen.cpu(),
-                "updates": updates}
+        return self._trust_state
 
     def keep_trust_state(self, state: dict[str, Any]) -> None:
-        """Store a trust's ``state_dict()`` in the policy's buffers."""
-        with torch.no_grad():
-            self.intuition_trust_sums.copy_(torch.as_tensor(state["sums"]))
-            self.intuition_trust_seen.copy_(torch.as_tensor(state["seen"]))
-            self.intuition_trust_updates.fill_(int(state["updates"]))
+        """Keep a trust's ``state_dict()`` (tensors and plain values), saved with the model."""
+        self._trust_state = {k: v.detach().cpu().clone() if isinstance(v, torch.Tensor) else v
+                             for k, v in state.items()}
+
+    def get_extra_state(self) -> dict[str, Any]:
+        return {"trust": self._trust_state}
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        self._trust_state = state.get("trust")
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # A model saved before the trust state was the module's extra state kept it in three
+        # buffers (sums, seen, updates): read them as the state they were.
+        legacy = [prefix + f"intuition_trust_{k}" for k in ("sums", "seen", "updates")]
+        if all(k in state_dict for k in legacy):
+            sums, seen, updates = (state_dict.pop(k) for k in legacy)
+            state_dict.setdefault(prefix + "_extra_state", {"trust": None if int(updates) == 0 else
+                                  {"sums": sums.cpu(), "seen": seen.cpu(), "updates": int(updates)}})
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # -- the rows of one minibatch -------------------------------------------------------
     def bind_rows(self, obs: torch.Tensor, rows: torch.Tensor) -> None:

@@ -312,3 +312,41 @@ def test_a_shipped_intuition_is_found_by_name_from_any_directory(tmp_path, monke
         assert model.policy.intuition_source == CARTPOLE
     with pytest.raises(FileNotFoundError, match="neither"):
         PPO(IntuitionPolicy, _venv("CartPole-v1"), policy_kwargs=dict(intuition="nope.intuit"))
+
+
+def test_the_step_is_the_one_our_ppo_takes():
+    from shire_dsl.guide.step import IntuitionStep
+    from shire_dsl.ppo import Run, resolve_config
+
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), device="cpu")
+    callback = IntuitionCallback()
+    model.learn(32, callback=callback)
+    run = Run(resolve_config("CartPole-v1", overrides=dict(final_eval_episodes=0)),
+              aux=compile_source(CARTPOLE))
+    assert type(callback.intuition_step) is type(run.ppo.intuition) is IntuitionStep
+    run.ppo.envs.close()
+
+
+def test_the_trust_state_is_saved_whatever_its_shape(tmp_path):
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), device="cpu")
+    state = {"kind": "another", "table": torch.arange(6.0).reshape(2, 3), "updates": 4}
+    model.policy.keep_trust_state(state)  # what another trust kind's state_dict() might be
+    model.save(tmp_path / "model.zip")
+    kept = PPO.load(tmp_path / "model.zip", device="cpu").policy.trust_state()
+    assert kept["kind"] == "another" and kept["updates"] == 4
+    assert torch.equal(kept["table"], state["table"])
+
+
+def test_a_model_saved_with_the_old_trust_buffers_still_loads():
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), device="cpu")
+    n_evidence = model.policy.intuition.ir.n_evidence
+    old = {k: v for k, v in model.policy.state_dict().items() if k != "_extra_state"}
+    old.update(intuition_trust_sums=torch.ones(4, n_evidence, dtype=torch.float64),
+               intuition_trust_seen=torch.full((n_evidence,), 2.0, dtype=torch.float64),
+               intuition_trust_updates=torch.tensor(3))
+    model.policy.load_state_dict(old)  # strict, as SB3 loads
+    kept = model.policy.trust_state()
+    assert kept["updates"] == 3 and torch.equal(kept["sums"], old["intuition_trust_sums"])
