@@ -204,11 +204,93 @@ def _configurations(up: torch.Tensor) -> torch.Tensor:
 
 
 LossFn = Callable[[torch.Tensor, Any], torch.Tensor]
+Constants = Callable[[torch.device, torch.dtype], LossConstants]
 
 
-def loss_function(spec: LossSpec, constants: Callable[[torch.device, torch.dtype], LossConstants]
-                  ) -> LossFn:
-    """The per-minibatch loss (rows, output) -> scalar for ``spec``'s form, unchecked."""
+def loss_function(spec: LossSpec, constants: Constants) -> LossFn:
+    """The per-minibatch loss (rows, output) -> scalar for ``spec``'s form, unchecked.
+
+    Discrete forms are fused (:class:`FusedDiscreteLoss`): one autograd node whose forward
+    also computes the gradient, instead of the five to eight nodes the plain ops make,
+    each of which costs microseconds of autograd bookkeeping at PPO's minibatch sizes."""
+    if not spec.discrete_actions:
+        return autograd_loss_function(spec, constants)
+    value_and_grad = _discrete_value_and_grad(spec, constants)
+    reference = autograd_loss_function(spec, constants)
+
+    def fused(rows, out):
+        log_probs = out.log_probs
+        if not (torch.is_grad_enabled() and log_probs.requires_grad):
+            return reference(rows, out)  # no gradient wanted: the value alone
+        return FusedDiscreteLoss.apply(log_probs, rows, value_and_grad)
+    return fused
+
+
+class FusedDiscreteLoss(torch.autograd.Function):
+    """A Discrete intuition loss as one node: forward computes the value and its gradient
+    with respect to the normalised log-probabilities (no graph); backward scales that
+    gradient by the incoming one. Checked against the plain ops in tests/guide."""
+
+    @staticmethod
+    def forward(ctx, log_probs, rows, value_and_grad):
+        value, grad = value_and_grad(rows, log_probs.detach())
+        ctx.save_for_backward(grad)
+        return value
+
+    @staticmethod
+    def backward(ctx, grad_output):
+        (grad,) = ctx.saved_tensors
+        return grad * grad_output, None, None
+
+
+def _discrete_value_and_grad(spec: LossSpec, constants: Constants):
+    """(rows, log_probs) -> (loss, d loss / d log_probs) for a Discrete form; with
+    p = exp(log_probs), d/d log_probs = p * d/dp."""
+    kind, n = spec.row_kind, spec.loss_columns
+    if kind == "affine":  # mean(R p)
+        def affine(rows, logp):
+            p = logp.exp()
+            rp = rows[:, :n] * p
+            return rp.mean(), rp / rp.numel()
+        return affine
+    if kind == "hinge":  # mean(relu(C - G z)), z = p @ S
+        j = n // 2
+
+        def hinge(rows, logp):
+            p = logp.exp()
+            score = constants(rows.device, p.dtype).score_cols
+            g = rows[:, j:n]
+            h = rows[:, :j] - g * (p @ score)
+            dz = torch.where(h > 0, g, 0.0) / -h.numel()
+            return h.clamp_min(0.0).mean(), p * (dz @ score.T)
+        return hinge
+    if kind == "ce_actions":  # mean(R max(logp, log floor))
+        def ce_actions(rows, logp):
+            r = rows[:, :n]
+            value = (r * logp.clamp_min(_LOG_LOG_FLOOR)).mean()
+            return value, torch.where(logp >= _LOG_LOG_FLOOR, r, 0.0) / r.numel()
+        return ce_actions
+
+    def ce_configs(rows, logp):  # mean(R log max(p A, floor))
+        p = logp.exp()
+        to_config = constants(rows.device, p.dtype).action_to_config
+        pc = p @ to_config
+        r = rows[:, :n]
+        value = (r * torch.log(pc.clamp_min(LOG_FLOOR))).mean()
+        dpc = torch.where(pc >= LOG_FLOOR, r / pc.clamp_min(LOG_FLOOR), 0.0) / r.numel()
+        return value, p * (dpc @ to_config.T)
+    return ce_configs
+
+
+LossFn = Callable[[torch.Tensor, Any], torch.Tensor]
+
+
+def autograd_loss_function(spec: LossSpec,
+                           constants: Callable[[torch.device, torch.dtype], LossConstants]
+                           ) -> LossFn:
+    """The per-minibatch loss (rows, output) -> scalar for ``spec``'s form, unchecked, as
+    plain differentiable tensor ops: the reference the fused Discrete losses are tested
+    against, and the Box losses themselves."""
     kind, n = spec.row_kind, spec.loss_columns
     if spec.discrete_actions:
         if kind == "affine":
@@ -271,5 +353,5 @@ def output_type(spec: LossSpec) -> type:
     return CategoricalOutput if spec.discrete_actions else GaussianOutput
 
 
-__all__ = ["CONFIDENCE_MARGIN", "LOG_FLOOR", "LossConstants", "LossSpec", "agreement",
-           "loss_function", "output_type"]
+__all__ = ["CONFIDENCE_MARGIN", "LOG_FLOOR", "FusedDiscreteLoss", "LossConstants", "LossSpec",
+           "agreement", "autograd_loss_function", "loss_function", "output_type"]

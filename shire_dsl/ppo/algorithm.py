@@ -237,17 +237,19 @@ class PPO:
             for _epoch in range(c.n_epochs):
                 yield whole
             return
+        keys = ("obs", "actions", "logprobs", "advantages", "returns") + (
+            ("values",) if value_clip else ())
         for _epoch in range(c.n_epochs):
             perm = torch.from_numpy(self.rng.permutation(B))
+            # one gather per tensor and epoch; each minibatch is then a slice (a view)
+            s = {k: batch[k].index_select(0, perm) for k in keys}
+            s_rows = None if rows is None else rows.index_select(0, perm)
             for start in range(0, B, c.batch_size):
-                idx = perm[start : start + c.batch_size]
-                yield Minibatch(
-                    batch["obs"].index_select(0, idx), batch["actions"].index_select(0, idx),
-                    batch["logprobs"].index_select(0, idx),
-                    neg_normalized(b_adv.index_select(0, idx)),
-                    batch["returns"].index_select(0, idx),
-                    batch["values"].index_select(0, idx) if value_clip else None,
-                    None if rows is None else rows.index_select(0, idx))
+                mb = slice(start, start + c.batch_size)
+                yield Minibatch(s["obs"][mb], s["actions"][mb], s["logprobs"][mb],
+                                neg_normalized(s["advantages"][mb]), s["returns"][mb],
+                                s["values"][mb] if value_clip else None,
+                                None if s_rows is None else s_rows[mb])
 
     def _minibatch_step(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
                         entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
