@@ -152,7 +152,7 @@ def _write(path: Path, text: str) -> None:
 
 
 def load_overhead(path: Path) -> dict[str, float] | None:
-    """Per-intuition µs/sample at batch 2048 from ``benchmarks/overhead.py --json``."""
+    """Per-intuition µs/sample at batch 2048 from ``python -m shire_dsl.bench.overhead --json``."""
     if not path.exists():
         return None
     data: Any = json.loads(path.read_text())

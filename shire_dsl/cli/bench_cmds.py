@@ -46,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--tables-only", action="store_true",
                    help="do not run anything; rebuild the tables and plots from runs.jsonl")
     b.add_argument("--overhead", metavar="FILE",
-                   help="overhead JSON from benchmarks/overhead.py --json (default: OUT/overhead.json, "
+                   help="overhead JSON from python -m shire_dsl.bench.overhead --json (default: OUT/overhead.json, "
                         "measured if missing)")
     b.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     b.add_argument("--pack", action="store_true",
@@ -157,12 +157,9 @@ def run_bench(args: argparse.Namespace) -> int:
 
 
 def _measure_overhead(path: Path) -> None:
-    script = Path(__file__).resolve().parents[2] / "benchmarks" / "overhead.py"
-    if not script.exists():
-        print(f"note: {script} not found; table2.md needs --overhead FILE", file=sys.stderr)
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run([sys.executable, str(script), "--json", str(path), "--batch-sizes", "2048",
+    path.parent.mkdir(parents=True, exist_ok=True)  # the benchmark ships in the package
+    proc = subprocess.run([sys.executable, "-m", "shire_dsl.bench.overhead", "--json", str(path),
+                           "--batch-sizes", "2048",
                            "--min-time", "0.2", "--pgmpy-samples", "100"],
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:

@@ -173,3 +173,14 @@ def test_a_shire_train_child_dies_with_its_grid(tmp_path):
         for pid in children:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
+
+
+def test_the_overhead_benchmark_ships_in_the_package():
+    # shire bench runs it as a module: found after a plain install, no walk up the tree
+    import importlib.util
+    import inspect
+
+    from shire_dsl.cli import bench_cmds
+
+    assert importlib.util.find_spec("shire_dsl.bench.overhead") is not None
+    assert '"benchmarks"' not in inspect.getsource(bench_cmds)
