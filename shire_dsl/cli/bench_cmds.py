@@ -46,8 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--tables-only", action="store_true",
                    help="do not run anything; rebuild the tables and plots from runs.jsonl")
     b.add_argument("--overhead", metavar="FILE",
-                   help="overhead JSON from python -m shire_dsl.bench.overhead --json (default: OUT/overhead.json, "
-                        "measured if missing)")
+                   help="overhead JSON from python -m shire_dsl.bench.overhead --json "
+                        "(default: OUT/overhead.json, measured if missing)")
     b.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     b.add_argument("--pack", action="store_true",
                    help="after the tables: prepare OUT for committing (each recorded run keeps "
