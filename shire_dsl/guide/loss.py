@@ -207,23 +207,25 @@ LossFn = Callable[[torch.Tensor, Any], torch.Tensor]
 Constants = Callable[[torch.device, torch.dtype], LossConstants]
 
 
-def loss_function(spec: LossSpec, constants: Constants) -> LossFn:
+def loss_function(spec: LossSpec, constants: Constants, fused: bool = False) -> LossFn:
     """The per-minibatch loss (rows, output) -> scalar for ``spec``'s form, unchecked.
 
-    Discrete forms are fused (:class:`FusedDiscreteLoss`): one autograd node whose forward
-    also computes the gradient, instead of the five to eight nodes the plain ops make,
-    each of which costs microseconds of autograd bookkeeping at PPO's minibatch sizes."""
-    if not spec.discrete_actions:
+    ``fused``: a Discrete form as one autograd node (:class:`FusedDiscreteLoss`) whose
+    forward also computes the gradient. Not the default: measured in process against the
+    plain ops (CartPole, 256 rows, interleaved, thread CPU time) it cost more, not less (a
+    Python autograd.Function and the ops of its hand-written gradient outweigh the graph it
+    saves at these sizes)."""
+    if not (fused and spec.discrete_actions):
         return autograd_loss_function(spec, constants)
     value_and_grad = _discrete_value_and_grad(spec, constants)
     reference = autograd_loss_function(spec, constants)
 
-    def fused(rows, out):
+    def fused_loss(rows, out):
         log_probs = out.log_probs
         if not (torch.is_grad_enabled() and log_probs.requires_grad):
             return reference(rows, out)  # no gradient wanted: the value alone
         return FusedDiscreteLoss.apply(log_probs, rows, value_and_grad)
-    return fused
+    return fused_loss
 
 
 class FusedDiscreteLoss(torch.autograd.Function):

@@ -60,7 +60,7 @@ def test_fused_loss_and_gradient_match_autograd(name, dtype):
     rows = k.row_table.index_select(0, evidence).clone()
     rows[:, :spec.loss_columns] *= weight
     logits = 3 * torch.randn(300, spec.n_actions, generator=gen, dtype=dtype)
-    fused, reference = loss_function(spec, constants), autograd_loss_function(spec, constants)
+    fused, reference = loss_function(spec, constants, True), autograd_loss_function(spec, constants)
     v_fused, g_fused = _value_and_grad(fused, rows, logits)
     v_ref, g_ref = _value_and_grad(reference, rows, logits)
     torch.testing.assert_close(v_fused, v_ref, rtol=0, atol=1e-6)
@@ -78,7 +78,8 @@ def test_shipped_intuitions_fused_gradient_matches_autograd(path):
     logits = torch.randn(256, aux.spec.n_actions, dtype=torch.float64,
                          generator=torch.Generator().manual_seed(1))
     reference = autograd_loss_function(aux.spec, aux.constants)
-    v_fused, g_fused = _value_and_grad(aux.loss, rows, logits)
+    fused = loss_function(aux.spec, aux.constants, fused=True)
+    v_fused, g_fused = _value_and_grad(fused, rows, logits)
     v_ref, g_ref = _value_and_grad(reference, rows, logits)
     torch.testing.assert_close(v_fused, v_ref, rtol=0, atol=1e-6)
     torch.testing.assert_close(g_fused, g_ref, rtol=0, atol=1e-6)
@@ -90,7 +91,7 @@ def test_without_gradient_the_value_is_the_same():
     k = LossConstants(spec, table, torch.device("cpu"), torch.float32)
     rows = k.row_table.expand(4, -1)
     log_probs = torch.log_softmax(torch.randn(4, spec.n_actions), -1)
-    fused = loss_function(spec, lambda d, t: k)
+    fused = loss_function(spec, lambda d, t: k, fused=True)
     with torch.no_grad():
         value = fused(rows, CategoricalOutput(log_probs, log_probs.exp()))
     assert not value.requires_grad
