@@ -65,14 +65,14 @@ def intuition_step(config: PPOConfig, aux: AuxiliaryLoss | None
         return config, None
     trust = None  # per-evidence-row trust: this run's own state (the intuition is stateless)
     new_trust = getattr(aux, "new_trust", None)  # optional: see AuxiliaryLoss
-    if new_trust is None and config.intuition_trust == "advantage":
+    if new_trust is None and config.intuition_trust not in (None, "off"):
         raise ValueError(f"intuition_trust: the auxiliary loss {aux!r} has no new_trust()")
     if new_trust is not None:
         trust = new_trust(config.intuition_trust, config.intuition_trust_prior,
                           config.intuition_trust_rate, config.intuition_trust_memory)
     t = trust.settings if trust is not None else None
     config = config.model_copy(update={
-        "intuition_trust": "advantage" if t else "off",
+        "intuition_trust": t.kind if t else "off",
         "intuition_trust_prior": t.prior if t else None,
         "intuition_trust_rate": t.rate if t else None,
         "intuition_trust_memory": t.memory if t else None})

@@ -69,14 +69,18 @@ class IntuitionPolicy(ActorCriticPolicy):
         model's ``policy_kwargs``, so that ``model.save()`` keeps the intuition itself).
     :param intuition_coef: λ; None takes the ``coef`` of the intuition's ``loss`` line.
         The callback's schedule updates it once per rollout.
+    :param env_kwargs: the ``gymnasium.make`` keyword arguments the env was made with, where
+        they change its spaces: the intuition is checked against the env they make.
     Every other argument is ``ActorCriticPolicy``'s.
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, lr_schedule,
-                 *args: Any, intuition: str, intuition_coef: float | None = None, **kwargs: Any):
+                 *args: Any, intuition: str, intuition_coef: float | None = None,
+                 env_kwargs: dict[str, Any] | None = None, **kwargs: Any):
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self.intuition_source, file = read_intuition(intuition)
-        self.intuition = compile_source(self.intuition_source, file)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.intuition = compile_source(self.intuition_source, file, self.env_kwargs)
         self.term = intuition_term(self.intuition)
         self.base_coef = float(self.term.coef if intuition_coef is None else intuition_coef)
         self.intuition_coef = self.base_coef
@@ -96,6 +100,8 @@ class IntuitionPolicy(ActorCriticPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(intuition=self.intuition_source, intuition_coef=self.base_coef)
+        if self.env_kwargs:
+            data.update(env_kwargs=self.env_kwargs)
         return data
 
     # -- the trust's evidence, saved with the model --------------------------------------
@@ -104,9 +110,9 @@ class IntuitionPolicy(ActorCriticPolicy):
         return self._trust_state
 
     def keep_trust_state(self, state: dict[str, Any]) -> None:
-        """Keep a trust's ``state_dict()`` (tensors and plain values), saved with the model."""
-        self._trust_state = {k: v.detach().cpu().clone() if isinstance(v, torch.Tensor) else v
-                             for k, v in state.items()}
+        """Keep a copy of a trust's ``state_dict()`` (tensors and plain values, nested as it
+        likes), saved with the model."""
+        self._trust_state = _copied(state)
 
     def get_extra_state(self) -> dict[str, Any]:
         return {"trust": self._trust_state}
@@ -117,11 +123,17 @@ class IntuitionPolicy(ActorCriticPolicy):
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # A model saved before the trust state was the module's extra state kept it in three
         # buffers (sums, seen, updates): read them as the state they were.
+        # (and, for a while, a critic's heads as the extra state {"trust_critic": ...}).
         legacy = [prefix + f"intuition_trust_{k}" for k in ("sums", "seen", "updates")]
         if all(k in state_dict for k in legacy):
             sums, seen, updates = (state_dict.pop(k) for k in legacy)
-            state_dict.setdefault(prefix + "_extra_state", {"trust": None if int(updates) == 0 else
-                                  {"sums": sums.cpu(), "seen": seen.cpu(), "updates": int(updates)}})
+            extra = state_dict.get(prefix + "_extra_state")
+            critic = extra.get("trust_critic") if isinstance(extra, dict) else None
+            trust = None if int(updates) == 0 else {"sums": sums.cpu(), "seen": seen.cpu(),
+                                                    "updates": int(updates)}
+            if trust is not None and critic is not None:
+                trust["critic"] = critic
+            state_dict[prefix + "_extra_state"] = {"trust": trust}
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # -- the rows of one minibatch -------------------------------------------------------
@@ -183,3 +195,14 @@ class IntuitionPolicy(ActorCriticPolicy):
     def agreement(self, rows: torch.Tensor, dist: torch.distributions.Distribution) -> float:
         """Share of confident samples where the policy's top action is the intuition's."""
         return float(self.term.agreement(rows, dist))
+
+
+def _copied(value: Any) -> Any:
+    """A detached CPU copy of a (nested) state: the trust goes on changing its own."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu().clone()
+    if isinstance(value, dict):
+        return {k: _copied(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_copied(v) for v in value)
+    return value
