@@ -143,8 +143,10 @@ def test_save_and_load_keep_the_intuition_text_not_its_path(tmp_path):
     assert loaded.policy.intuition_source == CARTPOLE
     assert loaded.policy.intuition.name == "cartpole_angvel"
     obs = torch.randn(16, 4)
-    for a, b in zip(model.policy.state_dict().values(), loaded.policy.state_dict().values(), strict=True):
-        torch.testing.assert_close(a, b)
+    saved, back = model.policy.state_dict(), loaded.policy.state_dict()
+    assert saved.keys() == back.keys()
+    for key in saved.keys() - {"_extra_state"}:  # the extra state: the trust's (tested below)
+        torch.testing.assert_close(saved[key], back[key])
     assert torch.equal(model.policy.intuition.encode(obs), loaded.policy.intuition.encode(obs))
     loaded.learn(64, callback=IntuitionCallback(), reset_num_timesteps=False)  # trains on
 
