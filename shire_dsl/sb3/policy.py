@@ -14,7 +14,6 @@ observation tensor it yields, so that a row can never meet another sample's outp
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +23,6 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 
 from shire_dsl import registry
 from shire_dsl.guide import compile_source
-from shire_dsl.guide.trust import Trust
 from shire_dsl.sb3._adapter import intuition_term
 
 
@@ -87,17 +85,10 @@ class IntuitionPolicy(ActorCriticPolicy):
         self.base_coef = float(self.term.coef if intuition_coef is None else intuition_coef)
         self.intuition_coef = self.base_coef
         self._check_spaces(observation_space)
-        # The per-evidence-row trust's running evidence: IntuitionCallback copies it here after
-        # every rollout, so that model.save() and PPO.load() carry it (as buffers of the
-        # state dict) and a run continued after loading keeps its verdicts.
-        n_evidence = self.intuition.ir.n_evidence
-        self.register_buffer("intuition_trust_sums",
-                             torch.zeros(len(Trust.SUMS), n_evidence, dtype=torch.float64))
-        self.register_buffer("intuition_trust_seen", torch.zeros(n_evidence, dtype=torch.float64))
-        self.register_buffer("intuition_trust_updates", torch.zeros((), dtype=torch.int64))
-        # A per-sample kind's own model (``trust critic``: its heads, optimiser, generator):
-        # saved as the module's extra state (tensors and plain values only).
-        self._trust_extra: dict[str, Any] | None = None
+        # The trust's state_dict(), whatever its kind: IntuitionCallback copies it here after
+        # every rollout, so that model.save() and PPO.load() carry it (as the module's extra
+        # state) and a run continued after loading keeps its verdicts.
+        self._trust_state: dict[str, Any] | None = None
         self._bound: tuple[torch.Tensor, torch.Tensor] | None = None
         self._loss_sum = torch.zeros(())
         self._loss_count = 0
@@ -116,34 +107,34 @@ class IntuitionPolicy(ActorCriticPolicy):
     # -- the trust's evidence, saved with the model --------------------------------------
     def trust_state(self) -> dict[str, Any] | None:
         """The trust state kept by :meth:`keep_trust_state` (None before any rollout)."""
-        updates = int(self.intuition_trust_updates)
-        if updates == 0:
-            return None
-        state = {"sums": self.intuition_trust_sums.cpu(), "seen": self.intuition_trust_seen.cpu(),
-                 "updates": updates}
-        if self._trust_extra is not None:
-            state["critic"] = self._trust_extra
-        return state
+        return self._trust_state
 
     def keep_trust_state(self, state: dict[str, Any]) -> None:
-        """Store a trust's ``state_dict()`` in the policy's buffers (and extra state)."""
-        with torch.no_grad():
-            self.intuition_trust_sums.copy_(torch.as_tensor(state["sums"]))
-            self.intuition_trust_seen.copy_(torch.as_tensor(state["seen"]))
-            self.intuition_trust_updates.fill_(int(state["updates"]))
-        self._trust_extra = state.get("critic")
+        """Keep a copy of a trust's ``state_dict()`` (tensors and plain values, nested as it
+        likes), saved with the model."""
+        self._trust_state = _copied(state)
 
     def get_extra_state(self) -> dict[str, Any]:
-        return {"trust_critic": self._trust_extra}
+        return {"trust": self._trust_state}
 
-    def set_extra_state(self, state: Any) -> None:
-        self._trust_extra = state.get("trust_critic") if isinstance(state, dict) else None
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        self._trust_state = state.get("trust")
 
-    def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False):
-        # a policy saved before trust had extra state still loads (its kind needed none)
-        if "_extra_state" not in state_dict:
-            state_dict = {**state_dict, "_extra_state": None}
-        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # A model saved before the trust state was the module's extra state kept it in three
+        # buffers (sums, seen, updates): read them as the state they were.
+        # (and, for a while, a critic's heads as the extra state {"trust_critic": ...}).
+        legacy = [prefix + f"intuition_trust_{k}" for k in ("sums", "seen", "updates")]
+        if all(k in state_dict for k in legacy):
+            sums, seen, updates = (state_dict.pop(k) for k in legacy)
+            extra = state_dict.get(prefix + "_extra_state")
+            critic = extra.get("trust_critic") if isinstance(extra, dict) else None
+            trust = None if int(updates) == 0 else {"sums": sums.cpu(), "seen": seen.cpu(),
+                                                    "updates": int(updates)}
+            if trust is not None and critic is not None:
+                trust["critic"] = critic
+            state_dict[prefix + "_extra_state"] = {"trust": trust}
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # -- the rows of one minibatch -------------------------------------------------------
     def bind_rows(self, obs: torch.Tensor, rows: torch.Tensor) -> None:
@@ -204,3 +195,14 @@ class IntuitionPolicy(ActorCriticPolicy):
     def agreement(self, rows: torch.Tensor, dist: torch.distributions.Distribution) -> float:
         """Share of confident samples where the policy's top action is the intuition's."""
         return float(self.term.agreement(rows, dist))
+
+
+def _copied(value: Any) -> Any:
+    """A detached CPU copy of a (nested) state: the trust goes on changing its own."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu().clone()
+    if isinstance(value, dict):
+        return {k: _copied(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_copied(v) for v in value)
+    return value
