@@ -59,13 +59,16 @@ class IntuitionLoss:
         self.ir: IntuitionIR = lower(checked)
         table = infer.exact_table(self.ir)
         self.table: torch.Tensor = torch.from_numpy(table)
-        self.kernel_source: str = codegen.generate(self.ir, table)
+        generated = codegen.generate(self.ir, table)
+        self.kernel_source: str = generated.source
         module_name = "shire_kernel_" + re.sub(r"\W", "_", checked.name)
         digest = hashlib.sha256(self.kernel_source.encode("utf-8")).hexdigest()[:12]
         self._kernel_file = f"<shire kernel {checked.name} {digest}>"
         self.kernel: ModuleType = runtime.load_kernel(  # a distinct name per source: linecache
             self.kernel_source, module_name, self._kernel_file)
         self.kernel.SOURCE_TEXT = checked.source
+        self.kernel.VALUES = generated.values  # what error messages name, from the IR
+        self.kernel.LINE_MAP = generated.line_map
         self.spec = spec_of(self.ir)
         self._constants: dict[tuple[torch.device, torch.dtype], LossConstants] = {}
         self._output_type = output_type(self.spec)
@@ -124,7 +127,7 @@ class IntuitionLoss:
 
     def _encode(self, obs: Any, dtype: torch.dtype | None) -> tuple[torch.Tensor, torch.dtype]:
         try:
-            return self.kernel._encode(obs, dtype)
+            return self.kernel.encode.run(obs, dtype)
         except ShireError:
             raise
         except Exception as exc:  # a kernel line failed: say which .intuit line it prints

@@ -1,33 +1,42 @@
 """Code generation: the IR and its table in, the source of a readable torch module out.
 
-The generated module is straight-line torch code with one block per declaration of the
-``.intuit`` file, each under a comment that names the line it came from
-(``# cartpole.intuit:12  state lean {left, right} = threshold(theta, 0.0)``).
+A visitor over the lowered IR (``ir.lower``), in the manner of Jinja2's ``CodeGenerator``:
+every line goes through one call, ``_Out.line(text, src)``, which records the .intuit line
+``src`` the moment it writes (the first line of each block is a comment naming it:
+``# cartpole.intuit:12  state lean {left, right} = threshold(theta, 0.0)``), so that
+``Kernel.line_map`` leads any kernel line back to its source. Imports follow from what the
+visit printed; lines are kept within the project's width by construction (a sub-expression
+that does not fit goes into a temporary of its own first).
 
-Nothing of the user's text is pasted as code. Names become sanitised identifiers
-(``o_theta``, ``l_bearing``, ``s_lean``; see ``ir.sanitize``), numbers are printed from
-their folded float values as the shortest literal that reads back to the same float
-(``repr``: ``1e-3`` prints as ``0.001``, ``0.1 * 0.9`` as ``0.09000000000000001``, which is
-the value it folds to; the TABLE too, so a compiled module's table is the exact one),
-strings (the intuition's name, env id, labels) are ``repr`` literals, and comments are
-stripped of control characters so that none can end early.
+The module holds only what one intuition says: its constants, table, the observation and
+let values, the state encoders and their combination into evidence. What every kernel
+shares (input coercion, the NaN check, the cached constant tensors, the lookup table of a
+Discrete observation) is ``runtime.Encoder``; what error messages read of each value is
+``Kernel.values``, which ``shire_dsl.load`` puts beside the module.
 
-Expression meanings follow ``shire_dsl.lang.functions`` exactly (constant
-sub-expressions are folded with its ``fold``): ``wrap`` into [-pi, pi), ``mod`` with the
-sign of the divisor (``torch.remainder``), ``select`` rounds half to even and clamps,
-and a non-finite ``select`` index gives NaN.
+Nothing of the user's text is pasted as code except numbers: names become sanitised
+identifiers (``o_theta``, ``l_bearing``, ``s_lean``; ``ir.sanitize``), strings are
+``repr`` literals, comments are stripped of control characters. A folded constant prints
+as the author wrote it (``-pi / 2``) where Python reads that text back to the very float
+the language folds it to, and otherwise as the shortest literal of that float (``repr``).
+
+Expression meanings follow ``shire_dsl.lang.functions`` exactly: ``wrap`` into [-pi, pi),
+``mod`` with the sign of the divisor (``torch.remainder``), ``select`` rounds half to even
+and clamps, and a non-finite ``select`` index gives NaN.
 """
 
 from __future__ import annotations
 
+import ast as pyast
 import math
-import re
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
 from shire_dsl import __version__
 from shire_dsl.compiler.ir import Expr, IntuitionIR
+from shire_dsl.compiler.runtime import Value
 from shire_dsl.lang import ast
 from shire_dsl.lang.format import expr_text
 from shire_dsl.lang.model import AbstractState
@@ -41,830 +50,729 @@ EMBED_ROWS = 16
 # once per device and dtype over all its values (the same code computes the table).
 LOOKUP_LIMIT = 1 << 20
 
+WIDTH = 110  # the project's line length (pyproject.toml)
 
-def lit(v: float | bool) -> str:
-    """A Python literal for a folded constant (inf and NaN through ``math``)."""
-    if isinstance(v, bool):
-        return repr(v)
-    v = float(v)
-    if math.isnan(v):
-        return "math.nan"
-    if math.isinf(v):
-        return "math.inf" if v > 0 else "(-math.inf)"
-    text = repr(v)
-    return f"({text})" if text.startswith("-") else text
+# Python's binding strengths, loosest first, for the operators the kernel prints.
+_CMP, _OR, _AND, _ADD, _MUL, _UNARY, _ATOM = 5, 6, 8, 10, 11, 12, 13
+_OPS = {"<": _CMP, "<=": _CMP, ">": _CMP, ">=": _CMP, "==": _CMP, "!=": _CMP, "or": _OR,
+        "and": _AND, "+": _ADD, "-": _ADD, "*": _MUL, "/": _MUL}
+_SPELLING = {"and": "&", "or": "|"}
 
 
-_BINARY = frozenset(("+", "-", "*", "/", *ast.COMPARISON_OPS, *ast.LOGICAL_OPS))
+@dataclass(frozen=True)
+class Kernel:
+    """A generated kernel: the module's source; ``line_map``, (first, last, .intuit line)
+    for each block of its lines; ``values``, what its ``values`` function computes."""
+
+    source: str
+    line_map: tuple[tuple[int, int, int], ...]
+    values: tuple[Value, ...]
 
 
 @dataclass(frozen=True)
 class _E:
-    """An emitted expression: Python source, or a folded constant (``const`` not None)."""
+    """A printed expression: code, its binding strength, and the folded constant if any."""
 
     code: str
+    prec: int = _ATOM
     const: float | None = None
     kind: str = "num"  # "num" | "bool"
 
-    @property
-    def is_const(self) -> bool:
-        return self.const is not None
-
-
-def _c(value: float, kind: str = "num") -> _E:
-    v = float(value)
-    return _E(lit(bool(v)) if kind == "bool" else lit(v), v, kind)
-
-
-@dataclass
-class _Value:
-    """One entry of the tuple ``_values`` returns: what it is, for the NaN/inf check."""
-
-    ident: str
-    name: str
-    kind: str  # "observation" | "let" | "input"
-    label: str
-    span: tuple[int, int, int, int]
-    numeric: bool  # bool lets are never non-finite
-
-
-class _Gen:
-    def __init__(self, ir: IntuitionIR, table: np.ndarray):
-        self.ir = ir
-        self.table = table
-        self.lines: list[str] = []
-        self.depth = 0
-        self.env: dict[str, _E] = {}  # user name (or hoisted key) -> emitted value
-        self.digits: dict[str, tuple[str, int]] = {}  # decode digit -> (int ident, radix)
-        self.values: list[_Value] = []
-        self.hoisted: dict[int, str] = {}  # id(operand's source AST node) -> env key
-        self.bool_lets: dict[str, ast.Expr] = {}  # bool let -> hoisted expression
-        self.select_consts: list[tuple[float, ...]] = []
-        self.state_inputs: dict[str, str] = {}  # threshold/bins state -> the code of its input
-        self.checked_positions: tuple[int, ...] = ()
-        self.needs_dt_dev = False
-        self.last_line = 0
-        self.n_tmp = 0
-        self.tmp_prefix = "t"
-        self.state_constants = _state_constants(ir)
-
-    # ------------------------------------------------------------ output
-    def w(self, text: str = "") -> None:
-        self.lines.append(("    " * self.depth + text) if text else "")
-
-    def comment(self, line: int, text: str | None = None) -> None:
-        if text is None and line == self.last_line:
-            return  # one pointer per source line, not one per thing on it
-        self.last_line = line if text is None else 0
-        body = self.ir.line_text(line) if text is None else text
-        body = "".join(ch if ch.isprintable() else " " for ch in body)
-        self.w(f"# {self.ir.where(line)}  {body}".rstrip())
-
-    def unpack_lines(self, names: list[str], body: str) -> list[str]:
-        """``(a, _, c) = v`` for the values ``body`` reads (none: no line)."""
-        used = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", body))
-        items = [n if n in used else "_" for n in names]
-        if all(i == "_" for i in items):
-            return []
-        return ["    " * self.depth + f"{_tuple(items)} = v"]
-
-    # ------------------------------------------------------------ expressions
-    def tensor(self, e: _E) -> str:
-        """``e`` as code that is a tensor (constants become 0-dim tensors of dt on dev)."""
-        if e.is_const:
-            self.needs_dt_dev = True
-            if e.kind == "bool":
-                return f"torch.tensor({lit(bool(e.const))}, device=dev)"
-            return f"torch.tensor({lit(e.const)}, dtype=dt, device=dev)"
-        return e.code
-
-    def emit(self, x: Expr) -> _E:
-        """Print a lowered expression (the IR has folded whatever can be folded)."""
-        key = self.hoisted.get(id(x.source))  # an operand computed into its own value
-        if key is not None:
-            return self.env[key]
-        if x.is_const:
-            return _c(x.value, x.dtype)
-        if x.op == "ref":
-            return self.env[x.name]
-        if x.op == "neg":
-            return _E(f"(-{self.emit(x.args[0]).code})")
-        if x.op == "not":
-            return _E(f"(~{self.emit(x.args[0]).code})", kind="bool")
-        if x.op in _BINARY:
-            a, b = self.emit(x.args[0]), self.emit(x.args[1])
-            if x.op in ast.LOGICAL_OPS:
-                return _E(f"({a.code} {'&' if x.op == 'and' else '|'} {b.code})", kind="bool")
-            return _E(f"({a.code} {x.op} {b.code})", kind=x.dtype)
-        return self.call(x)
-
-    def call(self, x: Expr) -> _E:
-        raw = [self.emit(a) for a in x.args]
-        # Arguments need no brackets of their own; one passed through whole keeps them,
-        # since it lands inside a larger expression.
-        bare = [a if a.is_const else _E(_bare(a.code), None, a.kind) for a in raw]
-        out = self._call(x, bare)
-        for r, b in zip(raw, bare, strict=True):
-            if out is b or (not out.is_const and out.code == b.code):
-                return r
-        return out
-
-    def _call(self, x: Expr, args: list[_E]) -> _E:
-        name = x.op
-        if name in ("abs", "sign", "sqrt", "floor", "sin", "cos", "exp"):
-            return _E(f"torch.{name}({args[0].code})")
-        if name == "wrap":
-            return _E(f"_rt.wrap({args[0].code})")
-        if name in ("atan2", "hypot"):
-            return _E(f"torch.{name}({self.tensor(args[0])}, {self.tensor(args[1])})")
-        if name == "mod":
-            v, m = args
-            return _E(f"torch.remainder({self.tensor(v)}, {m.code})")
-        if name in ("min", "max"):
-            tensors = [a.code for a in args if not a.is_const]
-            consts = [a.const for a in args if a.is_const]
-            code = tensors[0]
-            for t in tensors[1:]:
-                code = f"torch.{'minimum' if name == 'min' else 'maximum'}({code}, {t})"
-            if consts:
-                bound = min(consts) if name == "min" else max(consts)
-                code = f"torch.clamp({code}, {'max' if name == 'min' else 'min'}={lit(bound)})"
-            return _E(code)
-        if name == "clip":
-            v, lo, hi = args
-            if not v.is_const and lo.is_const and hi.is_const:
-                return _E(f"torch.clamp({v.code}, {lit(lo.const)}, {lit(hi.const)})")
-            return _E(f"torch.minimum(torch.maximum({self.tensor(v)}, {self.tensor(lo)}), "
-                      f"{self.tensor(hi)})")
-        if name == "select":
-            return self.select(x, args)
-        if name == "where":
-            cond, a, b = args
-            if a.is_const and b.is_const:
-                return _E(f"torch.where({cond.code}, {self.tensor(a)}, {lit(b.const)})")
-            return _E(f"torch.where({cond.code}, {a.code}, {b.code})")
-        raise AssertionError(name)  # pragma: no cover
-
-    def select(self, x: Expr, args: list[_E]) -> _E:
-        index, options = args[0], args[1:]
-        n = len(options)
-        arg0 = x.args[0]
-        exact = arg0.op == "ref" and arg0.name in self.digits
-        if exact:  # a decode digit: already a whole number in [0, radix)
-            ident, radix = self.digits[arg0.name]
-            idx = ident if radix <= n else f"{ident}.clamp(max={n - 1})"
-        else:
-            idx = f"_rt.select_index({index.code}, {n})"
-        if all(o.is_const for o in options):
-            self.select_consts.append(tuple(o.const for o in options))
-            code = f"K.select_{len(self.select_consts) - 1}.index_select(0, {idx})"
-        else:
-            stacked = ", ".join(self.tensor(o) for o in options)
-            code = (f"torch.stack(torch.broadcast_tensors({stacked}), -1)"
-                    f".gather(-1, {idx}.unsqueeze(-1)).squeeze(-1)")
-        if not exact:  # fold's meaning: a NaN or infinite index selects NaN
-            code = f"torch.where(torch.isfinite({index.code}), {code}, math.nan)"
-        return _E(code)
-
-    # ------------------------------------------------------------ soft conditions
-    def soft(self, e: Expr, temp: float) -> _E:
-        """A condition as a membership in [0, 1]: comparisons through a sigmoid."""
-        if e.op == "ref" and e.name in self.ir.soft_lets:
-            return self.soft(self.ir.soft_lets[e.name], temp)
-        if e.op == "not":
-            x = self.soft(e.args[0], temp)
-            return _c(1.0 - x.const) if x.is_const else _E(f"(1 - {x.code})")
-        if e.op in ast.LOGICAL_OPS:
-            a, b = self.soft(e.args[0], temp), self.soft(e.args[1], temp)
-            if a.is_const and b.is_const:
-                x, y = a.const, b.const
-                return _c(x * y if e.op == "and" else x + y - x * y)
-            const, other = (a, b) if a.is_const else (b, a)
-            if const.is_const:
-                if e.op == "and":
-                    return other if const.const == 1.0 else (
-                        _c(0.0) if const.const == 0.0 else _E(f"({lit(const.const)} * {other.code})"))
-                if const.const == 1.0 or const.const == 0.0:
-                    return _c(1.0) if const.const == 1.0 else other
-                other = self.bind(other)
-                return _E(f"({lit(const.const)} + {other.code} - {lit(const.const)} * {other.code})")
-            if e.op == "and":
-                return _E(f"({a.code} * {b.code})")
-            a, b = self.bind(a), self.bind(b)  # `or` reads each side twice
-            return _E(f"({a.code} + {b.code} - {a.code} * {b.code})")
-        if e.op in ("<", "<=", ">", ">="):
-            a, b = self.emit(e.args[0]), self.emit(e.args[1])
-            lo, hi = (a, b) if e.op in ("<", "<=") else (b, a)
-            if a.is_const and b.is_const:  # softened like any comparison, folded now
-                z = (hi.const - lo.const) / temp
-                return _c(math.nan if math.isnan(z) else 1 / (1 + math.exp(-z)) if z >= 0
-                          else math.exp(z) / (1 + math.exp(z)))
-            return _E(f"torch.sigmoid(({hi.code} - {lo.code}) / {lit(temp)})")
-        # == and != stay hard; so does anything already constant.
-        x = self.emit(e)
-        if x.is_const:
-            return _c(float(bool(x.const)))
-        return _E(f"{x.code}.to(dt)")
-
-    def bind(self, e: _E) -> _E:
-        """``e`` in a temporary of the soft condition being written, unless it is a name."""
-        if e.is_const or e.code.isidentifier():
-            return e
-        self.n_tmp += 1
-        name = f"{self.tmp_prefix}_t{self.n_tmp}"
-        self.w(f"{name} = {e.code}")
-        return _E(name, kind=e.kind)
-
-    # ------------------------------------------------------------ hoisting
-    def hoist_operands(self, cond: Expr, label: str, line_span, out: list) -> None:
-        """Give every comparison operand in ``cond`` that is not a name or constant its own
-        value, so that it is checked for NaN/inf and named by the error."""
-        if cond.op == "not":
-            self.hoist_operands(cond.args[0], label, line_span, out)
-        elif cond.op in ast.LOGICAL_OPS:
-            for side in cond.args:
-                self.hoist_operands(side, label, line_span, out)
-        elif cond.op in ast.COMPARISON_OPS:
-            for side in cond.args:
-                if side.op != "ref" and not side.is_const:
-                    out.append((side, f"{label}: operand {expr_text(side.source)}", line_span))
-
-    # ------------------------------------------------------------ the module
-    def generate(self) -> str:
-        self.header()
-        mark = len(self.lines)
-        self.constants()
-        self.values_function()
-        self.states_function()
-        self.encode_functions()
-        self.tensors_function()
-        body = "\n".join(self.lines[mark:])
-        imports = (["import functools"] if "@functools" in body else [])
-        imports += (["import math"] if "math." in body else [])
-        imports += (["import types"] if "types." in body else [])
-        head = ([*imports, ""] if imports else []) + (["import torch", ""] if "torch." in body else [])
-        head += ["from shire_dsl.compiler import runtime as _rt", ""]
-        self.lines[mark:mark] = head
-        text = "\n".join(f for line in self.lines for f in _fit(line.rstrip())).strip() + "\n"
-        while "\n\n\n\n" in text:  # at most two blank lines between blocks
-            text = text.replace("\n\n\n\n", "\n\n\n")
-        return text + _line_map(text, self.ir.where(1).rsplit(":", 1)[0])
-
-    def header(self) -> None:
-        ir = self.ir
-        self.w(f"# {_clean(ir.where(1).rsplit(':', 1)[0])}: generated by shire-dsl {__version__}; "
-               "do not edit, recompile.")
-        self.w(f'"""Intuition {ir.name!r} for {ir.env_id}: encode(obs) -> evidence, TABLE[e] = q(c | e).')
-        self.w("Generated from the checked intuition, never from its raw text: user names appear only as")
-        self.w('sanitised identifiers, user strings only as repr() literals. The loss: compiler/loss.py."""')
-
-    def constants(self) -> None:
-        ir = self.ir
-        ck = ir.checked
-        w = self.w
-        w(f"NAME = {ir.name!r}")
-        w(f"ENV_ID = {ir.env_id!r}")
-        w(f"SOURCE_FILE = {ir.file!r}")
-        w("SOURCE_TEXT = None  # the .intuit text, set by shire_dsl.load (for error messages)")
-        w(f"OBS_N = {ck.env.obs_n}  # {ck.env.describe_obs()}")
-        w(f"N_EVIDENCE = {ir.n_evidence}")
-        w()
-        for s in ir.states:
-            names = self.state_constants[s.name]
-            self.comment(s.span.line)
-            if len(names) == 1:
-                w(f"{names[0]} = 0")
-            else:
-                w(f"{', '.join(names)} = {', '.join(str(i) for i in range(len(names)))}")
-        w()
-        w("# q(c | e), exact (hidden nodes marginalised; checked against pgmpy). Columns:")
-        w("# " + _clean(" | ".join(ir.config_label(c) for c in range(min(ir.n_configs, 8)))
-                        + (" | ..." if ir.n_configs > 8 else "")))
-        if self.table.size <= EMBED_LIMIT and ir.n_evidence <= EMBED_ROWS:
-            w("TABLE = (")
-            for e in range(ir.n_evidence):
-                row = ", ".join(lit(x) for x in self.table[e])
-                comma = "," if ir.n_configs == 1 else ""
-                self.lines += _labelled(f"({row}{comma}),", _clean(ir.evidence_label(e)))
-            w(")")
-        else:
-            w(f"TABLE = None  # {ir.n_evidence} rows: in the .pt file beside this module (shire compile)")
-        w()
-
-    # ------------------------------------------------------------ values
-    def values_function(self) -> None:
-        """``_values(obs, dt)``: observation components, lets and state inputs."""
-        ir = self.ir
-        self.w()
-        self.w()
-        self.w("def _values(obs, dt):")
-        self.last_line = 0
-        self.depth = 1
-        self.w('"""Observation components, lets and abstract-state inputs (see VALUES)."""')
-        body_start = len(self.lines)
-        box = ir.checked.env.obs_kind == "box"
-        used = sorted({o.index for o in ir.observations}) if box else []
-        lo = used[0] if used else 0
-        if len(used) > 1:
-            # One copy makes every component a contiguous row, which the elementwise ops and
-            # bucketize below run faster on than on strided columns.
-            self.w(f"cols = obs[:, {lo}:{used[-1] + 1}].T.contiguous()")
-
-        for o in ir.observations:
-            ident = ir.ident(o.name)
-            self.comment(o.span.line)
-            label = f"observation '{o.name}' (obs[{o.index}])"
-            if box and len(used) > 1:
-                self.w(f"{ident} = cols[{o.index - lo}]  # obs[:, {o.index}]")
-            elif box:
-                self.w(f"{ident} = obs[:, {o.index}].contiguous()")
-            else:
-                div, radix = o.divisor, o.radix
-                expr = "obs" if div == 1 else f"torch.div(obs, {div}, rounding_mode='floor')"
-                if o.digit != 0:
-                    expr = f"{expr} % {radix}" if div == 1 else f"({expr}) % {radix}"
-                self.w(f"{ident}_i = {expr}  # digit {o.digit} of the decode, in [0, {radix})")
-                self.w(f"{ident} = {ident}_i.to(dt)")
-                self.digits[o.name] = (f"{ident}_i", radix)
-                label = f"observation '{o.name}' (digit {o.digit} of decode)"
-            self.env[o.name] = _E(ident)
-            self.values.append(_Value(ident, o.name, "observation", label, _span(o.span), True))
-
-        for let in ir.lets:
-            ident = ir.ident(let.name)
-            expr = ir.let_exprs[let.name]
-            self.comment(let.span.line)
-            if let.type == "bool":
-                self.hoist_all([expr], let.name, f"let '{let.name}'", _span(let.span))
-                self.bool_lets[let.name] = expr
-            e = self.emit(expr)
-            if e.is_const:
-                value = bool(e.const) if let.type == "bool" else e.const
-                self.env[let.name] = _c(e.const, "bool" if let.type == "bool" else "num")
-                self.w(f"{ident} = {lit(value)}  # constant")
-            else:
-                self.env[let.name] = _E(ident, kind="bool" if let.type == "bool" else "num")
-                self.w(f"{ident} = {_bare(e.code)}")
-            self.values.append(_Value(ident, let.name, "let", f"let '{let.name}'", _span(let.span),
-                                      let.type != "bool"))
-
-        for s in ir.states:
-            self.state_input(s)
-
-        self.w(f"return {_tuple([v.ident for v in self.values])}")
-        if self.needs_dt_dev:
-            self.lines.insert(body_start, "    dev = obs.device")
-        if self.select_consts:
-            self.lines.insert(body_start, "    K = _tensors(obs.device, dt)")
-        self.depth = 0
-        self.w()
-        self.w()
-        self.values_meta()
-
-    def hoist_all(self, conds: list[Expr], owner: str, label: str, span) -> None:
-        """Compute the comparison operands of ``conds`` into values ``h<k>_<owner>``."""
-        out: list = []
-        for cond in conds:
-            self.hoist_operands(cond, label, span, out)
-        for k, (side, text, sp) in enumerate(out):
-            ident = f"h{k}_{self.ir.ident(owner)[2:]}"
-            e = self.emit(side)
-            self.w(f"{ident} = {self.full(e)}  # {_clean(text)}")
-            key = f"{owner}#{k}"
-            self.hoisted[id(side.source)] = key  # by source: soft and hard lowerings share it
-            self.env[key] = _E(ident)
-            self.values.append(_Value(ident, key, "input", text, sp, True))
-
-    def state_input(self, s: AbstractState) -> None:
-        """Compute what state ``s`` reads into named values."""
-        ir = self.ir
-        sp = _span(s.span)
-        if s.kind == "cases":
-            conds = [c for _, c in ir.case_conditions[s.name] if c is not None]
-            probe: list = []
-            for c in conds:
-                self.hoist_operands(c, "", None, probe)
-            if probe:
-                self.comment(s.span.line)
-                self.hoist_all(conds, s.name, f"state '{s.name}'", sp)
-            return
-        value = ir.state_inputs[s.name]
-        if value.op == "ref" and not self.emit(value).is_const:
-            self.state_inputs[s.name] = self.env[value.name].code
-            return
-        ident = f"x_{ir.ident(s.name)[2:]}"
-        self.comment(s.span.line)
-        e = self.emit(value)
-        self.w(f"{ident} = {self.full(e)}")
-        self.state_inputs[s.name] = ident
-        self.values.append(_Value(ident, s.name, "input", f"the {s.kind} input of state '{s.name}'",
-                                  sp, True))
-
-    def full(self, e: _E) -> str:
-        """A [B] tensor for a state input, even when it folded to a constant."""
-        if e.is_const:
-            self.needs_dt_dev = True
-            return f"torch.full((obs.shape[0],), {lit(e.const)}, dtype=dt, device=dev)"
-        return _bare(e.code)
-
-    def values_meta(self) -> None:
-        w = self.w
-        w("# What _values returns, in order: (name, kind, label, (line, col, end_line, end_col),")
-        w("# numeric). The finiteness check sums CHECKED entries (and the observations used).")
-        w("VALUES = (")
-        for v in self.values:
-            w(f"    ({v.name!r}, {v.kind!r}, {v.label!r}, {v.span!r}, {v.numeric!r}),")
-        w(")")
-        ir = self.ir
-        inputs = set()
-        for s in ir.states:
-            if s.kind == "cases":
-                for _, cond in ir.case_conditions[s.name]:
-                    inputs |= self.cond_names(cond)
-            else:
-                inputs.add(self.state_inputs[s.name])
-        obs_idents = {self.ir.ident(o.name) for o in ir.observations}
-        checked = tuple(i for i, v in enumerate(self.values)
-                        if v.ident in inputs and v.numeric and v.ident not in obs_idents)
-        self.checked_positions = checked
-        w(f"CHECKED = {checked!r}")
-        cols = tuple(sorted({o.index for o in ir.observations})) if ir.checked.env.obs_kind == "box" else ()
-        w(f"OBS_COLUMNS = {cols!r}  # Box components the intuition reads")
-        w()
-
-    def cond_names(self, cond: Expr | None) -> set[str]:
-        """Idents of the numeric values a condition compares (through bool lets)."""
-        out: set[str] = set()
-
-        def walk(e: Expr | None) -> None:
-            if e is None:
-                return
-            if e.op == "not" or e.op in ast.LOGICAL_OPS:
-                for a in e.args:
-                    walk(a)
-            elif e.op in ast.COMPARISON_OPS:
-                for side in e.args:
-                    v = self.emit(side)
-                    if not v.is_const:
-                        out.add(v.code)
-            elif e.op == "ref" and e.name in self.bool_lets:
-                walk(self.bool_lets[e.name])
-
-        walk(cond)
-        return out
-
-    # ------------------------------------------------------------ states
-    def states_function(self) -> None:
-        ir = self.ir
-        w = self.w
-        w()
-        w("def _states(obs, v, dt):")
-        self.last_line = 0
-        self.depth = 1
-        w('"""Per abstract state: its index [B] (hard) or memberships [B, S] (soft)."""')
-        unpack_at = len(self.lines)
-        if any(s.kind == "bins" for s in ir.states):
-            w("K = _tensors(obs.device, dt)")
-        outs = []
-        for s in ir.states:
-            ident = ir.ident(s.name)
-            self.comment(s.span.line)
-            soft = s.softness is not None
-            temp = s.softness if soft else 0.0
-            if s.kind == "threshold":
-                x = self.state_inputs[s.name]
-                t = s.edges[0]
-                if soft:
-                    w(f"{ident}_up = torch.sigmoid(({x} - {lit(t)}) / {lit(temp)})  # softness")
-                    w(f"{ident} = torch.stack([1 - {ident}_up, {ident}_up], -1)")
-                else:
-                    w(f"{ident} = ({x} >= {lit(t)}).long()  # {s.states[0]} below {float(t)!r}")
-            elif s.kind == "bins":
-                x = self.state_inputs[s.name]
-                if soft:
-                    w(f"{ident} = _rt.soft_bins({x}, K.edges_{ident}, {lit(temp)})  # softness")
-                else:
-                    w(f"{ident} = torch.bucketize({x}, K.edges_{ident}, right=True)"
-                      "  # state i: edge[i-1] <= x < edge[i]")
-            else:
-                self.cases_code(s, ident, soft, temp)
-            outs.append(ident)
-        w(f"return {_tuple(outs)}")
-        body = "\n".join(self.lines[unpack_at:])
-        self.lines[unpack_at:unpack_at] = self.unpack_lines([v.ident for v in self.values], body)
-        self.depth = 0
-        w()
-
-    def cases_code(self, s: AbstractState, ident: str, soft: bool, temp: float) -> None:
-        w = self.w
-        conds = list(self.ir.case_conditions[s.name])
-        for _, cond in s.cases:
-            if cond is not None:
-                self.comment(cond.span.line)
-        if not soft:
-            # The first case whose condition holds; the last case is `otherwise`.
-            named = self.state_constants[s.name]
-            expr, constant = named[conds[-1][0]], True
-            for state_idx, cond in reversed(conds[:-1]):
-                c = self.emit(cond)
-                if c.is_const:
-                    if c.const:
-                        expr, constant = named[state_idx], True
-                    continue
-                expr, constant = f"torch.where({c.code}, {named[state_idx]}, {expr})", False
-            if constant:
-                expr = f"torch.full((obs.shape[0],), {expr}, dtype=torch.long, device=obs.device)"
-            w(f"{ident} = {expr}  # first case that holds, in order")
-            return
-        w(f"# soft cases (softness {lit(s.softness)}): case i has c_i * prod_(j<i) (1 - c_j)")
-        w(f"{ident}_left = 1.0  # membership not yet taken by an earlier case")
-        members: dict[int, str] = {}
-        for k, (state_idx, cond) in enumerate(conds):
-            name = f"{ident}_{k}"
-            if cond is None:
-                w(f"{name} = {ident}_left  # {s.states[state_idx]} otherwise")
-            else:
-                self.tmp_prefix = f"{ident}_c{k}"
-                c = self.soft(cond, temp)
-                w(f"{ident}_c{k} = {c.code}  # {_clean(expr_text(cond.source))}")
-                w(f"{name} = {ident}_c{k} * {ident}_left  # {s.states[state_idx]}")
-                if k < len(conds) - 1:
-                    w(f"{ident}_left = {ident}_left * (1 - {ident}_c{k})")
-            members[state_idx] = name
-        ordered = ", ".join(members[i] for i in range(len(s.states)))
-        w(f"{ident} = _rt.stack_memberships([{ordered}], obs.shape[0], dt, obs.device)")
-
-    # ------------------------------------------------------------ encode and friends
-    @property
-    def lookup(self) -> bool:
-        """Whether a Discrete observation is encoded through a table over all its values."""
-        env = self.ir.checked.env
-        if env.obs_kind != "discrete" or env.obs_n > LOOKUP_LIMIT:
-            return False
-        return not self.ir.soft or env.obs_n * self.ir.n_evidence <= LOOKUP_LIMIT * 16
-
-    def encode_functions(self) -> None:
-        ir = self.ir
-        w = self.w
-        box = ir.checked.env.obs_kind == "box"
-        w()
-        w()
-        w("def _direct(obs, dt):")
-        self.depth = 1
-        w('"""Evidence computed from the observations: checked values, then the states."""')
-        w("v = _values(obs, dt)")
-        sums = []
-        if box and len(ir.observations) == 1:
-            sums.append(f"{self.values[0].ident}.sum()")  # the one component, a contiguous copy
-        elif box and ir.observations:
-            cols = sorted({o.index for o in ir.observations})
-            if cols == list(range(ir.checked.env.obs_n)):
-                sums.append("obs.sum()")
-            elif cols == list(range(cols[0], cols[-1] + 1)):
-                sums.append(f"obs[:, {cols[0]}:{cols[-1] + 1}].sum()")
-            else:
-                sums.append("obs[:, OBS_COLUMNS].sum()")
-        sums += [f"{self.values[i].ident}.sum()" for i in self.checked_positions]
-        if sums:
-            self.lines += self.unpack_lines([v.ident for v in self.values], " ".join(sums))
-            w("# NaN or inf in an input makes its sum non-finite (an overflow costs the exact check)")
-            w(f"if not math.isfinite({' + '.join(sums)}):")
-            w("    _rt.check_finite(globals(), obs, v)")
-        w("return _combine(obs, _states(obs, v, dt), dt)")
-        self.depth = 0
-        w()
-        w()
-        w("def _combine(obs, states, dt):")
-        self.depth = 1
-        if not ir.states:
-            w('"""No abstract states: every sample has the one evidence combination."""')
-            w("return torch.zeros(obs.shape[0], dtype=torch.long, device=obs.device)")
-        elif ir.soft:
-            w('"""Soft evidence: the product of the per-state memberships, [B, N_EVIDENCE]."""')
-            names = [ir.ident(st.name) for st in ir.states]
-            w(f"{_tuple(names)} = states")
-            w(f"m = {_as_members(ir.states[0], names[0])}")
-            for st, name in zip(ir.states[1:], names[1:], strict=True):
-                w(f"m = (m.unsqueeze(-1) * {_as_members(st, name)}.unsqueeze(-2)).flatten(1)")
-            w("return m")
-        else:
-            w('"""Hard evidence: the mixed-radix index of the states, [B]."""')
-            names = [ir.ident(st.name) for st in ir.states]
-            w(f"{_tuple(names)} = states")
-            terms = [name if stride == 1 else f"{name} * {stride}"
-                     for name, stride in zip(names, ir.evidence_strides, strict=True)]
-            w(f"return {' + '.join(terms)}")
-        self.depth = 0
-        w()
-        w()
-        if self.lookup:
-            w("def _encode(obs, dtype=None):")
-            w('    """(evidence, dt). A Discrete observation has only OBS_N values: look it up."""')
-            w("    obs, dt = _rt.discrete_obs(obs, OBS_N, ENV_ID, dtype)")
-            w("    evidence, bad = _lookups(obs.device, dt)")
-            w("    if bad is not None and bool(bad[obs].any()):")
-            w("        _direct(obs, dt)  # raises the error that names the value and the sample")
-            w("    return evidence.index_select(0, obs), dt")
-        else:
-            w("def _encode(obs, dtype=None):")
-            w('    """(evidence, dt): evidence indices [B] or memberships [B, N_EVIDENCE]."""')
-            if box:
-                w("    obs, dt = _rt.box_obs(obs, OBS_N, ENV_ID, dtype)")
-            else:
-                w("    obs, dt = _rt.discrete_obs(obs, OBS_N, ENV_ID, dtype)")
-            w("    return _direct(obs, dt), dt")
-        w()
-        w()
-        w("def encode(obs, dtype=None):")
-        w('    """The evidence of a batch: indices [B] (int64), or memberships [B, N_EVIDENCE]."""')
-        w("    return _encode(obs, dtype)[0]")
-
-    def tensors_function(self) -> None:
-        """``_tensors(device, dtype)``: the bins' edges and constant select options."""
-        ir = self.ir
-        w = self.w
-        entries = [(f"edges_{ir.ident(s.name)}", _floats(s.edges))
-                   for s in ir.states if s.kind == "bins"]
-        entries += [(f"select_{i}", _floats(opts)) for i, opts in enumerate(self.select_consts)]
-        if entries:
-            w()
-            w()
-            w("@functools.cache")
-            w("def _tensors(device, dtype):")
-            w('    """The constant tensors on one device and dtype, built once."""')
-            w("    return types.SimpleNamespace(")
-            for name, values in entries:
-                w(f"        {name}=torch.tensor({values}, device=device, dtype=dtype),")
-            w("    )")
-        if self.lookup:
-            w()
-            w()
-            w("@functools.cache")
-            w("def _lookups(device, dtype):")
-            w('    """(evidence, bad) for each of the OBS_N observations, bad marking those that make a')
-            w('    checked input NaN or inf (None if none does)."""')
-            w("    every = torch.arange(OBS_N, device=device)")
-            w("    v = _values(every, dtype)")
-            w("    evidence = _combine(every, _states(every, v, dtype), dtype)")
-            w("    return evidence, _rt.non_finite(v, CHECKED, OBS_N, device)")
-
-
-def _state_constants(ir: IntuitionIR) -> dict[str, tuple[str, ...]]:
-    """Per abstract state, the module constant naming each of its states (``LEAN_LEFT``)."""
-    taken = {"NAME", "ENV_ID", "SOURCE_FILE", "SOURCE_TEXT", "OBS_N", "N_EVIDENCE", "TABLE",
-             "VALUES", "CHECKED", "OBS_COLUMNS", "LINE_MAP"}
-    out = {}
-    for s in ir.states:
-        names = []
-        for value in s.states:
-            name = re.sub(r"\W", "_", f"{s.name}_{value}").upper()
-            while name in taken:
-                name += "_"
-            taken.add(name)
-            names.append(name)
-        out[s.name] = tuple(names)
-    return out
-
-
-WIDTH = 110  # the project's line length (pyproject.toml)
-
-
-def _fit(line: str) -> list[str]:
-    """``line`` within WIDTH: a long comment is shortened, a trailing comment moves above
-    its code, and long code breaks after a comma or before an operator inside brackets."""
-    if len(line) <= WIDTH:
-        return [line]
-    indent = line[: len(line) - len(line.lstrip())]
-    stripped = line.strip()
-    if stripped.startswith("#"):
-        return [line[: WIDTH - 3].rstrip() + "..."]
-    code, comment = _split_comment(stripped)
-    out = _fit(indent + comment) if comment else []
-    return out + _break(indent, code)
-
-
-def _split_comment(code: str) -> tuple[str, str]:
-    quote = None
-    for i, ch in enumerate(code):
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in "'\"":
-            quote = ch
-        elif ch == "#":
-            return code[:i].rstrip(), code[i:]
-    return code, ""
-
-
-def _break(indent: str, code: str) -> list[str]:
-    if code.startswith("return ") and not _cuts(code):  # a bare sum: bracket it to break it
-        code = f"return ({code[7:]})"
-    cuts = _cuts(code)
-    lines, start, first = [], 0, True
-    while len(indent) + (0 if first else 4) + len(code) - start > WIDTH:
-        room = WIDTH - len(indent) - (0 if first else 4)
-        fits = [c for c in cuts if start < c <= start + room]
-        if not fits:
-            break
-        cut = fits[-1]
-        lines.append(indent + ("" if first else "    ") + code[start:cut].rstrip())
-        start, first = cut + (1 if code[cut:cut + 1] == " " else 0), False
-    lines.append(indent + ("" if first else "    ") + code[start:].lstrip())
-    return lines
-
-
-def _cuts(code: str) -> list[int]:
-    """Where ``code`` may break: after ', ' or before ' op ' inside brackets, not in strings."""
-    depth, quote, out = 0, None, []
-    for i, ch in enumerate(code):
-        if quote:
-            quote = None if ch == quote else quote
-        elif ch in "'\"":
-            quote = ch
-        elif ch in "([{":
-            depth += 1
-        elif ch in ")]}":
-            depth -= 1
-        elif depth > 0 and ch == "," and code[i + 1: i + 2] == " ":
-            out.append(i + 1)
-        elif depth > 0 and ch == " " and code[i + 1: i + 2] in ("+", "-", "*", "/", "&", "|") \
-                and code[i + 2: i + 3] == " ":
-            out.append(i)
-    return out
-
-
-def _bare(code: str) -> str:
-    """``code`` without one pair of brackets around all of it (an argument needs none)."""
-    if not (code.startswith("(") and code.endswith(")")):
-        return code
-    depth = 0
-    for i, ch in enumerate(code):
-        depth += ch == "("
-        depth -= ch == ")"
-        if depth == 0:
-            return code[1:-1] if i == len(code) - 1 else code
-    return code
-
-
-def _line_map(text: str, base: str) -> str:
-    """``LINE_MAP``: (first, last, intuit_line) for each block of generated lines under a
-    ``# base:N`` comment (``base``: the .intuit file's name, as ``ir.where`` writes it), so
-    that a kernel line leads back to its source line."""
-    spans, current, start = [], None, 0
-    lines = text.splitlines()
-    pointer = re.compile(r"\s*# " + re.escape(base) + r":(\d+)\s")
-    for n, line in enumerate(lines, start=1):
-        m = pointer.match(line)
-        ends = not line.strip() or (not line.startswith((" ", "#")) and current is not None
-                                    and not line.startswith(("(", ")")))
-        if current is not None and (m or ends):
-            spans.append((start, n - 1, current))
-            current = None
-        if m:
-            current, start = int(m.group(1)), n
-    if current is not None:
-        spans.append((start, len(lines), current))
-    body = ", ".join(f"({a}, {b}, {c})" for a, b, c in spans)
-    head = "\n\n# Generated lines (first, last) and the .intuit line they come from.\n"
-    return head + "\n".join(_break("", f"LINE_MAP = ({body}{',' if len(spans) == 1 else ''})")) + "\n"
-
-
-def _labelled(code: str, label: str) -> list[str]:
-    """A table row ``code`` with its ``# label``: on one line, or broken with the label after
-    its last piece (above it, if it does not fit there either)."""
-    line = f"    {code}  # {label}"
-    if len(line) <= WIDTH:
-        return [line]
-    pieces = _break("    ", code)
-    if len(pieces[-1]) + len(label) + 4 <= WIDTH:
-        return [*pieces[:-1], f"{pieces[-1]}  # {label}"]
-    return [*_fit(f"    # {label}"), *pieces]
-
-
-def _floats(values) -> str:
-    """A tuple literal of floats (math.inf and math.nan by name)."""
-    items = [repr(float(v)) if math.isfinite(v) else lit(v) for v in values]
-    return f"({items[0]},)" if len(items) == 1 else f"({', '.join(items)})"
-
-
-def _tuple(items: list[str]) -> str:
-    return f"({items[0]},)" if len(items) == 1 else f"({', '.join(items)})"
-
-
-def _as_members(s: AbstractState, part: str) -> str:
-    if s.softness is not None:
-        return part
-    return f"torch.nn.functional.one_hot({part}, {len(s.states)}).to(dt)"
-
-
-def _span(span) -> tuple[int, int, int, int]:
-    return (span.line, span.column, span.end_line, span.end_column)
+    def at(self, need: int) -> str:
+        """The code where an operand must bind at least as tightly as ``need``."""
+        return self.code if self.prec >= need else f"({self.code})"
+
+
+def _literal(v: float, kind: str = "num") -> _E:
+    """The shortest literal of a float (inf and NaN through ``math``)."""
+    if kind == "bool":
+        return _E(repr(bool(v)), _ATOM, float(v), "bool")
+    v = float(v)
+    if math.isnan(v):
+        return _E("math.nan", _ATOM, v)
+    if math.isinf(v):
+        return _E("math.inf" if v > 0 else "-math.inf", _ATOM if v > 0 else _UNARY, v)
+    text = repr(v)
+    return _E(text, _UNARY if text.startswith("-") else _ATOM, v)
+
+
+def _same(a: float, b: float) -> bool:
+    return (a == b and math.copysign(1, a) == math.copysign(1, b)) or (math.isnan(a) and math.isnan(b))
+
+
+def _written(e: ast.Expr | None) -> tuple[str, int, float | int] | None:
+    """``e`` as the author wrote it, as Python text with its binding strength and the value
+    Python computes from that text (None where Python cannot write it: functions, lets)."""
+    try:
+        if isinstance(e, ast.Number):
+            value = pyast.literal_eval(e.text)
+            return (e.text, _ATOM, value) if isinstance(value, int | float) else None
+        if isinstance(e, ast.Name) and e.id == "pi":
+            return "pi", _ATOM, math.pi
+        if isinstance(e, ast.Unary) and e.op in ("-", "+"):
+            inner = _written(e.operand)
+            if inner is None:
+                return None
+            text = f"{e.op}{inner[0] if inner[1] > _UNARY else f'({inner[0]})'}"
+            return text, _UNARY, -inner[2] if e.op == "-" else +inner[2]
+        if isinstance(e, ast.Binary) and e.op in ("+", "-", "*", "/"):
+            a, b = _written(e.left), _written(e.right)
+            if a is None or b is None:
+                return None
+            p = _OPS[e.op]
+            left = a[0] if a[1] >= p else f"({a[0]})"
+            right = b[0] if b[1] > p else f"({b[0]})"
+            ops = {"+": a[2] + b[2], "-": a[2] - b[2], "*": a[2] * b[2]} if e.op != "/" else {}
+            value = ops[e.op] if e.op != "/" else a[2] / b[2]
+            return f"{left} {e.op} {right}", p, value
+    except (ValueError, SyntaxError, ZeroDivisionError, OverflowError):
+        return None
+    return None
 
 
 def _clean(text: str) -> str:
     return "".join(ch if ch.isprintable() else " " for ch in text)
 
 
-def generate(ir: IntuitionIR, table: np.ndarray) -> str:
-    """The kernel module's source for ``ir`` and its exact table."""
-    return _Gen(ir, table).generate()
+class _Out:
+    """The module's lines as they are written, and the .intuit line each block came from."""
+
+    def __init__(self, ir: IntuitionIR):
+        self.ir = ir
+        self.lines: list[str] = []
+        self.depth = 0
+        self.blocks: list[list[int]] = []  # [first, last, intuit line]
+        self.open: list[int] | None = None  # the block being written
+
+    def line(self, text: str = "", src: int | None = None) -> None:
+        """Write one line. ``src``: the .intuit line it comes from; a line from another
+        source line than the block being written opens a block with a comment naming it."""
+        if src is None:
+            self.open = None
+        elif self.open is None or self.open[2] != src:
+            self.pointer(src)
+        self.lines.append("    " * self.depth + text if text else "")
+        if self.open is not None:
+            self.open[1] = len(self.lines)
+
+    def pointer(self, src: int) -> None:
+        """``# file.intuit:N  <line N>``, opening the block of source line N."""
+        text = f"# {self.ir.where(src)}  {self.ir.line_text(src)}".rstrip()
+        room = WIDTH - 4 * self.depth
+        if len(text) > room:
+            text = text[: room - 3].rstrip() + "..."
+        self.lines.append("    " * self.depth + text)
+        self.open = [len(self.lines), len(self.lines), src]
+        self.blocks.append(self.open)
+
+    def packed(self, head: str, pieces: list[str], tail: str, hang: int) -> None:
+        """``head`` + the pieces of one statement, each continuation ``hang`` spaces in,
+        ``tail`` after the last."""
+        for i, piece in enumerate(pieces):
+            self.line((head if i == 0 else " " * hang) + piece + (tail if i == len(pieces) - 1 else ""))
+
+    def room(self) -> int:
+        return WIDTH - 4 * self.depth
+
+    @contextmanager
+    def body(self, signature: list[str], doc: str):
+        self.line()
+        self.line()
+        for text in signature:
+            self.line(text)
+        self.depth += 1
+        self.line(f'"""{doc}"""')
+        try:
+            yield
+        finally:
+            self.depth -= 1
+            self.open = None
+
+
+class _Exprs(_Out):
+    """Printing lowered expressions: constants as written, a value by its name, operators
+    with the fewest brackets Python needs, and temporaries for what would not fit."""
+
+    def __init__(self, ir: IntuitionIR):
+        super().__init__(ir)
+        self.env: dict[str, _E] = {}  # user name -> its value
+        self.named: dict[int, _E] = {}  # id(node or source node) -> a value computed once
+        self.digits: dict[str, tuple[str, int]] = {}  # decode digit -> (int ident, radix)
+        self.uses: set[str] = set()  # "torch", "math", "pi": what the printed code needs
+        self.reads: set[str] = set()  # identifiers of values read since the last reset
+        self.n_tmp = 0
+        self.src: int | None = None  # the .intuit line of the statement being written
+        self.target = ""  # the name the statement being written assigns
+
+    def const(self, x: Expr) -> _E:
+        if x.dtype == "bool":
+            return _literal(x.value, "bool")
+        written = _written(x.source)
+        if written is not None and _same(float(written[2]), x.value) and (
+                isinstance(written[2], float) or abs(written[2]) <= 2 ** 53):
+            if "pi" in written[0]:
+                self.uses.add("pi")
+            return _E(written[0], written[1], x.value)
+        e = _literal(x.value)
+        if "math." in e.code:
+            self.uses.add("math")
+        return e
+
+    def name(self, e: _E) -> _E:
+        self.reads.add(e.code)
+        return e
+
+    def expr(self, x: Expr) -> _E:
+        hit = self.named.get(id(x))
+        if hit is None and x.source is not None and not x.is_const:
+            hit = self.named.get(id(x.source))  # an operand computed into its own value
+        if hit is not None:
+            return self.name(hit)
+        if x.is_const:
+            return self.const(x)
+        if x.op == "ref":
+            return self.name(self.env[x.name])
+        if x.op in ("neg", "not"):
+            a = self.expr(x.args[0])
+            return _E(f"{'-' if x.op == 'neg' else '~'}{a.at(_ATOM)}", _UNARY, kind=x.dtype)
+        if x.op in _OPS:
+            a, b = self.expr(x.args[0]), self.expr(x.args[1])
+            p = _OPS[x.op]
+            right = b.at(p + 1)
+            left = a.at(p + 1 if p == _CMP else p)
+            return _E(f"{left} {_SPELLING.get(x.op, x.op)} {right}", p, kind=x.dtype)
+        if x.op == "sigmoid":
+            return _E(f"{self.torch('sigmoid')}({self.expr(x.args[0]).code})")
+        if x.op == "float":
+            return _E(f"{self.expr(x.args[0]).at(_ATOM)}.to(dt)")
+        return self.call(x, [self.expr(a) for a in x.args])
+
+    def torch(self, name: str) -> str:
+        self.uses.add("torch")
+        return f"torch.{name}"
+
+    def tensor(self, e: _E) -> str:
+        """``e`` as code that is a tensor (a constant becomes a 0-dim tensor of dt)."""
+        if e.const is None:
+            return e.code
+        dtype = "" if e.kind == "bool" else "dtype=dt, "
+        return f"{self.torch('tensor')}({e.code}, {dtype}device=obs.device)"
+
+    def full(self, e: _E) -> str:
+        """A [B] tensor, even where ``e`` folded to a constant."""
+        if e.const is None:
+            return e.code
+        return f"{self.torch('full')}((obs.shape[0],), {e.code}, dtype=dt, device=obs.device)"
+
+    def call(self, x: Expr, args: list[_E]) -> _E:
+        name, t = x.op, self.torch
+        if name in ("abs", "sign", "sqrt", "floor", "sin", "cos", "exp"):
+            return _E(f"{t(name)}({args[0].code})")
+        if name == "wrap":
+            return _E(f"_rt.wrap({args[0].code})")
+        if name in ("atan2", "hypot"):
+            return _E(f"{t(name)}({self.tensor(args[0])}, {self.tensor(args[1])})")
+        if name == "mod":
+            return _E(f"{t('remainder')}({self.tensor(args[0])}, {args[1].code})")
+        if name in ("min", "max"):
+            return self.extremum(x, args)
+        if name == "clip":
+            v, lo, hi = args
+            if v.const is None and lo.const is not None and hi.const is not None:
+                return _E(f"{t('clamp')}({v.code}, {lo.code}, {hi.code})")
+            return _E(f"{t('minimum')}({t('maximum')}({self.tensor(v)}, {self.tensor(lo)}), "
+                      f"{self.tensor(hi)})")
+        if name == "select":
+            return self.select(x, args)
+        if name == "where":
+            cond, a, b = args
+            a_code = self.tensor(a) if a.const is not None and b.const is not None else a.code
+            return _E(f"{t('where')}({cond.code}, {a_code}, {b.code})")
+        raise AssertionError(name)  # pragma: no cover
+
+    def extremum(self, x: Expr, args: list[_E]) -> _E:
+        which = "minimum" if x.op == "min" else "maximum"
+        tensors = [a.code for a in args if a.const is None]
+        code = tensors[0]
+        for other in tensors[1:]:
+            code = f"{self.torch(which)}({code}, {other})"
+        consts = [a for a in args if a.const is not None]
+        if consts:
+            pick = min if x.op == "min" else max
+            bound = next(a for a in consts if a.const == pick(c.const for c in consts))
+            code = f"{self.torch('clamp')}({code}, {'max' if x.op == 'min' else 'min'}={bound.code})"
+        return _E(code)
+
+    def select(self, x: Expr, args: list[_E]) -> _E:
+        options, n, first = args[1:], len(args) - 1, x.args[0]
+        values = f"({', '.join(o.code for o in options)}{',' if n == 1 else ''})"
+        if not (first.op == "ref" and first.name in self.digits):
+            return _E(f"_rt.select({args[0].code}, {values}, dt, obs.device)")
+        ident, radix = self.digits[first.name]  # a decode digit: a whole number in [0, radix)
+        self.reads.add(ident)
+        index = ident if radix <= n else f"{ident}.clamp(max={n - 1})"
+        if all(o.const is not None for o in options):
+            return _E(f"_rt.constant({values}, obs.device, dt).index_select(0, {index})")
+        return _E(f"_rt.pick({index}, {values}, dt, obs.device)")
+
+    # ------------------------------------------------------------ statements
+    def bound(self, x: Expr, e: _E) -> _E:
+        """``e`` (printed from ``x``) under a name of its own, unless it is one already."""
+        if e.const is not None or e.code.isidentifier():
+            return e
+        self.n_tmp += 1
+        src, target = self.src, self.target
+        name = f"t{self.n_tmp}_{target}"  # no user name starts so (see ir.sanitize)
+        self.assign(name, x, src)
+        self.src, self.target = src, target
+        self.named[id(x)] = _E(name, kind=e.kind)
+        return self.named[id(x)]
+
+    def assign(self, target: str, x: Expr, src: int | None, comment: str = "",
+               full: bool = False) -> _E:
+        """``target = <x>`` (``full``: a [B] tensor even if constant): nodes read twice,
+        then any that would not fit, go first into temporaries of their own."""
+        self.src = src
+        if not target.startswith("t"):  # a temporary keeps the name of what it is part of
+            self.target = target.split("_", 1)[-1] if target[:2] in ("l_", "x_", "s_") else target
+        for node in _shared(x):
+            self.bound(node, self.expr(node))
+        e = self.expr(x)
+        while len(f"{target} = {e.code}{comment}") > self.room():
+            inner = [n for n in _inner(x, self.named) if not self.expr(n).code.isidentifier()]
+            widest = max(inner, key=lambda n: len(self.expr(n).code), default=None)
+            if widest is None or len(self.expr(widest).code) < 12:
+                break
+            self.bound(widest, self.expr(widest))
+            e = self.expr(x)
+        self.line(f"{target} = {self.full(e) if full else e.code}{comment}", src)
+        return e
+
+
+def _walk(x: Expr):
+    yield x
+    for a in x.args:
+        yield from _walk(a)
+
+
+def _shared(x: Expr) -> list[Expr]:
+    """Nodes that ``x`` reads more than once (soft ``or``), innermost first."""
+    seen: dict[int, int] = {}
+    order: list[Expr] = []
+
+    def visit(node: Expr) -> None:
+        if id(node) in seen:  # read again: what is under it is not read again once named
+            seen[id(node)] += 1
+            return
+        seen[id(node)] = 1
+        for a in node.args:
+            visit(a)
+        order.append(node)
+
+    visit(x)
+    return [node for node in order if seen[id(node)] > 1 and node.args]
+
+
+def _inner(x: Expr, named: dict[int, _E]) -> list[Expr]:
+    """The sub-expressions of ``x`` that a temporary could take (not yet named)."""
+    out = []
+    for a in x.args:
+        if id(a) in named or a.is_const or a.op == "ref":
+            continue
+        out.append(a)
+        out += _inner(a, named)
+    return out
+
+
+class _Gen(_Exprs):
+    """The kernel module, block by block."""
+
+    def __init__(self, ir: IntuitionIR, table: np.ndarray, uses: frozenset[str] = frozenset(),
+                 reads: frozenset[str] = frozenset()):
+        super().__init__(ir)
+        self.table = table
+        self.imports, self.state_reads = uses, reads
+        self.values: list[Value] = []
+        self.checked: list[str] = []
+        self.names = _state_constants(ir)
+        self.box = ir.checked.env.obs_kind == "box"
+
+    def module(self) -> None:
+        self.header()
+        self.constants()
+        self.table_rows()
+        self.values_function()
+        self.states_function()
+        self.evidence_function()
+        self.encoder()
+
+    def header(self) -> None:
+        ir, uses = self.ir, self.imports
+        self.line(f"# {_clean(ir.where(1).rsplit(':', 1)[0])}: generated by shire-dsl {__version__}; "
+                  "do not edit, recompile.")
+        what = f"Intuition {ir.name!r} for {ir.env_id}:"
+        says = "encode(obs) -> evidence, TABLE[e] = q(c | e)."
+        if len(what) + len(says) + 7 <= WIDTH:
+            self.line(f'"""{what} {says}"""')
+        else:
+            self.line(f'"""{what}')
+            self.line(f'{says}"""')
+        self.line()
+        stdlib = (["import math"] if "math" in uses else []) + (["from math import pi"] if "pi" in uses
+                                                              else [])
+        for text in [*stdlib, *([""] if stdlib else []), *(["import torch", ""] if "torch" in uses else [])]:
+            self.line(text)
+        self.line("from shire_dsl.compiler import runtime as _rt")
+        self.line()
+
+    def constants(self) -> None:
+        ir, env = self.ir, self.ir.checked.env
+        for text in (f"NAME = {ir.name!r}", f"ENV_ID = {ir.env_id!r}", f"SOURCE_FILE = {ir.file!r}",
+                     f"OBS_N = {env.obs_n}  # {env.describe_obs()}", f"N_EVIDENCE = {ir.n_evidence}"):
+            self.line(text)
+        self.line()
+        for s in ir.states:
+            names, line = self.names[s.name], s.span.line
+            numbers = ", ".join(str(i) for i in range(len(names)))
+            self.line(f"{', '.join(names)} = {numbers}" if len(names) > 1 else f"{names[0]} = 0", line)
+            if s.kind == "bins":
+                edges = [self.const(x).code for x in self.edges(s)]
+                tail = "," if len(edges) == 1 else ""
+                self.line(f"{self.names[s.name + '#edges'][0]} = ({', '.join(edges)}{tail})", line)
+
+    def edges(self, s: AbstractState) -> list[Expr]:
+        return [Expr("const", (), "num", None, float(v), source=src)
+                for v, src in zip(s.edges, self.ir.edge_sources[s.name], strict=True)]
+
+    def table_rows(self) -> None:
+        ir = self.ir
+        self.line()
+        self.line("# q(c | e), exact (hidden nodes marginalised; checked against pgmpy). Columns:")
+        shown = " | ".join(ir.config_label(c) for c in range(min(ir.n_configs, 8)))
+        self.line(f"# {_clean(shown + (' | ...' if ir.n_configs > 8 else ''))}"[: WIDTH - 3])
+        if self.table.size > EMBED_LIMIT or ir.n_evidence > EMBED_ROWS:
+            self.line(f"TABLE = None  # {ir.n_evidence} rows: in the .pt file beside this module "
+                      "(shire compile)")
+            return
+        self.line("TABLE = (")
+        for e in range(ir.n_evidence):
+            items = [_literal(x).code for x in self.table[e]]
+            label = f"  # {_clean(ir.evidence_label(e))}"
+            pieces = _pack(items, WIDTH - 8)
+            pieces[0] = "(" + pieces[0]
+            pieces[-1] += ("," if len(items) == 1 else "") + "),"
+            if len(pieces[-1]) + len(label) + (4 if len(pieces) == 1 else 8) > WIDTH:
+                self.line(f"    {label.strip()}")
+                label = ""
+            self.packed("    ", pieces, label, 8)
+        self.line(")")
+
+    # ------------------------------------------------------------ values
+    def values_function(self) -> None:
+        with self.body(["def values(obs, dt):"],
+                       "Observation components, lets and abstract-state inputs, by name."):
+            self.observations()
+            for let in self.ir.lets:
+                self.let(let)
+            for s in self.ir.states:
+                self.state_input(s)
+            self.line("return locals()")
+
+    def value(self, ident: str, name: str, kind: str, label: str, span, numeric: bool = True) -> None:
+        self.values.append(Value(ident, name, kind, label, (span.line, span.column, span.end_line,
+                                                            span.end_column), numeric))
+
+    def observations(self) -> None:
+        ir = self.ir
+        obs = ir.observations
+        if not self.box:
+            for o in obs:
+                self.digit(o)
+            return
+        used = sorted({o.index for o in obs})
+        idents = [ir.ident(o.name) for o in obs]
+        # One copy makes every component a contiguous row, which the elementwise ops and
+        # bucketize run faster on than on strided columns.
+        rows = f"obs[:, {used[0]}:{used[-1] + 1}].T.contiguous()" if used else ""
+        together = f"{', '.join(idents)} = {rows}"
+        if (len(used) > 1 and len({o.span.line for o in obs}) == 1 and len(together) <= self.room()
+                and [o.index for o in obs] == list(range(used[0], used[-1] + 1))):
+            self.line(together, obs[0].span.line)
+            used = []
+        elif len(used) > 1:
+            self.line(f"cols = {rows}")
+        for o, ident in zip(obs, idents, strict=True):
+            if len(used) > 1:
+                self.line(f"{ident} = cols[{o.index - used[0]}]  # obs[:, {o.index}]", o.span.line)
+            elif used:
+                self.line(f"{ident} = obs[:, {o.index}].contiguous()", o.span.line)
+            self.env[o.name] = _E(ident)
+            self.value(ident, o.name, "observation", f"observation '{o.name}' (obs[{o.index}])", o.span)
+
+    def digit(self, o) -> None:
+        ident, div, radix = self.ir.ident(o.name), o.divisor, o.radix
+        code = "obs" if div == 1 else f"obs // {div}"
+        code = f"{code} % {radix}" if o.digit != 0 else code
+        self.line(f"{ident}_i = {code}  # digit {o.digit} of the decode, in [0, {radix})", o.span.line)
+        self.line(f"{ident} = {ident}_i.to(dt)", o.span.line)
+        self.digits[o.name] = (f"{ident}_i", radix)
+        self.env[o.name] = _E(ident)
+        self.value(ident, o.name, "observation", f"observation '{o.name}' (digit {o.digit} of decode)",
+                   o.span)
+
+    def let(self, let) -> None:
+        ident, x, line = self.ir.ident(let.name), self.ir.let_exprs[let.name], let.span.line
+        kind = "bool" if let.type == "bool" else "num"
+        if kind == "bool":
+            self.hoist([x], let.name, f"let '{let.name}'", let.span, line)
+        if x.is_const:
+            e = self.const(x)
+            self.line(f"{ident} = {e.code}  # constant", line)
+            self.env[let.name] = e
+        else:
+            self.assign(ident, x, line)
+            self.env[let.name] = _E(ident, kind=kind)
+        self.value(ident, let.name, "let", f"let '{let.name}'", let.span, kind == "num")
+
+    def hoist(self, conds: list[Expr], owner: str, label: str, span, line: int) -> None:
+        """Compute each comparison operand in ``conds`` that is no name or constant into a
+        value ``h<k>_<owner>`` of its own, so that it is checked for NaN/inf and named."""
+        for k, side in enumerate(_operands(conds)):
+            ident = f"h{k}_{self.ir.ident(owner)[2:]}"
+            text = f"{label}: operand {expr_text(side.source)}"
+            self.assign(ident, side, line, f"  # {_clean(text)}", full=True)
+            self.named[id(side.source)] = _E(ident)  # by source: soft and hard lowerings share it
+            self.value(ident, f"{owner}#{k}", "input", text, span)
+
+    def state_input(self, s: AbstractState) -> None:
+        ir, line = self.ir, s.span.line
+        if s.kind == "cases":
+            conds = [c for _, c in ir.case_conditions[s.name] if c is not None]
+            self.hoist(conds, s.name, f"state '{s.name}'", s.span, line)
+            for e in self.compared(conds):
+                self.check(e)
+            return
+        x = ir.state_inputs[s.name]
+        if x.op == "ref":
+            self.env["#" + s.name] = self.env[x.name]
+        else:
+            ident = f"x_{ir.ident(s.name)[2:]}"
+            self.assign(ident, x, line, full=True)
+            self.env["#" + s.name] = _E(ident)
+            self.value(ident, s.name, "input", f"the {s.kind} input of state '{s.name}'", s.span)
+        self.check(self.env["#" + s.name])
+
+    def compared(self, conds: list[Expr | None]) -> list[_E]:
+        """The values that ``conds`` compare (through the bool lets they read)."""
+        out = []
+        for cond in conds:
+            if cond is None:
+                continue
+            if cond.op == "not" or cond.op in ast.LOGICAL_OPS:
+                out += self.compared(list(cond.args))
+            elif cond.op in ast.COMPARISON_OPS:
+                out += [self.expr(side) for side in cond.args if not side.is_const]
+            elif cond.op == "ref" and cond.dtype == "bool" and cond.name in self.ir.let_exprs:
+                out += self.compared([self.ir.let_exprs[cond.name]])
+        return out
+
+    def check(self, e: _E) -> None:
+        """A NaN or inf in ``e`` (a state's input) is an error, unless it is an observation."""
+        numeric = {v.ident for v in self.values if v.numeric and v.kind != "observation"}
+        if e.code in numeric and e.code not in self.checked:
+            self.checked.append(e.code)
+
+    # ------------------------------------------------------------ states
+    def states_function(self) -> None:
+        ir = self.ir
+        order = [v.ident for v in self.values] + [i for d in self.digits.values() for i in d[:1]]
+        reads = [i for i in order if i in self.state_reads]
+        self.reads = set()
+        with self.body(_signature("states", ["obs", "dt", *reads, "**_"]),
+                       "Per abstract state: its index [B] (hard) or memberships [B, S] (soft)."):
+            for s in ir.states:
+                if s.kind == "cases" and s.softness is not None:
+                    self.soft_cases(s)
+                elif s.kind == "cases":
+                    self.hard_cases(s)
+                else:
+                    self.encoded(s)
+            idents = [ir.ident(s.name) for s in ir.states]
+            pieces = _pack(idents, self.room() - 9) if idents else ["()"]
+            if len(pieces) == 1:
+                self.line(f"return {pieces[0]}{',' if len(idents) == 1 else ''}")
+            else:
+                self.packed("return (", pieces, ")", 8)
+        self.state_reads_seen = set(self.reads)
+
+    def encoded(self, s: AbstractState) -> None:
+        """A threshold or bins state."""
+        ident, line, x = self.ir.ident(s.name), s.span.line, self.name(self.env["#" + s.name]).code
+        soft = None if s.softness is None else self.const(
+            Expr("const", (), "num", None, s.softness, source=self.ir.softness_sources[s.name])).code
+        if s.kind == "threshold":
+            t = self.const(self.edges(s)[0]).code
+            self.line(f"{ident} = _rt.soft_threshold({x}, {t}, {soft})" if soft else
+                      f"{ident} = ({x} >= {t}).long()  # {s.states[0]} below {t}", line)
+            return
+        edges = f"_rt.constant({self.names[s.name + '#edges'][0]}, obs.device, dt)"
+        self.line(f"{ident} = _rt.soft_bins({x}, {edges}, {soft})" if soft else
+                  f"{ident} = {self.torch('bucketize')}({x}, {edges}, right=True)", line)
+
+    def hard_cases(self, s: AbstractState) -> None:
+        """The first case that holds: written from the last case up, each line a case."""
+        ident, named = self.ir.ident(s.name), self.names[s.name]
+        conds = list(self.ir.case_conditions[s.name])
+        lines = [c.span.line if c is not None else s.span.line for _, c in s.cases]
+        keep = []
+        for k, (state, cond) in enumerate(conds):  # a case that always holds ends the list
+            if cond is None or (cond.is_const and cond.value):
+                keep.append((state, None, lines[k]))
+                break
+            if not cond.is_const:
+                keep.append((state, cond, lines[k]))
+        current = named[keep[-1][0]]
+        self.pointer(s.span.line)
+        if len(keep) == 1:
+            self.line(f"{ident} = {self.torch('full')}((obs.shape[0],), {current}, dtype=torch.long, "
+                      "device=obs.device)", s.span.line)
+        for state, cond, line in reversed(keep[:-1]):
+            t = self.torch("where")
+            self.src, self.target = line, ident[2:]
+            c = self.expr(cond)
+            if len(f"{ident} = {t}({c.code}, {named[state]}, {current})") > self.room():
+                c = self.bound(cond, c)
+            self.line(f"{ident} = {t}({c.code}, {named[state]}, {current})", line)
+            current = ident
+
+    def soft_cases(self, s: AbstractState) -> None:
+        """Case i has membership c_i * prod_(j<i) (1 - c_j); the last case takes the rest."""
+        ident, members = self.ir.ident(s.name), {}
+        cases = list(self.ir.case_memberships[s.name])
+        self.line("left = 1.0  # membership not yet taken by an earlier case", s.span.line)
+        for k, ((state, m), (_, cond)) in enumerate(zip(cases, s.cases, strict=True)):
+            if m is None:
+                members[state] = "left"
+                continue
+            self.assign(f"c{k}", m, cond.span.line)
+            self.line(f"m{k} = c{k} * left  # {s.states[state]}", cond.span.line)
+            members[state] = f"m{k}"
+            if k < len(cases) - 1:
+                self.line(f"left = left * (1 - c{k})", cond.span.line)
+        ordered = ", ".join(members[i] for i in range(len(s.states)))
+        self.line(f"{ident} = _rt.stack_memberships([{ordered}], obs.shape[0], dt, obs.device)",
+                  s.span.line)
+
+    # ------------------------------------------------------------ evidence and encode
+    def evidence_function(self) -> None:
+        ir = self.ir
+        names = [ir.ident(s.name) for s in ir.states]
+        doc = ("No abstract states: every sample has the one evidence combination." if not names
+               else "Soft evidence: the product of the per-state memberships, [B, N_EVIDENCE]."
+               if ir.soft else "Hard evidence: the mixed-radix index of the states, [B].")
+        with self.body(_signature("evidence", ["obs", "dt", *names]), doc):
+            if not names:
+                self.line(f"return {self.torch('zeros')}(obs.shape[0], dtype=torch.long, "
+                          "device=obs.device)")
+            elif ir.soft:
+                parts = [n if s.softness is not None else
+                         f"{self.torch('nn.functional.one_hot')}({n}, {len(s.states)}).to(dt)"
+                         for s, n in zip(ir.states, names, strict=True)]
+                self.line(f"m = {parts[0]}")
+                for part in parts[1:]:
+                    self.line(f"m = (m.unsqueeze(-1) * {part}.unsqueeze(-2)).flatten(1)")
+                self.line("return m")
+            else:
+                terms = [n if k == 1 else f"{n} * {k}"
+                         for n, k in zip(names, ir.evidence_strides, strict=True)]
+                pieces = _pack([t + " +" for t in terms[:-1]] + terms[-1:], self.room() - 12, " ")
+                self.packed("return (" if len(pieces) > 1 else "return ", pieces,
+                            ")" if len(pieces) > 1 else "", 8)
+
+    def encoder(self) -> None:
+        env = self.ir.checked.env
+        ordered = [v.ident for v in self.values if v.ident in self.checked]
+        checked = f"({', '.join(map(repr, ordered))}{',' if len(ordered) == 1 else ''})"
+        if self.box:
+            cols = sorted({o.index for o in self.ir.observations})
+            args = ["box=True", f"columns=({', '.join(map(str, cols))}{',' if len(cols) == 1 else ''})"]
+        else:
+            lookup = env.obs_n <= LOOKUP_LIMIT and (
+                not self.ir.soft or env.obs_n * self.ir.n_evidence <= LOOKUP_LIMIT * 16)
+            args = ["box=False", f"lookup={lookup}"]
+        args.append(f"checked={checked}")
+        self.line()
+        self.line()
+        one = f"encode = _rt.Encoder(globals(), {', '.join(args)})"
+        if len(one) <= WIDTH:
+            self.line(one)
+            return
+        self.line(f"encode = _rt.Encoder(globals(), {', '.join(args[:-1])}, checked=(")
+        for piece in _pack([repr(c) for c in ordered], WIDTH - 5):
+            self.line(f"    {piece}{',' if piece.endswith(chr(39)) else ''}")
+        self.line("))")
+
+
+def _operands(conds: list[Expr]) -> list[Expr]:
+    """Comparison operands in ``conds`` that are neither a name nor a constant, in order."""
+    out = []
+    for cond in conds:
+        if cond.op == "not":
+            out += _operands([cond.args[0]])
+        elif cond.op in ast.LOGICAL_OPS:
+            out += _operands(list(cond.args))
+        elif cond.op in ast.COMPARISON_OPS:
+            out += [side for side in cond.args if side.op != "ref" and not side.is_const]
+    return out
+
+
+def _signature(name: str, params: list[str]) -> list[str]:
+    """``def name(params):``, the parameters packed under the bracket where they are many."""
+    head = f"def {name}("
+    pieces = _pack(params, WIDTH - len(head) - 2)
+    return [(head if i == 0 else " " * len(head)) + piece for i, piece in enumerate(pieces[:-1])] + [
+        (head if len(pieces) == 1 else " " * len(head)) + pieces[-1] + "):"]
+
+
+def _pack(items: list[str], width: int, sep: str = ", ") -> list[str]:
+    """``items`` joined by ``sep`` into as few pieces of at most ``width`` as they fit in."""
+    pieces = [items[0]]
+    for item in items[1:]:
+        if len(pieces[-1]) + len(sep) + len(item) <= width:
+            pieces[-1] += sep + item
+        else:
+            pieces[-1] += sep.rstrip()
+            pieces.append(item)
+    return pieces
+
+
+def _state_constants(ir: IntuitionIR) -> dict[str, tuple[str, ...]]:
+    """Per abstract state, the module constant naming each of its states (``LEAN_LEFT``),
+    and under ``<state>#edges`` the name of a bins state's edges (``TILT_EDGES``)."""
+    taken = {"NAME", "ENV_ID", "SOURCE_FILE", "SOURCE_TEXT", "OBS_N", "N_EVIDENCE", "TABLE",
+             "VALUES", "LINE_MAP"}
+    out = {}
+
+    def unique(name: str) -> str:
+        while name in taken:
+            name += "_"
+        taken.add(name)
+        return name
+
+    for s in ir.states:
+        if s.kind == "bins":
+            out[s.name + "#edges"] = (unique(f"{s.name}_EDGES".upper()),)
+    for s in ir.states:
+        out[s.name] = tuple(unique(f"{s.name}_{value}".upper()) for value in s.states)
+    return out
+
+
+def generate(ir: IntuitionIR, table: np.ndarray) -> Kernel:
+    """The kernel module for ``ir`` and its exact table. The visit runs twice: the first
+    finds what the module imports and what its ``states`` read, the second writes it."""
+    first = _Gen(ir, table)
+    first.module()
+    gen = _Gen(ir, table, frozenset(first.uses), frozenset(first.state_reads_seen))
+    gen.module()
+    text = "\n".join(line.rstrip() for line in gen.lines).strip() + "\n"
+    return Kernel(text, tuple((a, b, c) for a, b, c in gen.blocks), tuple(gen.values))

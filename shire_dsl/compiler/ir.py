@@ -96,6 +96,12 @@ class IntuitionIR:
     state_inputs: dict[str, Expr] = field(default_factory=dict)
     case_conditions: dict[str, tuple[tuple[int, Expr | None], ...]] = field(default_factory=dict)
     soft_lets: dict[str, Expr] = field(default_factory=dict)  # bool lets, as soft conditions
+    # Per soft cases state: its (state index, membership or None for otherwise) in order,
+    # each membership an expression in [0, 1] (``soft_membership``), folded.
+    case_memberships: dict[str, tuple[tuple[int, Expr | None], ...]] = field(default_factory=dict)
+    # Per threshold/bins state its edges, and per soft state its softness, as written.
+    edge_sources: dict[str, tuple[ast.Expr, ...]] = field(default_factory=dict)
+    softness_sources: dict[str, ast.Expr] = field(default_factory=dict)
 
     # ------------------------------------------------------------ sizes and strides
     @property
@@ -311,6 +317,60 @@ def lower_expr(e: ast.Expr, bool_names: frozenset[str] | set[str],
     raise AssertionError(e)  # pragma: no cover
 
 
+def _membership(value: float) -> Expr:
+    return Expr("const", (), "num", None, float(value))
+
+
+def _sigmoid(z: float) -> float:
+    if math.isnan(z):
+        return math.nan
+    return 1 / (1 + math.exp(-z)) if z >= 0 else math.exp(z) / (1 + math.exp(z))
+
+
+def soft_membership(e: Expr, softness: Expr, lets: dict[str, Expr]) -> Expr:
+    """A soft-lowered condition (``lower_expr(..., soft=True)``) as a membership expression
+    in [0, 1]: ``a < b`` is ``sigmoid((b - a) / softness)``, ``not x`` is ``1 - x``, ``and``
+    a product, ``or`` ``a + b - a * b``; ``==``, ``!=`` and other bool values stay hard (0
+    or 1, op ``float``). ``lets``: the bool lets as soft conditions. Constant sides fold."""
+    if e.op == "ref" and e.name in lets:
+        return soft_membership(lets[e.name], softness, lets)
+    if e.op == "not":
+        x = soft_membership(e.args[0], softness, lets)
+        return _membership(1.0 - x.value) if x.is_const else Expr("-", (_ONE, x), span=e.span)
+    if e.op in ast.LOGICAL_OPS:
+        a, b = (soft_membership(side, softness, lets) for side in e.args)
+        return _soft_logic(e.op, a, b, e.span)
+    if e.op in _SOFT_COMPARISONS:
+        lo, hi = e.args if e.op in ("<", "<=") else e.args[::-1]
+        if lo.is_const and hi.is_const:  # softened like any comparison, folded now
+            return _membership(_sigmoid((hi.value - lo.value) / softness.value))
+        z = Expr("/", (Expr("-", (hi, lo), span=e.span), softness), span=e.span)
+        return Expr("sigmoid", (z,), span=e.span, source=e.source)
+    if e.is_const:
+        return _membership(float(bool(e.value)))
+    return Expr("float", (e,), span=e.span, source=e.source)
+
+
+_ONE = Expr("const", (), "num", None, 1.0, source=ast.Number(1.0, "1"))
+
+
+def _soft_logic(op: str, a: Expr, b: Expr, span: Span | None) -> Expr:
+    if a.is_const and b.is_const:
+        x, y = a.value, b.value
+        return _membership(x * y if op == "and" else x + y - x * y)
+    const, other = (a, b) if a.is_const else (b, a)
+    if const.is_const and op == "and":
+        if const.value in (0.0, 1.0):
+            return other if const.value == 1.0 else _membership(0.0)
+    elif const.is_const and const.value in (0.0, 1.0):
+        return _membership(1.0) if const.value == 1.0 else other
+    a, b = (const, other) if const.is_const else (a, b)
+    if op == "and":
+        return Expr("*", (a, b), span=span)
+    # The same two nodes are read twice: the printer binds them to names once.
+    return Expr("-", (Expr("+", (a, b), span=span), Expr("*", (a, b), span=span)), span=span)
+
+
 def _strides(sizes: list[int]) -> tuple[int, ...]:
     out = []
     acc = 1
@@ -368,6 +428,8 @@ def lower(checked: CheckedIntuition) -> IntuitionIR:
     soft_lets = {v.name: lower_expr(v.expr, bools, constants, soft=True)
                  for v in checked.lets if v.type == "bool" and any_soft}
 
+    edge_sources, softness_sources = _sources(checked)
+    case_memberships = _case_memberships(checked, case_conditions, soft_lets, softness_sources)
     by_name = {n.name: n for n in checked.nodes}
     return IntuitionIR(
         checked=checked,
@@ -381,4 +443,41 @@ def lower(checked: CheckedIntuition) -> IntuitionIR:
         state_inputs=state_inputs,
         case_conditions=case_conditions,
         soft_lets=soft_lets,
+        case_memberships=case_memberships,
+        edge_sources=edge_sources,
+        softness_sources=softness_sources,
     )
+
+
+def _number(value: float) -> ast.Number:
+    return ast.Number(float(value), repr(float(value)))
+
+
+def _sources(checked: CheckedIntuition) -> tuple[dict[str, tuple[ast.Expr, ...]], dict[str, ast.Expr]]:
+    """Per state, its edges and softness as the author wrote them (from the parse tree;
+    as numbers where the intuition was built without one)."""
+    decls = {item.name.name: item for item in (checked.tree.items if checked.tree else ())
+             if isinstance(item, ast.StateDecl)}
+    edges: dict[str, tuple[ast.Expr, ...]] = {}
+    softness: dict[str, ast.Expr] = {}
+    for s in checked.states:
+        d = decls.get(s.name)
+        enc = d.encoder if d is not None else None
+        written = ((enc.at,) if isinstance(enc, ast.Threshold) else
+                   enc.edges if isinstance(enc, ast.Bins) else None)
+        if s.kind != "cases":
+            ok = written is not None and len(written) == len(s.edges)
+            edges[s.name] = tuple(written) if ok else tuple(_number(v) for v in s.edges)
+        if s.softness is not None:
+            softness[s.name] = d.softness if d is not None and d.softness else _number(s.softness)
+    return edges, softness
+
+
+def _case_memberships(checked: CheckedIntuition, conditions, soft_lets, softness_sources):
+    out = {}
+    for s in checked.states:
+        if s.kind == "cases" and s.softness is not None:
+            t = Expr("const", (), "num", None, float(s.softness), source=softness_sources[s.name])
+            out[s.name] = tuple((i, None if c is None else soft_membership(c, t, soft_lets))
+                                for i, c in conditions[s.name])
+    return out

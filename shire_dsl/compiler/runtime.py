@@ -8,9 +8,11 @@ once, tested directly, and called from it (``_rt.wrap(...)``).
 
 from __future__ import annotations
 
+import functools
 import linecache
 import math
 import types
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +98,31 @@ def select_index(i: torch.Tensor, n: int) -> torch.Tensor:
     return torch.nan_to_num(torch.round(i), nan=0.0).clamp(0, n - 1).long()
 
 
+def select(x: torch.Tensor, options: tuple, dt: torch.dtype, device: torch.device) -> torch.Tensor:
+    """``select(x, options...)``: option round(x) (half to even, clamped) of each sample, NaN
+    where x is NaN or infinite (``lang.functions.fold``'s meaning)."""
+    index = select_index(x, len(options))
+    if any(isinstance(o, torch.Tensor) for o in options):
+        picked = pick(index, options, dt, device)
+    else:
+        picked = constant(options, device, dt).index_select(0, index)
+    return torch.where(torch.isfinite(x), picked, math.nan)
+
+
+def pick(index: torch.Tensor, options: tuple, dt: torch.dtype, device: torch.device) -> torch.Tensor:
+    """``select`` among options some of which are tensors: option ``index`` [B] of each
+    sample (a constant option becomes a 0-dim tensor of ``dt``)."""
+    tensors = [o if isinstance(o, torch.Tensor) else torch.tensor(o, dtype=dt, device=device)
+               for o in options]
+    return torch.stack(torch.broadcast_tensors(*tensors), -1).gather(-1, index.unsqueeze(-1)).squeeze(-1)
+
+
+def soft_threshold(x: torch.Tensor, at: float, softness: float) -> torch.Tensor:
+    """Memberships [B, 2]: (1 - u, u) with u = sigmoid((x - at) / T)."""
+    up = torch.sigmoid((x - at) / softness)
+    return torch.stack([1 - up, up], -1)
+
+
 def soft_bins(x: torch.Tensor, edges: torch.Tensor, softness: float) -> torch.Tensor:
     """Memberships [B, len(edges) + 1]: bin i has sigmoid((x - e_(i-1)) / T) -
     sigmoid((x - e_i) / T), the outer edges being -inf and +inf."""
@@ -111,13 +138,104 @@ def stack_memberships(columns: list, n: int, dt: torch.dtype, dev: torch.device)
                         torch.full((n,), float(c), dtype=dt, device=dev) for c in columns], -1)
 
 
-def non_finite(values: tuple, checked: tuple[int, ...], n: int,
-               device: torch.device) -> torch.Tensor | None:
-    """Over a lookup of all n observations: where any ``checked`` value is NaN or inf
-    ([n] bool), or None if nowhere."""
+@dataclass(frozen=True)
+class Value:
+    """One value the kernel's ``values`` computes, for error messages: its identifier in
+    the kernel, the .intuit name (``owner#k`` for a comparison operand), what it is, its
+    label and span in the source, and whether it is a number (bool lets never go NaN)."""
+
+    ident: str
+    name: str
+    kind: str  # "observation" | "let" | "input"
+    label: str
+    span: tuple[int, int, int, int]
+    numeric: bool
+
+
+@functools.cache
+def _constant(key: tuple, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    return torch.tensor(key[0], device=device, dtype=dtype)
+
+
+def constant(values: tuple, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """A kernel's constant tuple (bin edges, select options) as a tensor, built once per
+    device and dtype. Keyed by the values' repr too: -0.0 and 0.0 are equal, not the same."""
+    return _constant((values, repr(values)), device, dtype)
+
+
+class Encoder:
+    """A kernel module's ``encode``: coerces the batch, runs the module's ``values``,
+    ``states`` and ``evidence``, and checks that what it reads is finite.
+
+    ``checked``: the identifiers (besides the observations) in which a NaN or inf is an
+    error; ``columns``: the Box components the intuition reads; ``lookup``: a Discrete
+    observation is looked up in a table built once per device and dtype over all OBS_N
+    values. ``VALUES`` (set by ``shire_dsl.load`` from the IR) names what went bad.
+    """
+
+    def __init__(self, kernel: dict, *, box: bool, checked: tuple[str, ...] = (),
+                 columns: tuple[int, ...] = (), lookup: bool = False):
+        self.kernel, self.box, self.checked, self.lookup = kernel, box, checked, lookup
+        self.columns = columns
+        lo = columns[0] if columns else 0
+        contiguous = list(columns) == list(range(lo, lo + len(columns)))
+        self._cols: Any = (columns[0] if len(columns) == 1 else slice(lo, lo + len(columns))
+                           if contiguous else list(columns))
+        self._lookups: dict[tuple[torch.device, torch.dtype], tuple] = {}
+
+    def __call__(self, obs: Any, dtype: torch.dtype | None = None) -> torch.Tensor:
+        """The evidence of a batch: indices [B] (int64), or memberships [B, N_EVIDENCE]."""
+        return self.run(obs, dtype)[0]
+
+    def run(self, obs: Any, dtype: torch.dtype | None) -> tuple[torch.Tensor, torch.dtype]:
+        """(evidence, the dtype it was computed in)."""
+        k = self.kernel
+        if self.box:
+            obs, dt = box_obs(obs, k["OBS_N"], k["ENV_ID"], dtype)
+            return self.direct(obs, dt), dt
+        obs, dt = discrete_obs(obs, k["OBS_N"], k["ENV_ID"], dtype)
+        if not self.lookup:
+            return self.direct(obs, dt), dt
+        key = (obs.device, dt)
+        if key not in self._lookups:
+            every = torch.arange(k["OBS_N"], device=obs.device)
+            v = self.values(every, dt)
+            bad = non_finite([v[i] for i in self.checked], k["OBS_N"], obs.device)
+            self._lookups[key] = (self.evidence(every, dt, v), bad)
+        evidence, bad = self._lookups[key]
+        if bad is not None and bool(bad[obs].any()):
+            self.direct(obs, dt)  # raises the error that names the value and the sample
+        return evidence.index_select(0, obs), dt
+
+    def values(self, obs: torch.Tensor, dt: torch.dtype) -> dict[str, Any]:
+        """The module's values of a coerced batch, by identifier."""
+        return self.kernel["values"](obs, dt)
+
+    def states(self, obs: torch.Tensor, dt: torch.dtype, v: dict[str, Any] | None = None) -> tuple:
+        """Per abstract state (declaration order): its index [B] or memberships [B, S]."""
+        return self.kernel["states"](**(self.values(obs, dt) if v is None else v))
+
+    def evidence(self, obs: torch.Tensor, dt: torch.dtype, v: dict[str, Any] | None = None):
+        return self.kernel["evidence"](obs, dt, *self.states(obs, dt, v))
+
+    def direct(self, obs: torch.Tensor, dt: torch.dtype) -> torch.Tensor:
+        """Evidence computed from the observations: values, their check, then the states."""
+        v = self.values(obs, dt)
+        total = obs[:, self._cols].sum() if self.box and self.columns else 0.0
+        for ident in self.checked:
+            total = total + v[ident].sum()
+        # NaN or inf in an input makes its sum non-finite (an overflow costs the exact check)
+        if not math.isfinite(total):
+            check_finite(self.kernel, obs, v, self.checked)
+        return self.evidence(obs, dt, v)
+
+
+def non_finite(values: list, n: int, device: torch.device) -> torch.Tensor | None:
+    """Over a lookup of all n observations: where any of ``values`` is NaN or inf ([n]
+    bool), or None if nowhere."""
     bad = torch.zeros(n, dtype=torch.bool, device=device)
-    for i in checked:
-        bad |= ~torch.isfinite(torch.as_tensor(values[i], device=device))
+    for x in values:
+        bad |= ~torch.isfinite(torch.as_tensor(x, device=device))
     return bad if bool(bad.any()) else None
 
 
@@ -138,43 +256,49 @@ def _describe(x: Any, i: int) -> str:
     return "NaN" if math.isnan(v) else ("inf" if v > 0 else "-inf")
 
 
-def check_finite(kernel: dict, obs: torch.Tensor, values: tuple) -> None:
+_HINTS = {
+    "observation": "the environment or a wrapper produced it; the intuition cannot encode it",
+    "let": ("sqrt of a negative number, a division by zero or an overflow give NaN or inf; "
+            "guard it with where() or clip()"),
+    "input": "guard the expression with where() or clip()",
+}
+
+
+def _bad_at(x: Any, row: int) -> bool:
+    if isinstance(x, torch.Tensor) and x.dim():
+        return _first_bad(x[row:row + 1]) is not None
+    return _first_bad(x) is not None
+
+
+def check_finite(kernel: dict, obs: torch.Tensor, values: dict[str, Any],
+                 checked: tuple[str, ...] = ()) -> None:
     """The slow path of the NaN/inf check: find the first bad sample and its origin.
 
     The kernel calls this only when the sum of its inputs is not finite. It finds the
     first batch index where an observation component or checked input is NaN or inf, then
     names the earliest value (observation, let, state input, in evaluation order) that is
     bad there: that is where the NaN or inf came from. Returns quietly if nothing is (a
-    finite sum that overflowed).
+    finite sum that overflowed). Without ``VALUES`` (a module imported on its own) the
+    values are named by their identifiers.
     """
-    meta = kernel["VALUES"]
-    checked = set(kernel["CHECKED"])
-    candidates = [i for i, m in enumerate(meta) if m[1] == "observation" or i in checked]
-    rows = [r for r in (_first_bad(values[i]) for i in candidates) if r is not None]
+    meta = kernel.get("VALUES") or tuple(
+        Value(i, i, "input", i, (1, 1, 1, 1), True) for i in values
+        if i.startswith("o_") or i in checked)
+    rows = [r for r in (_first_bad(values[m.ident]) for m in meta
+                        if m.kind == "observation" or m.ident in checked) if r is not None]
     if not rows:
         return
     row = min(rows)
-    for i, (name, kind, label, span, numeric) in enumerate(meta):
-        if not numeric:
-            continue
-        x = values[i]
-        bad_here = (_first_bad(x[row:row + 1]) is not None) if isinstance(x, torch.Tensor) and \
-            x.dim() else (_first_bad(x) is not None)
-        if not bad_here:
+    for m in meta:
+        x = values[m.ident]
+        if not m.numeric or not _bad_at(x, row):
             continue
         what = _describe(x, row) if isinstance(x, torch.Tensor) and x.dim() else _describe(x, 0)
-        if kind == "observation":
-            message = f"{label} is {what} at batch index {row}"
-            hint = "the environment or a wrapper produced it; the intuition cannot encode it"
-        elif kind == "let":
-            message = f"{label} is {what} at batch index {row}, though its inputs are finite"
-            hint = ("sqrt of a negative number, a division by zero or an overflow give NaN or "
-                    "inf; guard it with where() or clip()")
-        else:
-            message = f"{label} is {what} at batch index {row}"
-            hint = "guard the expression with where() or clip()"
-        shown = name if kind != "input" else name.split("#")[0]
-        raise ObservationError(_diagnostic(kernel, message, span, hint), shown, row)
+        message = f"{m.label} is {what} at batch index {row}"
+        if m.kind == "let":
+            message += ", though its inputs are finite"
+        shown = m.name if m.kind != "input" else m.name.split("#")[0]
+        raise ObservationError(_diagnostic(kernel, message, m.span, _HINTS[m.kind]), shown, row)
 
 
 def _diagnostic(kernel: dict, message: str, span: tuple[int, int, int, int],

@@ -49,6 +49,13 @@ def random_obs(intuition, n: int, seed: int = 0, scale: float = 2.0,
     return (torch.randn(n, env.obs_n, generator=g, dtype=torch.float64) * scale).to(dtype)
 
 
+def kernel_values(intuition, obs: torch.Tensor, dtype=torch.float64) -> list:
+    """(entry, value) for each entry of the kernel's VALUES (runtime.Value), in evaluation
+    order: what its ``values`` computes of a coerced batch."""
+    v = intuition.kernel.encode.values(obs, dtype)
+    return [(m, v[m.ident]) for m in intuition.kernel.VALUES]
+
+
 def policy_dist(intuition, n: int, seed: int = 0, dtype=torch.float32, requires_grad=True):
     """(dist, leaf): a random policy output for n samples, as the leaf tensor and the dist."""
     g = torch.Generator().manual_seed(seed)

@@ -112,8 +112,8 @@ def test_intuition_losses_pickle():
 
 
 def test_shipped_kernels_are_short_and_ruff_clean(tmp_path):
-    """The generated module is the intuition only: cartpole's under 100 lines, every shipped
-    one under 150, and each passes the project's own ruff configuration."""
+    """The generated module is the intuition only: every shipped one under 100 lines, and
+    each passes the project's own ruff configuration."""
     import shutil
     import subprocess
     import sys
@@ -125,8 +125,7 @@ def test_shipped_kernels_are_short_and_ruff_clean(tmp_path):
         lengths[path.stem] = it.kernel_source.count("\n")
         assert max(len(line) for line in it.kernel_source.splitlines()) <= 110, path.stem
         assert "v[" not in it.kernel_source, path.stem  # values by name, not position
-    assert lengths["cartpole"] < 100, lengths
-    assert max(lengths.values()) < 150, lengths
+    assert max(lengths.values()) < 100, lengths
     ruff = [sys.executable, "-m", "ruff"] if shutil.which("ruff") is None else ["ruff"]
     try:
         done = subprocess.run([*ruff, "check", "--no-cache", "--config", str(ROOT / "pyproject.toml"),
@@ -136,6 +135,19 @@ def test_shipped_kernels_are_short_and_ruff_clean(tmp_path):
     if "No module named ruff" in done.stderr:
         pytest.skip("ruff is not installed")
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+@pytest.mark.parametrize(("stem", "most"), [("lunarlander", 70), ("cartpole", 45)])
+def test_inspect_kernel_prints_a_short_module(stem, most, capsys):
+    """``shire inspect intuitions/<stem>.intuit --kernel | wc -l``: the kernel holds only
+    what the intuition says (the scaffolding every kernel shares is in the runtime)."""
+    from shire_dsl.cli import main
+
+    path = next(p for p in SHIPPED if p.stem == stem)
+    assert main(["inspect", str(path), "--kernel"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("\n") <= most, printed
+    assert "VALUES" not in printed and "functools" not in printed and "def _encode" not in printed
 
 
 def test_line_map_leads_back_to_the_source_line():

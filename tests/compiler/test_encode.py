@@ -12,7 +12,7 @@ import torch
 
 from shire_dsl.compiler import compile_source, load
 from shire_dsl.compiler.reference import encode_sample, evaluate
-from tests.compiler.helpers import SHIPPED, TEST_NETS, obs_tensor, random_obs
+from tests.compiler.helpers import SHIPPED, TEST_NETS, kernel_values, obs_tensor, random_obs
 
 NET = {p.stem: p for p in TEST_NETS}
 
@@ -52,17 +52,15 @@ def test_float32_and_float64(path, dtype):
 
 def test_values_and_every_function_match_the_reference():
     it = load(NET["functions"])
-    k = it.kernel
     for seed, scale in ((0, 1.0), (1, 3.0), (2, 0.2)):
         obs = random_obs(it, 200, seed=seed, scale=scale)
         obs[:5, 1] = obs[:5, 0]  # a == b and c == 0 exercise sign(a - b) and ==
         obs[5:10, 2] = 0.0
         obs[10:15, 0] = torch.tensor([0.25, -0.25, 0.75, 1.25, -0.75])  # select at .5 steps
-        v = k._values(obs, torch.float64)
-        names = [m[0] for m in k.VALUES]
+        pairs = [(m.name, value) for m, value in kernel_values(it, obs)]
         for i, row in enumerate(obs.tolist()):
             sample = encode_sample(it.checked, row)
-            for name, value in zip(names, v, strict=True):
+            for name, value in pairs:
                 if "#" in name:
                     continue
                 got = float(value[i]) if isinstance(value, torch.Tensor) else float(value)
@@ -121,16 +119,14 @@ def test_taxi_decode_matches_the_environment():
         warnings.simplefilter("ignore")
         env = gym.make(it.env_id)
     obs = torch.arange(500)
-    v = it.kernel._values(obs, torch.float64)
-    names = [m[0] for m in it.kernel.VALUES]
-    decoded = np.stack([v[names.index(n)].numpy() for n in ("row", "col", "passenger",
-                                                            "destination")], 1)
+    v = {m.name: value for m, value in kernel_values(it, obs)}
+    decoded = np.stack([v[n].numpy() for n in ("row", "col", "passenger", "destination")], 1)
     expected = np.array([list(env.unwrapped.decode(i)) for i in range(500)])
     np.testing.assert_array_equal(decoded, expected)
     # [N, 1] observations are accepted as well as [N].
     assert it.encode(obs.reshape(-1, 1)).tolist() == it.encode(obs).tolist()
     # The lookup table over all 500 values is what the computed path gives.
-    direct = it.kernel._direct(obs, torch.float32)
+    direct = it.kernel.encode.direct(obs, torch.float32)
     assert it.encode(obs).tolist() == direct.tolist()
 
 
@@ -191,7 +187,7 @@ def test_soft_approaches_hard_as_the_temperature_goes_to_zero(kind):
 def test_soft_threshold_formula():
     it = load(NET["soft_multi"])
     obs = torch.tensor([[-0.5, 0.001], [-0.5, -0.004], [-0.5, 0.0]], dtype=torch.float64)
-    parts = it.kernel._states(obs, it.kernel._values(obs, torch.float64), torch.float64)
+    parts = it.kernel.encode.states(obs, torch.float64)
     up = torch.sigmoid((obs[:, 1] - 0.0) / 0.002)
     torch.testing.assert_close(parts[0][:, 1], up)
     torch.testing.assert_close(parts[0][:, 0], 1 - up)
@@ -206,7 +202,7 @@ def test_soft_cases_use_sigmoids_products_and_keep_equality_hard():
     it = load(NET["soft_cases"])
     x, v = 0.2, 0.5
     obs = torch.tensor([[x, v, 0.0, 0.0], [0.0, v, 0.0, 0.0]], dtype=torch.float64)
-    parts = it.kernel._states(obs, it.kernel._values(obs, torch.float64), torch.float64)
+    parts = it.kernel.encode.states(obs, torch.float64)
     sig = lambda z: 1 / (1 + math.exp(-z))  # noqa: E731
     t = 0.3
     fast = sig((abs(v) - 1.0) / t)

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from shire_dsl.compiler import compile_source
 from shire_dsl.compiler.reference import encode_sample
 from shire_dsl.lang.functions import FUNCTIONS
+from tests.compiler.helpers import kernel_values
 
 NAMES = ["a", "b", "c", "d"]
 NUMERIC = {name: f for name, f in FUNCTIONS.items() if name not in ("where", "select")}
@@ -73,10 +74,8 @@ def test_random_expressions_match_the_reference(expr, cond, seed):
     obs = torch.randn(32, 4, generator=g, dtype=torch.float64) * 2
     obs[:4] = torch.round(obs[:4])  # whole numbers: ties in select, equal comparisons
     obs[4, 1] = obs[4, 0]
-    values = it.kernel._values(obs, torch.float64)
-    names = [m[0] for m in it.kernel.VALUES]
-    e_kernel = values[names.index("e")] if "e" in names else None
-    k_kernel = values[names.index("k")] if "k" in names else None
+    values = {m.name: value for m, value in kernel_values(it, obs)}
+    e_kernel, k_kernel = values.get("e"), values.get("k")
     for i, row in enumerate(obs.tolist()):
         env = encode_sample(it.checked, row).env
         for name, got_all in (("e", e_kernel), ("k", k_kernel)):
@@ -96,8 +95,7 @@ def test_random_expressions_match_the_reference(expr, cond, seed):
                    or math.isfinite(float(e_kernel[i])))]
     if finite:
         sub = obs[finite]
-        got = it.kernel._combine(sub, it.kernel._states(sub, it.kernel._values(sub, torch.float64),
-                                                          torch.float64), torch.float64)
+        got = it.kernel.encode.evidence(sub, torch.float64)
         want = []
         for row in sub.tolist():
             idx = encode_sample(it.checked, row).indices
@@ -123,10 +121,10 @@ def test_random_soft_cases_match_the_reference(first, second, seed):
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(16, 4, generator=g, dtype=torch.float64)
     obs[:3] = torch.round(obs[:3])
-    v = it.kernel._values(obs, torch.float64)
-    finite = [all(math.isfinite(float(x[i])) for x, m in zip(v, it.kernel.VALUES, strict=True)
-                  if m[4] and isinstance(x, torch.Tensor) and x.dim()) for i in range(len(obs))]
-    members = it.kernel._states(obs, v, torch.float64)[0]
+    v = kernel_values(it, obs)
+    finite = [all(math.isfinite(float(x[i])) for m, x in v
+                  if m.numeric and isinstance(x, torch.Tensor) and x.dim()) for i in range(len(obs))]
+    members = it.kernel.encode.states(obs, torch.float64)[0]
     for i, row in enumerate(obs.tolist()):
         if not finite[i]:
             continue

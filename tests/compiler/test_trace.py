@@ -12,7 +12,7 @@ import torch
 
 from shire_dsl.compiler import compile_source, load
 from shire_dsl.compiler.runtime import ObservationError
-from tests.compiler.helpers import SHIPPED, TEST_NETS
+from tests.compiler.helpers import SHIPPED, TEST_NETS, kernel_values
 
 NET = {p.stem: p for p in TEST_NETS}
 N = 300
@@ -45,20 +45,19 @@ def _close(a: float, b: float) -> bool:
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_trace_values_memberships_and_evidence_equal_the_kernels(path):
     it = load(path)
-    ir, k = it.ir, it.kernel
+    ir = it.ir
     obs = _space_obs(it, N, seed=len(path.stem))
     dt = torch.float64
     batch = obs if obs.dim() == 1 else obs.to(dt)
     evidence = it.encode(batch, dt)
-    v = k._values(batch, dt)
-    parts = k._states(batch, v, dt)
-    shown = [(m[1], m[0]) for m in k.VALUES if m[1] != "input"]
-    kernel_values = [val for m, val in zip(k.VALUES, v, strict=True) if m[1] != "input"]
+    parts = it.kernel.encode.states(batch, dt)
+    pairs = [(m, val) for m, val in kernel_values(it, batch, dt) if m.kind != "input"]
+    shown = [(m.kind, m.name) for m, _ in pairs]
     label_index = {ir.evidence_label(e): e for e in range(ir.n_evidence)}
     for i, row in enumerate(obs):
         t = it.trace(int(row) if row.dim() == 0 else row.tolist())
         assert [(kind, name) for kind, name, _ in t.values] == shown
-        for (_kind, name, got), val in zip(t.values, kernel_values, strict=True):
+        for (_kind, name, got), (_, val) in zip(t.values, pairs, strict=True):
             want = float(val[i]) if isinstance(val, torch.Tensor) else float(val)
             assert _close(float(got), want), (path.stem, i, name, got, want)
 
