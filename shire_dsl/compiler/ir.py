@@ -258,19 +258,9 @@ def lower_expr(e: ast.Expr, bool_names: frozenset[str] | set[str],
     def sub(x: ast.Expr) -> Expr:
         return lower_expr(x, bool_names, constants)
 
-    if soft:
-        def cond(x: ast.Expr) -> Expr:
-            return lower_expr(x, bool_names, constants, soft=True)
-
-        if isinstance(e, ast.Name) and e.id in bool_names:
-            return Expr("ref", (), "bool", e.span, name=e.id, source=e)
-        if isinstance(e, ast.Unary) and e.op == "not":
-            return Expr("not", (cond(e.operand),), "bool", e.span, source=e)
-        if isinstance(e, ast.Binary) and e.op in ast.LOGICAL_OPS:
-            return Expr(e.op, (cond(e.left), cond(e.right)), "bool", e.span, source=e)
-        if isinstance(e, ast.Binary) and e.op in _SOFT_COMPARISONS:
-            return Expr(e.op, (sub(e.left), sub(e.right)), "bool", e.span, source=e)
-
+    kept = _soft_node(e, bool_names, constants) if soft else None
+    if kept is not None:
+        return kept
     if isinstance(e, ast.Number):
         return _const(e.value, "num", e)
     if isinstance(e, ast.Name):
@@ -302,19 +292,24 @@ def lower_expr(e: ast.Expr, bool_names: frozenset[str] | set[str],
                 return _const(1.0, "bool", e) if truth else other
         return Expr(op, (a, b), dtype, e.span, source=e)
     if isinstance(e, ast.Call):
-        name = e.func.name
-        args = tuple(sub(a) for a in e.args)
-        if all(a.is_const for a in args) and name != "where":
-            return _const(fold(ast.Call(e.func, tuple(_num(a.value) for a in args))), "num", e)
-        if name == "where" and args[0].is_const:
-            return args[1] if args[0].value else args[2]
-        if name == "select" and args[0].is_const:
-            i = args[0].value
-            if not math.isfinite(i):
-                return _const(math.nan, "num", e)
-            return args[1:][min(max(round(i), 0), len(args) - 2)]
-        return Expr(name, args, "num", e.span, source=e)
+        return _lower_call(e, tuple(sub(a) for a in e.args))
     raise AssertionError(e)  # pragma: no cover
+
+
+def _lower_call(e: ast.Call, args: tuple[Expr, ...]) -> Expr:
+    """A call with its arguments lowered: folded, or ``where``/``select`` resolved, where
+    what decides it is constant."""
+    name = e.func.name
+    if all(a.is_const for a in args) and name != "where":
+        return _const(fold(ast.Call(e.func, tuple(_num(a.value) for a in args))), "num", e)
+    if name == "where" and args[0].is_const:
+        return args[1] if args[0].value else args[2]
+    if name == "select" and args[0].is_const:
+        i = args[0].value
+        if not math.isfinite(i):
+            return _const(math.nan, "num", e)
+        return args[1:][min(max(round(i), 0), len(args) - 2)]
+    return Expr(name, args, "num", e.span, source=e)
 
 
 def _membership(value: float) -> Expr:
@@ -369,6 +364,26 @@ def _soft_logic(op: str, a: Expr, b: Expr, span: Span | None) -> Expr:
         return Expr("*", (a, b), span=span)
     # The same two nodes are read twice: the printer binds them to names once.
     return Expr("-", (Expr("+", (a, b), span=span), Expr("*", (a, b), span=span)), span=span)
+
+
+def _soft_node(e: ast.Expr, bool_names, constants: dict[str, Expr]) -> Expr | None:
+    """The node a soft condition keeps (not, and, or, a soft comparison, a bool let), or
+    None where ``e`` lowers as usual."""
+    def cond(x: ast.Expr) -> Expr:
+        return lower_expr(x, bool_names, constants, soft=True)
+
+    def sub(x: ast.Expr) -> Expr:
+        return lower_expr(x, bool_names, constants)
+
+    if isinstance(e, ast.Name) and e.id in bool_names:
+        return Expr("ref", (), "bool", e.span, name=e.id, source=e)
+    if isinstance(e, ast.Unary) and e.op == "not":
+        return Expr("not", (cond(e.operand),), "bool", e.span, source=e)
+    if isinstance(e, ast.Binary) and e.op in ast.LOGICAL_OPS:
+        return Expr(e.op, (cond(e.left), cond(e.right)), "bool", e.span, source=e)
+    if isinstance(e, ast.Binary) and e.op in _SOFT_COMPARISONS:
+        return Expr(e.op, (sub(e.left), sub(e.right)), "bool", e.span, source=e)
+    return None
 
 
 def _strides(sizes: list[int]) -> tuple[int, ...]:

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from torch.distributions import Distribution
 
-from shire_dsl.ppo import runlog
+from shire_dsl.io import runlog
 from shire_dsl.ppo.config import PPOConfig, load_saved_config
 from shire_dsl.ppo.envs import SpaceInfo, env_space_info
-from shire_dsl.ppo.evaluate import EvalResult, evaluate
+from shire_dsl.ppo.evaluate import FINAL_EVAL, EvalResult, eval_seed, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
 
@@ -52,25 +53,38 @@ class Agent:
         normalised them)."""
         return self.policy.value(self._inputs(raw_obs))
 
-    def evaluate(self, episodes: int = 100, seed: int | None = None,
-                 deterministic: bool = True) -> EvalResult:
-        """Run ``episodes`` evaluation episodes on freshly seeded envs."""
-        s = self.config.seed + 2_000_000 if seed is None else seed
-        return evaluate(self.policy, self.obs_norm, self.config.env_id, episodes, s,
-                        deterministic=deterministic, env_kwargs=self.config.env_kwargs)
+    def evaluate(self, episodes: int | None = None, seed: int | None = None,
+                 deterministic: bool | None = None) -> EvalResult:
+        """Run evaluation episodes on freshly seeded envs. Left as None, each argument is
+        the run's final evaluation's (``final_eval_episodes``, or 100 if the run had none;
+        the seed ``eval_seed(seed, FINAL_EVAL)``; ``eval_deterministic``), so that the
+        evaluation of the final checkpoint repeats result.json's ``final_eval``."""
+        c = self.config
+        return evaluate(self.policy, self.obs_norm, c.env_id,
+                        episodes or c.final_eval_episodes or 100,
+                        eval_seed(c.seed, FINAL_EVAL) if seed is None else seed,
+                        deterministic=c.eval_deterministic if deterministic is None else deterministic,
+                        env_kwargs=c.env_kwargs)
 
 
-def load_agent(run_dir: str | Path) -> Agent:
-    """Load the latest checkpoint of ``run_dir`` (weights only) with its saved config."""
+def load_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None) -> Agent:
+    """Load the latest checkpoint of ``run_dir`` (weights only) with its saved config;
+    ``env_kwargs`` are laid over the run's own (the env it is evaluated and exported on)."""
     run_dir = Path(run_dir)
     config = load_saved_config(run_dir / runlog.CONFIG_FILE)
+    if env_kwargs:
+        config = config.model_copy(update={"env_kwargs": {**config.env_kwargs, **env_kwargs}})
     ckpt_path = run_dir / runlog.CHECKPOINT_FILE
     if not ckpt_path.exists():
         raise FileNotFoundError(f"{run_dir}: no {runlog.CHECKPOINT_FILE} (run not started?)")
     state = runlog.load_checkpoint(ckpt_path)
     space = env_space_info(config.env_id, config.env_kwargs)
     policy = ActorCritic(space, config.hidden_sizes, config.log_std_init)
-    policy.load_state_dict(state["policy"])
+    try:
+        policy.load_state_dict(state["policy"])
+    except RuntimeError:  # the sizes differ: env kwargs that change a space
+        raise ValueError(f"{run_dir}: the policy does not fit {config.env_id} made with env kwargs "
+                         f"{config.env_kwargs} (its spaces differ from the ones it was trained on)") from None
     policy.eval()
     obs_norm = ObsNormalizer(space.obs_shape, config.normalize_obs, config.obs_clip)
     obs_norm.load_state_dict(state["obs_norm"])

@@ -8,7 +8,7 @@ import re
 import pytest
 import torch
 
-from shire_dsl.compiler import compile_source, load
+from shire_dsl.guide import compile_source, load
 from tests.compiler.helpers import ROOT, SHIPPED
 
 
@@ -85,7 +85,7 @@ def test_compile_source_exposes_the_api():
     assert namespace["encode"](obs).tolist() == [0, 1]
     # prepare + loss is DESIGN.md's hinge: max(0, m - y z) scaled by |2q - 1| = 0.6 per row,
     # m = 0.8 the file's margin.
-    from shire_dsl.policy_output import CategoricalOutput
+    from shire_dsl.guide.policy_output import CategoricalOutput
 
     def policy(logits):  # a Categorical policy's output on the two observations
         return CategoricalOutput.from_logits(torch.tensor(logits))
@@ -160,7 +160,8 @@ def test_line_map_leads_back_to_the_source_line():
         assert lines[first - 1].lstrip().startswith(f"# cartpole.intuit:{source_line}")
     encode_line = next(i for i, line in enumerate(lines, 1) if "threshold(theta" in line
                        and line.startswith("    "))
-    assert any(a <= encode_line <= b and s == 12 for a, b, s in spans)
+    state_line = next(i for i, line in enumerate(it.source.splitlines(), 1) if "state lean" in line)
+    assert any(a <= encode_line <= b and s == state_line for a, b, s in spans)
     # Whatever the file is called: compile_source's default "<input>", a name with a space.
     text = it.source
     for file in ("<input>", "my intuition.txt"):

@@ -17,9 +17,9 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
+from shire_dsl.io.runlog import METRICS_COLUMNS, TIMING_COLUMNS, load_checkpoint, read_metrics
 from shire_dsl.ppo import load_agent, load_saved_config, resolve_config, train
 from shire_dsl.ppo.evaluate import EvalResult
-from shire_dsl.ppo.runlog import METRICS_COLUMNS, TIMING_COLUMNS, load_checkpoint, read_metrics
 from tests.ppo.helpers import CartPoleLeanAux
 
 REPO = Path(__file__).resolve().parents[2]
@@ -46,7 +46,7 @@ def test_run_directory_layout(tmp_path):
 
 
 def test_metrics_rows_are_durable_before_the_checkpoint_that_claims_them(tmp_path, monkeypatch):
-    from shire_dsl.ppo import runlog
+    from shire_dsl.io import runlog
 
     events: list[str] = []
     real_sync, real_save = runlog.MetricsWriter.sync, runlog.save_checkpoint
@@ -91,7 +91,7 @@ def test_failed_checks_are_spaced_and_unreachable_thresholds_never_check(monkeyp
         calls.append(seed)
         return EvalResult(0.0, 0.0, episodes, (0.0,) * episodes)
 
-    monkeypatch.setattr("shire_dsl.ppo.trainer.evaluate", failing_eval)
+    monkeypatch.setattr("shire_dsl.ppo.run.evaluate", failing_eval)
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=4096, solved_reward=10.0, solve_window=10, solve_recheck_episodes=30,
         final_eval_episodes=0))
@@ -112,7 +112,7 @@ def test_the_solve_check_waits_for_a_full_window_of_episodes(monkeypatch):
         seen.append(seed)
         return EvalResult(1e9, 0.0, episodes, (1e9,) * episodes)
 
-    monkeypatch.setattr("shire_dsl.ppo.trainer.evaluate", passing_eval)
+    monkeypatch.setattr("shire_dsl.ppo.run.evaluate", passing_eval)
     # Any return crosses -1e9, so only the window decides when the check fires.
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=4096, solved_reward=-1e9, solve_window=50, final_eval_episodes=0))
@@ -306,3 +306,25 @@ def test_written_out_log_probs_match_torchs_public_distributions(discrete):
     torch.testing.assert_close(ent_fast, ent_torch)
     for a, b in zip(g_fast, g_torch, strict=True):
         torch.testing.assert_close(a, b)
+
+
+def test_eval_with_no_flags_repeats_the_final_evaluation_of_result_json(tmp_path, capsys):
+    run = tmp_path / "cp"
+    assert main(["train", "--env", "CartPole-v1", "--steps", "2048", "--seed", "5", "-q",
+                 "--out", str(run), "--set", "final_eval_episodes=7"]) == 0
+    final = json.loads((run / "result.json").read_text())["final_eval"]
+    res = load_agent(run).evaluate()
+    assert (res.mean, res.std, res.episodes) == (final["mean"], final["std"], 7)
+    capsys.readouterr()
+    assert main(["eval", str(run)]) == 0
+    assert f"return {final['mean']:.2f} +/- {final['std']:.2f} over 7 episodes (greedy" in \
+        capsys.readouterr().out
+    # another seed is another evaluation: the default is not an accident of the policy
+    other = load_agent(run).evaluate(seed=5 + 2_000_000)
+    assert other.returns != res.returns
+
+
+def test_eval_help_says_which_seeds(capsys):
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    assert "seed + 500,000" in " ".join(capsys.readouterr().out.split())

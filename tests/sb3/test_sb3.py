@@ -17,7 +17,7 @@ from stable_baselines3 import A2C, PPO  # noqa: E402
 from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
-from shire_dsl.compiler import compile_source  # noqa: E402
+from shire_dsl.guide import compile_source  # noqa: E402
 from shire_dsl.sb3 import IntuitionCallback, IntuitionPolicy, IntuitionRolloutBuffer  # noqa: E402
 
 INTUITIONS = Path(__file__).resolve().parents[2] / "intuitions"
@@ -277,6 +277,26 @@ def test_save_and_load_keep_the_trust_s_evidence(tmp_path):
     assert not torch.equal(fresh.trust.state_dict()["seen"], state["seen"])
 
 
+def test_save_and_load_keep_the_critic_trust_s_heads(tmp_path):
+    """trust critic: its heads, optimiser and generator travel with model.save(); a callback
+    after PPO.load continues from them exactly as the saving callback would have."""
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1", 2), n_steps=64, batch_size=128, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), seed=0, device="cpu")
+    callback = IntuitionCallback(trust="critic")
+    model.learn(256, callback=callback)
+    state = callback.trust.state_dict()
+    assert state["critic"]["heads"] is not None
+    model.save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", env=_venv("CartPole-v1", 2), device="cpu")
+    kept = loaded.policy.trust_state()
+    assert torch.equal(kept["critic"]["heads"]["w1"], state["critic"]["heads"]["w1"])
+    assert torch.equal(kept["critic"]["generator"], state["critic"]["generator"])
+    fresh = IntuitionCallback(trust="critic")
+    loaded.learn(128, callback=fresh, reset_num_timesteps=False)
+    assert fresh.trust.state_dict()["updates"] == 3
+    assert fresh.trust.state_dict()["critic"]["heads"]["w1"].shape == state["critic"]["heads"]["w1"].shape
+
+
 def test_training_without_the_callback_is_an_error_not_a_silent_no_op():
     model = PPO(IntuitionPolicy, _venv("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
                 policy_kwargs=dict(intuition=CARTPOLE), device="cpu")
@@ -285,7 +305,7 @@ def test_training_without_the_callback_is_an_error_not_a_silent_no_op():
 
 
 def test_an_intuition_for_other_observations_fails_at_construction():
-    from shire_dsl.compiler import ObservationError
+    from shire_dsl.guide import ObservationError
 
     with pytest.raises(ObservationError):
         PPO(IntuitionPolicy, _venv("Pendulum-v1"), policy_kwargs=dict(intuition=CARTPOLE), device="cpu")
