@@ -28,7 +28,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from shire_dsl.guide.aux import UNTIL_REWARD_WINDOW
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.step import IntuitionStep, Rollout
 from shire_dsl.ppo.config import PPOConfig
@@ -88,7 +87,8 @@ class PPO:
         self.rewards = np.zeros((T, N), np.float32)
         self.dones = np.zeros((T, N), np.float32)
         self.global_step = self.update_idx = self.episode_count = 0
-        self.ep_returns: deque[float] = deque(maxlen=max(RETURN_WINDOW, c.solve_window))
+        window = intuition.schedule.window if intuition is not None else 0  # until_reward's
+        self.ep_returns: deque[float] = deque(maxlen=max(RETURN_WINDOW, c.solve_window, window))
         self.ep_lengths: deque[int] = deque(maxlen=RETURN_WINDOW)
         self.reset_envs()
 
@@ -190,7 +190,7 @@ class PPO:
         rollout = Rollout(raw, batch["actions"], batch["advantages"],
                           lambda: self.policy_output(batch["actor_out"]))
         return self.intuition(rollout, self.global_step,
-                              lambda: self.return_mean(UNTIL_REWARD_WINDOW))
+                              lambda: self.intuition.schedule.recent_mean(self.ep_returns))
 
     # -- 4. update -----------------------------------------------------------------------
     def update(self, batch: dict[str, torch.Tensor], rows: torch.Tensor | None = None,

@@ -151,6 +151,18 @@ class PPOConfig(BaseModel):
         return -(-self.total_steps // self.rollout_size)
 
     @property
+    def steps_run(self) -> int:
+        """The steps a run takes: ``total_steps`` rounded up to whole rollouts."""
+        return self.num_updates * self.rollout_size
+
+    def rounding_note(self) -> str | None:
+        """One line saying how ``total_steps`` was rounded up, or None if it was not."""
+        if self.steps_run == self.total_steps:
+            return None
+        return (f"{self.total_steps:,} steps \u2192 {self.steps_run:,}: whole rollouts of "
+                f"{self.num_envs} \u00d7 {self.num_steps:,}")
+
+    @property
     def resolved_solved_reward(self) -> float | None:
         if self.solved_reward is not None:
             return self.solved_reward
@@ -229,9 +241,26 @@ def read_hyperparams(path: str | Path, key: str) -> dict[str, Any]:
     from shire_dsl.ppo import zoo
 
     try:
-        return zoo.entry_values(zoo.read_entry(path, key), FIELDS)
+        entry = zoo.read_entry(path, key)
+        values = zoo.entry_values(entry, FIELDS)
     except zoo.ZooError as exc:
         raise ConfigError(str(exc)) from None
+    _check_entry(entry, values, zoo.field_origins(entry, FIELDS))
+    return values
+
+
+def _check_entry(entry: Any, values: dict[str, Any], origins: dict[str, str]) -> None:
+    """A value out of range (``gamma: 2``) named at its Zoo key's line. Errors between keys
+    (a batch larger than the rollout) wait for the layers above, which may fix them."""
+    try:
+        PPOConfig(**{**values, "env_id": entry.key})
+    except ValidationError as exc:
+        for err in exc.errors():
+            field = str(err["loc"][0]) if err["loc"] else ""
+            if field in origins:
+                where, msg = origins[field], err["msg"].removeprefix("Value error, ")
+                raise ConfigError(f"{entry.where(where)}: {entry.key}: {where}: {msg} "
+                                  f"(as {field} = {err.get('input')!r})") from None
 
 
 def shipped_hyperparams() -> Path:

@@ -17,7 +17,13 @@ from typing import Any
 
 import torch
 
-from shire_dsl.guide.aux import AuxiliaryLoss, CoefSchedule, format_schedule, parse_schedule
+from shire_dsl.guide.aux import (
+    UNTIL_REWARD_WINDOW,
+    AuxiliaryLoss,
+    CoefSchedule,
+    format_schedule,
+    parse_schedule,
+)
 from shire_dsl.guide.step import IntuitionStep
 from shire_dsl.io import runlog
 from shire_dsl.ppo.algorithm import PPO
@@ -48,10 +54,11 @@ def resolve_intuition(config: PPOConfig, aux: AuxiliaryLoss | None) -> tuple[PPO
     schedule = config.intuition_schedule
     if schedule is None:
         kind = getattr(aux, "schedule", "constant") or "constant"
-        schedule = format_schedule(kind, getattr(aux, "schedule_value", None))
-    kind, value = parse_schedule(schedule)
+        schedule = format_schedule(kind, getattr(aux, "schedule_value", None),
+                                   getattr(aux, "schedule_window", None))
+    kind, value, window = parse_schedule(schedule)
     config = config.model_copy(update={"intuition_coef": coef, "intuition_schedule": schedule})
-    return config, CoefSchedule(coef, kind, value)
+    return config, CoefSchedule(coef, kind, value, window=window or UNTIL_REWARD_WINDOW)
 
 
 def intuition_step(config: PPOConfig, aux: AuxiliaryLoss | None
@@ -116,7 +123,7 @@ class Run:
         self.config = config
         self.aux = aux
         self.run_dir = Path(run_dir) if run_dir is not None else None
-        self.progress = runlog.Progress(config.total_steps, progress, stream)
+        self.progress = runlog.Progress(config.steps_run, progress, stream)
         self.ppo = self.algorithm(config, step)
         self.solve = _SolveState()
         self.metrics: list[dict[str, Any]] = []
