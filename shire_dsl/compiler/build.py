@@ -34,10 +34,13 @@ def compile_checked(checked: CheckedIntuition) -> CompiledIntuition:
     """Lower, infer and generate: the whole compiler for one checked intuition."""
     ir = lower(checked)
     table = infer.exact_table(ir)
-    source = codegen.generate(ir, table)
+    generated = codegen.generate(ir, table)
+    source = generated.source
     module_name = "shire_kernel_" + re.sub(r"\W", "_", checked.name)
     digest = hashlib.sha256(source.encode("utf-8")).hexdigest()[:12]
     kernel_file = f"<shire kernel {checked.name} {digest}>"
     kernel = runtime.load_kernel(source, module_name, kernel_file)  # a distinct name: linecache
     kernel.SOURCE_TEXT = checked.source
+    kernel.VALUES = generated.values  # what error messages name, from the IR
+    kernel.LINE_MAP = generated.line_map
     return CompiledIntuition(checked, ir, torch.from_numpy(table), source, kernel, kernel_file)

@@ -220,10 +220,12 @@ def _kernel_values(intuition: Any, obs: np.ndarray) -> dict[str, np.ndarray]:
     convert = runtime.box_obs if intuition.checked.env.obs_kind == "box" else runtime.discrete_obs
     x, dt = convert(torch.as_tensor(obs), kernel.OBS_N, kernel.ENV_ID, torch.float64)
     out = {}
-    for (name, kind, _, _, numeric), v in zip(kernel.VALUES, kernel._values(x, dt), strict=True):
-        if kind in ("observation", "let") and numeric:
+    computed = kernel.encode.values(x, dt)
+    for m in kernel.VALUES:
+        if m.kind in ("observation", "let") and m.numeric:
+            v = computed[m.ident]
             arr = v.double().cpu().numpy() if isinstance(v, torch.Tensor) else np.float64(v)
-            out[name] = np.array(np.broadcast_to(arr, (obs.shape[0],)), np.float64)
+            out[m.name] = np.array(np.broadcast_to(arr, (obs.shape[0],)), np.float64)
     return out
 
 

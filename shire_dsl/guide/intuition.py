@@ -115,7 +115,7 @@ class IntuitionLoss:
 
     def _encode(self, obs: Any, dtype: torch.dtype | None) -> tuple[torch.Tensor, torch.dtype]:
         try:
-            return self.kernel._encode(obs, dtype)
+            return self.kernel.encode.run(obs, dtype)
         except ShireError:
             raise
         except Exception as exc:  # a kernel line failed: say which .intuit line it prints
