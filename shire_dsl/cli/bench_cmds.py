@@ -91,10 +91,9 @@ def _parse_overrides(items: list[str]) -> dict[str, tuple[str, ...]]:
     return out
 
 
-def run_bench(args: argparse.Namespace) -> int:
-    from shire_dsl.bench.executors import make_executor
+def _plan(args: argparse.Namespace):
+    """The grid the flags ask for, each flag checked; UsageError names the flag."""
     from shire_dsl.bench.grid import ROW_KEYS, plan_grid, row_by_key
-    from shire_dsl.bench.runner import load_overhead, run_grid, write_outputs
     from shire_dsl.registry import intuitions_dir
 
     seeds = args.seed_list if args.seed_list else list(range(args.seeds))
@@ -116,9 +115,16 @@ def run_bench(args: argparse.Namespace) -> int:
         if env not in known:
             raise UsageError(f"--steps/--set: {env!r} is not an env of the chosen rows "
                              f"({', '.join(sorted({r.env_id for r in rows}))})")
-    out = Path(args.out)
-    plan = plan_grid(out, rows, args.variants, seeds, steps, Path(str(intuitions_dir())),
+    return plan_grid(Path(args.out), rows, args.variants, seeds, steps, Path(str(intuitions_dir())),
                      _parse_overrides(args.overrides), controls_dir)
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    from shire_dsl.bench.executors import make_executor
+    from shire_dsl.bench.runner import load_overhead, run_grid, write_outputs
+
+    out = Path(args.out)
+    plan = _plan(args)
     if args.dry_run:
         for spec in plan.runs:
             print(f"{spec.key}  steps={spec.steps}  " + " ".join(spec.command(plan.runs_dir / spec.key)))

@@ -120,9 +120,8 @@ def _as_batch(intuition: Intuition, obs_row: Any) -> torch.Tensor:
     return x.reshape(-1)[:1] if x.numel() == 1 else x.reshape(-1)
 
 
-def trace(intuition: Intuition, obs_row: Any) -> Trace:
-    """Explain one observation (a Box vector, or a Discrete integer)."""
-    ir = intuition.ir
+def _sample(intuition: Intuition, obs_row: Any) -> tuple[Any, Any]:
+    """The observation as shown, and the reference evaluator's values for it."""
     env = intuition.checked.env
     x = _as_batch(intuition, obs_row)
     if env.obs_kind == "box":
@@ -135,31 +134,11 @@ def trace(intuition: Intuition, obs_row: Any) -> Trace:
     intuition.encode(obs, torch.float64)  # raises the kernel's NaN/inf errors, as training would
     shown_obs: Any = ([float(a) for a in x.reshape(-1)] if env.obs_kind == "box"
                       else int(obs[0]))
-    sample = reference.encode_lowered(ir, shown_obs)
+    return shown_obs, reference.encode_lowered(intuition.ir, shown_obs)
 
-    values: list[tuple[str, str, float]] = [
-        ("observation", o.name, sample.env[o.name]) for o in ir.observations]
-    for let in ir.lets:
-        t = sample.env[let.name]
-        values.append(("let", let.name, t if let.type != "bool" else bool(t)))
 
-    states = []
-    for s, m in zip(ir.states, sample.memberships, strict=True):
-        best = max(range(len(m)), key=m.__getitem__)
-        states.append(StateTrace(s.name, s.kind, s.span.line, dict(zip(s.states, m, strict=True)),
-                                 s.states[best], s.softness is not None))
-
-    table = intuition.table
-    weights = torch.tensor(reference.evidence_weights(ir.checked, sample), dtype=torch.float64)
-    q = weights @ table
-    order = sorted(range(ir.n_evidence), key=lambda e: -float(weights[e]))
-    evidence = [(ir.evidence_label(e), float(weights[e])) for e in order if float(weights[e]) > 1e-12]
-    main_e = order[0]
-    digits = dict(zip([s.name for s in ir.states], ir.evidence_digits(main_e), strict=True))
-
-    notes = []
-    if len(evidence) > 1:
-        notes.append(f"CPT rows are those of the heaviest evidence combination ({evidence[0][0]})")
+def _cpt_rows(ir, weights: torch.Tensor, digits: dict[str, int]) -> list[CptRow]:
+    """Each node's CPT row under the evidence (a node with a node parent: its marginal)."""
     rows = []
     for node in ir.nodes:
         if all(p in digits for p in node.parents):
@@ -178,35 +157,65 @@ def trace(intuition: Intuition, obs_row: Any) -> Trace:
             rows.append(CptRow(node.name, node.role, 0,
                                f"marginal over its parent node(s) {', '.join(others)}",
                                dict(zip(node.states, marginal.tolist(), strict=True))))
+    return rows
 
+
+def _box_actions(intuition: Intuition, q: torch.Tensor) -> tuple[dict[str, float], Any, str]:
+    ir = intuition.ir
+    actions: dict[str, float] = {}
+    signs = []
+    node_index = {n.name: i for i, n in enumerate(ir.action_nodes)}
+    for d, node_name in enumerate(intuition.checked.action_map.dims):
+        if node_name is None:
+            actions[f"dim {d} (free)"] = math.nan  # not guided by the intuition
+            signs.append(0)
+            continue
+        kk = node_index[node_name]
+        up = float(sum(q[c] for c in range(ir.n_configs) if ir.config_digits(c)[kk] == 1))
+        node = ir.action_nodes[kk]
+        actions[f"dim {d} ({node_name}={node.states[1]}): P(positive)"] = up
+        signs.append(0 if abs(2 * up - 1) <= 1e-6 else (1 if up > 0.5 else -1))
+    text = "signs " + ", ".join(
+        f"dim {d}: {'+' if s > 0 else '-' if s < 0 else '0'}" for d, s in enumerate(signs))
+    return actions, signs, text
+
+
+def _discrete_actions(ir, q: torch.Tensor, notes: list[str]) -> tuple[dict[str, float], Any, str]:
+    configs = ir.action_configs
+    actions = {ir.action_label(a): float(q[configs[a]]) for a in range(ir.n_actions)}
+    scores = [float(q[configs[a]]) for a in range(ir.n_actions)]
+    preferred = max(range(ir.n_actions), key=scores.__getitem__)
+    unreachable = 1.0 - sum(float(q[c]) for c in set(configs))
+    if unreachable > 1e-9:
+        notes.append(f"{unreachable:.4f} of q is on configurations no env action produces")
+    return actions, preferred, f"env action {ir.action_label(preferred)}"
+
+
+def trace(intuition: Intuition, obs_row: Any) -> Trace:
+    """Explain one observation (a Box vector, or a Discrete integer)."""
+    ir = intuition.ir
+    shown_obs, sample = _sample(intuition, obs_row)
+    values: list[tuple[str, str, float]] = [
+        ("observation", o.name, sample.env[o.name]) for o in ir.observations]
+    for let in ir.lets:
+        t = sample.env[let.name]
+        values.append(("let", let.name, t if let.type != "bool" else bool(t)))
+    states = []
+    for s, m in zip(ir.states, sample.memberships, strict=True):
+        best = max(range(len(m)), key=m.__getitem__)
+        states.append(StateTrace(s.name, s.kind, s.span.line, dict(zip(s.states, m, strict=True)),
+                                 s.states[best], s.softness is not None))
+    weights = torch.tensor(reference.evidence_weights(ir.checked, sample), dtype=torch.float64)
+    q = weights @ intuition.table
+    order = sorted(range(ir.n_evidence), key=lambda e: -float(weights[e]))
+    evidence = [(ir.evidence_label(e), float(weights[e])) for e in order if float(weights[e]) > 1e-12]
+    digits = dict(zip([s.name for s in ir.states], ir.evidence_digits(order[0]), strict=True))
+    notes = []
+    if len(evidence) > 1:
+        notes.append(f"CPT rows are those of the heaviest evidence combination ({evidence[0][0]})")
+    rows = _cpt_rows(ir, weights, digits)
     q_named = {ir.config_label(c): float(q[c]) for c in range(ir.n_configs)}
-    if ir.is_box_action:
-        dims = intuition.checked.action_map.dims
-        actions = {}
-        signs = []
-        node_index = {n.name: i for i, n in enumerate(ir.action_nodes)}
-        for d, node_name in enumerate(dims):
-            if node_name is None:
-                actions[f"dim {d} (free)"] = math.nan  # not guided by the intuition
-                signs.append(0)
-                continue
-            kk = node_index[node_name]
-            up = float(sum(q[c] for c in range(ir.n_configs) if ir.config_digits(c)[kk] == 1))
-            node = ir.action_nodes[kk]
-            actions[f"dim {d} ({node_name}={node.states[1]}): P(positive)"] = up
-            signs.append(0 if abs(2 * up - 1) <= 1e-6 else (1 if up > 0.5 else -1))
-        preferred: Any = signs
-        preferred_text = "signs " + ", ".join(
-            f"dim {d}: {'+' if s > 0 else '-' if s < 0 else '0'}" for d, s in enumerate(signs))
-    else:
-        configs = ir.action_configs
-        actions = {ir.action_label(a): float(q[configs[a]]) for a in range(ir.n_actions)}
-        scores = [float(q[configs[a]]) for a in range(ir.n_actions)]
-        preferred = max(range(ir.n_actions), key=scores.__getitem__)
-        preferred_text = f"env action {ir.action_label(preferred)}"
-        unreachable = 1.0 - sum(float(q[c]) for c in set(configs))
-        if unreachable > 1e-9:
-            notes.append(f"{unreachable:.4f} of q is on configurations no env action produces")
-
+    actions, preferred, preferred_text = (
+        _box_actions(intuition, q) if ir.is_box_action else _discrete_actions(ir, q, notes))
     return Trace(intuition.name, intuition.env_id, shown_obs, values, states, evidence, rows,
                  q_named, actions, preferred, preferred_text, notes)
