@@ -39,7 +39,7 @@ intuition half_left for "CartPole-v1" {
     1: push=right
   }
 
-  loss hinge coef 0.1
+  loss hinge coef 0.1 trust advantage
 }
 """
 
