@@ -97,10 +97,10 @@ def test_eval_takes_kwargs(frozen_run, capsys):
 
 
 def test_export_takes_kwargs(frozen_run, tmp_path, capsys):
-    assert main(["export", str(frozen_run), "--torchscript", str(tmp_path / "p.pt"),
+    assert main(["export", str(frozen_run), "-o", str(tmp_path / "p.pt"),
                  "--env-kwargs", "is_slippery=false"]) == 0
     assert (tmp_path / "p.pt").is_file()
-    assert main(["export", str(frozen_run), "--torchscript", str(tmp_path / "q.pt"),
+    assert main(["export", str(frozen_run), "-o", str(tmp_path / "q.pt"),
                  "--env-kwargs", "map_name=4x4"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "does not fit" in err
