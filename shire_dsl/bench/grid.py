@@ -48,11 +48,9 @@ ROW_KEYS = {
 # the variant's VARIANT_OVERRIDES and the user's --set; its budget is the preset's total_steps
 # unless --steps says otherwise. No final evaluation: the table reads only the steps to solve.
 GRID_SETTINGS: tuple[str, ...] = ("final_eval_episodes=0",)
-# CartPole: the solve check is triggered by the mean of the last training episodes reaching
-# 500, and a 100-episode window of 500-step episodes cannot fill before 50k steps, far past
-# the paper's 8192; a 10-episode trigger window lets the confirming 100-episode
-# evaluation (which alone decides "solved") run as early as the policy allows.
-GRID_OVERRIDES: dict[str, tuple[str, ...]] = {"CartPole-v1": ("solve_window=10",)}
+# Per-env settings of the grid beyond the presets: none now (CartPole's 10-episode trigger
+# window is in its preset, so `shire train --env CartPole-v1` solves as the grid does).
+GRID_OVERRIDES: dict[str, tuple[str, ...]] = {}
 
 
 def preset_steps(env_id: str) -> int:

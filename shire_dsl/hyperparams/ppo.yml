@@ -19,6 +19,9 @@ CartPole-v1:
   ent_coef: 0.0
   learning_rate: lin_0.001
   clip_range: lin_0.2
+  # CartPole's 500-step episodes cannot fill a 100-episode trigger window before 50k steps:
+  # the solve check starts on the last 10; 100 evaluation episodes still decide "solved".
+  solve_window: 10
 
 # The Zoo's entry; budget 1.02M.
 MountainCar-v0:

@@ -19,6 +19,7 @@ from shire_dsl.bench.grid import (
 )
 from shire_dsl.cli import build_parser
 from shire_dsl.cli.train_cmds import plan_train
+from shire_dsl.ppo import resolve_config
 from shire_dsl.registry import DEFAULT_INTUITIONS, intuitions_dir
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -39,8 +40,9 @@ def _grid(tmp_path: Path, seeds=(0,)):
                      Path(str(intuitions_dir())), controls_dir=CONTROLS)
 
 
-def test_grid_overrides_hold_only_the_cartpole_trigger_window():
-    assert GRID_OVERRIDES == {"CartPole-v1": ("solve_window=10",)}
+def test_grid_overrides_are_empty_and_the_trigger_window_is_the_preset_s():
+    assert GRID_OVERRIDES == {}
+    assert resolve_config("CartPole-v1").solve_window == 10
     assert GRID_SETTINGS == ("final_eval_episodes=0",)
 
 
