@@ -77,7 +77,7 @@ def test_metrics_rows_are_durable_before_the_checkpoint_that_claims_them(tmp_pat
 def test_solved_protocol_confirms_with_evaluation_and_stops(tmp_path):
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=40_000, solved_reward=60.0, stop_on_solve=True, solve_eval_episodes=20,
-        final_eval_episodes=0))
+        final_eval_episodes=0, solve_window=100))  # the window ep_return_mean is logged over
     out = train(cfg, run_dir=tmp_path / "run")
     r = out.result
     assert r["solved"] and r["stopped_on_solve"]
