@@ -19,7 +19,7 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from shire_dsl.lang import ast
+from shire_dsl.lang import ast, radix
 from shire_dsl.lang.errors import Span
 from shire_dsl.lang.functions import CONSTANTS, fold
 from shire_dsl.lang.model import (
@@ -117,20 +117,28 @@ class IntuitionIR:
         return self.checked.file
 
     @property
+    def evidence_sizes(self) -> tuple[int, ...]:
+        return tuple(len(s.states) for s in self.states)
+
+    @property
+    def config_sizes(self) -> tuple[int, ...]:
+        return tuple(len(n.states) for n in self.action_nodes)
+
+    @property
     def n_evidence(self) -> int:
-        return math.prod(len(s.states) for s in self.states)
+        return math.prod(self.evidence_sizes)
 
     @property
     def n_configs(self) -> int:
-        return math.prod(len(n.states) for n in self.action_nodes)
+        return math.prod(self.config_sizes)
 
     @property
     def evidence_strides(self) -> tuple[int, ...]:
-        return _strides([len(s.states) for s in self.states])
+        return radix.strides(self.evidence_sizes)
 
     @property
     def config_strides(self) -> tuple[int, ...]:
-        return _strides([len(n.states) for n in self.action_nodes])
+        return radix.strides(self.config_sizes)
 
     @property
     def soft(self) -> bool:
@@ -142,10 +150,10 @@ class IntuitionIR:
 
     # ------------------------------------------------------------ index spaces
     def evidence_digits(self, e: int) -> tuple[int, ...]:
-        return _digits(e, [len(s.states) for s in self.states])
+        return radix.digits(e, self.evidence_sizes)
 
     def config_digits(self, c: int) -> tuple[int, ...]:
-        return _digits(c, [len(n.states) for n in self.action_nodes])
+        return radix.digits(c, self.config_sizes)
 
     def evidence_label(self, e: int) -> str:
         if not self.states:
@@ -158,7 +166,7 @@ class IntuitionIR:
                          for n, i in zip(self.action_nodes, self.config_digits(c), strict=True))
 
     def config_index(self, digits: tuple[int, ...]) -> int:
-        return sum(d * s for d, s in zip(digits, self.config_strides, strict=True))
+        return radix.index(digits, self.config_sizes)
 
     # ------------------------------------------------------------ the action map
     @property
@@ -384,23 +392,6 @@ def _soft_node(e: ast.Expr, bool_names, constants: dict[str, Expr]) -> Expr | No
     if isinstance(e, ast.Binary) and e.op in _SOFT_COMPARISONS:
         return Expr(e.op, (sub(e.left), sub(e.right)), "bool", e.span, source=e)
     return None
-
-
-def _strides(sizes: list[int]) -> tuple[int, ...]:
-    out = []
-    acc = 1
-    for s in reversed(sizes):
-        out.append(acc)
-        acc *= s
-    return tuple(reversed(out))
-
-
-def _digits(index: int, sizes: list[int]) -> tuple[int, ...]:
-    out = []
-    for s in reversed(sizes):
-        out.append(index % s)
-        index //= s
-    return tuple(reversed(out))
 
 
 def lower(checked: CheckedIntuition) -> IntuitionIR:

@@ -117,16 +117,10 @@ def cpt_text(ir: IntuitionIR, max_rows: int = 512) -> str:
     for n in ir.nodes:
         given = f" given {', '.join(n.parents)}" if n.parents else ""
         out.append(f"node {n.name}{given}  [{n.role}]")
-        cards = [ck.cardinality(p) for p in n.parents]
         header = [*n.parents, *n.states, "line"]
         rows = []
         for r, probs in enumerate(n.table[:max_rows]):
-            digits = []
-            x = r
-            for c in reversed(cards):
-                digits.append(x % c)
-                x //= c
-            digits.reverse()
+            digits = ck.row_digits(n.name, r)
             names = [ck.state(p).states[d] if any(s.name == p for s in ck.states)
                      else ck.node(p).states[d] for p, d in zip(n.parents, digits, strict=True)]
             line = str(n.row_lines[r]) if n.row_lines else ""

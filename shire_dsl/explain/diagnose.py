@@ -13,27 +13,12 @@ import math
 
 import numpy as np
 
-from shire_dsl.lang import ast
+from shire_dsl.lang import ast, radix
 from shire_dsl.lang.errors import Diagnostic
 from shire_dsl.lang.model import CheckedIntuition, DiscreteActionMap
 
 UNREACHABLE_SHARE = 0.25
 _SHOWN = 3
-
-
-def _config_index(digits: tuple[int, ...], cards: list[int]) -> int:
-    index = 0
-    for d, n in zip(digits, cards, strict=True):
-        index = index * n + d
-    return index
-
-
-def _digits(index: int, cards: list[int]) -> tuple[int, ...]:
-    out = []
-    for n in reversed(cards):
-        out.append(index % n)
-        index //= n
-    return tuple(reversed(out))
 
 
 def _label(names, states_of, digits) -> str:
@@ -52,7 +37,7 @@ def unreachable_q(checked: CheckedIntuition, table=None) -> list[Diagnostic]:
         return []
     names = list(checked.action_nodes)
     cards = [checked.cardinality(n) for n in names]
-    produced = {_config_index(a, cards) for a in amap.assignments}
+    produced = {checked.config_index(a) for a in amap.assignments}
     unreached = [c for c in range(math.prod(cards)) if c not in produced]
     if not unreached:
         return []
@@ -74,14 +59,14 @@ def unreachable_q(checked: CheckedIntuition, table=None) -> list[Diagnostic]:
     n_bad = int(rows.size)
     worst, _, heaviest = bad[0]
     rows = "; ".join(
-        f"({_label(ev_names, ev_states, _digits(e, ev_cards)) or 'no evidence'}): {share:.1%}"
+        f"({_label(ev_names, ev_states, radix.digits(e, ev_cards)) or 'no evidence'}): {share:.1%}"
         for share, e, _ in bad)
     more = f" and {n_bad - _SHOWN} more" if n_bad > _SHOWN else ""
-    varying = [n for n, d in zip(names, _digits(heaviest, cards), strict=True) if d != 0]
+    varying = [n for n, d in zip(names, radix.digits(heaviest, cards), strict=True) if d != 0]
     message = (f"{n_bad} of {checked.n_evidence} evidence rows put more than "
                f"{UNREACHABLE_SHARE:.0%} of q on action configurations that no env action "
                f"produces (up to {worst:.1%}, most on "
-               f"{_label(names, states_of, _digits(heaviest, cards))})")
+               f"{_label(names, states_of, radix.digits(heaviest, cards))})")
     hint = (f"rows {rows}{more}. Nodes {', '.join(varying or names)} are set together by no "
             "env action, yet q lets them vary independently: make them depend on each other, "
             "or use one action node with a state per env action")

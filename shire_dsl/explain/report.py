@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from itertools import product
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ import numpy as np
 import torch
 
 from shire_dsl.io.fsio import save_figure
+from shire_dsl.lang import radix
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,8 @@ class Explanation:
 
 def evidence_names(checked) -> list[tuple[str, ...]]:
     """Names of every evidence combination, in the table's (mixed-radix) order."""
-    return [tuple(combo) for combo in product(*[s.states for s in checked.states])]
+    return [tuple(s.states[d] for s, d in zip(checked.states, combo, strict=True))
+            for combo in radix.combos([len(s.states) for s in checked.states])]
 
 
 def action_labels(intuition) -> tuple[str, ...]:
@@ -167,20 +168,12 @@ def action_labels(intuition) -> tuple[str, ...]:
     return tuple(f"{d}:{n}+" for d, n in enumerate(amap.dims) if n is not None)
 
 
-def _config_index(checked, states: tuple[int, ...]) -> int:
-    """Mixed-radix index of an action-node configuration (first node most significant)."""
-    idx = 0
-    for name, st in zip(checked.action_nodes, states, strict=True):
-        idx = idx * len(checked.node(name).states) + st
-    return idx
-
-
 def _action_matrix(checked) -> torch.Tensor:
     """M[a, c] = 1 where env action a is configuration c (Discrete action maps)."""
     amap = checked.action_map
     m = torch.zeros(len(amap.assignments), checked.n_configs, dtype=torch.float64)
     for a, assign in enumerate(amap.assignments):
-        m[a, _config_index(checked, assign)] = 1.0
+        m[a, checked.config_index(assign)] = 1.0
     return m
 
 
@@ -190,7 +183,7 @@ def _positive_bits(checked) -> tuple[torch.Tensor, list[int]]:
     dims = [d for d, n in enumerate(checked.action_map.dims) if n is not None]
     cards = [len(checked.node(n).states) for n in checked.action_nodes]
     bits = torch.zeros(checked.n_configs, len(dims), dtype=torch.float64)
-    for c, combo in enumerate(product(*[range(k) for k in cards])):
+    for c, combo in enumerate(radix.combos(cards)):
         for k, d in enumerate(dims):
             node = checked.action_map.dims[d]
             bits[c, k] = float(combo[checked.action_nodes.index(node)] == 1)

@@ -483,9 +483,8 @@ def _split_node(checked: Any, item: ast.NodeDecl, state_of: dict[str, str], new:
     row (uniform there). The caller makes sure that its parents are the row's states."""
     node = checked.node(item.name.name)
     key = tuple(state_of[p.name] for p in item.parents)
-    r = 0
-    for p, s in zip(item.parents, key, strict=True):
-        r = r * len(checked.state(p.name).states) + checked.state(p.name).states.index(s)
+    r = checked.row_index(node.name, {p.name: checked.state(p.name).states.index(s)
+                                      for p, s in zip(item.parents, key, strict=True)})
     probs = node.table[r]
     if max(probs) - min(probs) < 1e-9:
         return None

@@ -142,9 +142,7 @@ def _cpt_rows(ir, weights: torch.Tensor, digits: dict[str, int]) -> list[CptRow]
     rows = []
     for node in ir.nodes:
         if all(p in digits for p in node.parents):
-            r = 0
-            for p in node.parents:
-                r = r * ir.checked.cardinality(p) + digits[p]
+            r = ir.checked.row_index(node.name, digits)
             key = ("(" + ", ".join(f"{p}={ir.checked.state(p).states[digits[p]]}"
                                    for p in node.parents) + ")") if node.parents else "(no parents)"
             rows.append(CptRow(node.name, node.role, node.row_lines[r] if node.row_lines else 0, key,

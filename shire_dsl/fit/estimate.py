@@ -21,7 +21,6 @@ the two to 1e-9). A row no sample reaches keeps the written distribution.
 
 from __future__ import annotations
 
-import itertools
 import warnings
 from dataclasses import dataclass
 
@@ -29,6 +28,7 @@ import numpy as np
 
 from shire_dsl.compiler.ir import IntuitionIR
 from shire_dsl.fit.data import Pairs
+from shire_dsl.lang import radix
 
 _FLOOR = 1e-10  # pgmpy's EM floors each likelihood factor here
 
@@ -201,14 +201,12 @@ def _expected_frame(ir: IntuitionIR, observed, tables: dict[str, np.ndarray]):
     index.update({n.name: {x: i for i, x in enumerate(n.states)} for n in ir.nodes})
     cards = _cards(ir)
     fixed = {v: observed[v].map(index[v]).to_numpy() for v in observed.columns if v != "_weight"}
-    joint = list(itertools.product(*[range(len(h.states)) for h in hidden]))
+    joint = list(radix.combos([len(h.states) for h in hidden]))
     logp = np.zeros((len(observed), len(joint)))
     for j, combo in enumerate(joint):
         value = {**fixed, **{h.name: np.full(len(observed), s) for h, s in zip(hidden, combo, strict=True)}}
         for n in ir.nodes:
-            row = np.zeros(len(observed), dtype=np.int64)
-            for p in n.parents:
-                row = row * cards[p] + value[p]
+            row = radix.index([value[p] for p in n.parents], [cards[p] for p in n.parents])
             logp[:, j] += np.log(np.maximum(tables[n.name][row, value[n.name]], _FLOOR))
     post = np.exp(logp - logp.max(axis=1, keepdims=True))
     post /= post.sum(axis=1, keepdims=True)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from shire_dsl.fit.estimate import FitError, FitResult, NodeFit
-from shire_dsl.lang import ast, check_source, format_source
+from shire_dsl.lang import ast, check_source, format_source, radix
 from shire_dsl.lang.errors import ShireError
 from shire_dsl.lang.parser import parse_with_comments
 
@@ -46,11 +46,8 @@ def _count_text(node: NodeFit, r: int) -> str:
 def _key(node: NodeFit, r: int, cards: dict[str, int], names: dict[str, tuple[str, ...]]) -> str:
     if not node.parents:
         return "default"
-    digits = []
-    for p in reversed(node.parents):
-        digits.append(names[p][r % cards[p]])
-        r //= cards[p]
-    digits.reverse()
+    digits = [names[p][d] for p, d in
+              zip(node.parents, radix.digits(r, [cards[p] for p in node.parents]), strict=True)]
     return digits[0] if len(digits) == 1 else "(" + ", ".join(digits) + ")"
 
 

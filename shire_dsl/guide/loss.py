@@ -40,6 +40,7 @@ from typing import Any
 import torch
 
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
+from shire_dsl.lang import radix
 
 # log(p) is taken of p clamped to at least this (cross-entropy loss).
 LOG_FLOOR = 1e-8
@@ -112,10 +113,7 @@ class LossConstants:
         f: dict[str, Any] = {"device": device, "dtype": dtype}
         self.spec = spec
         self.table = table.to(**f)
-        sizes = spec.node_sizes
-        strides = [math.prod(sizes[k + 1:]) for k in range(len(sizes))]
-        c = torch.arange(spec.n_configs, device=device)
-        digits = torch.stack([(c // s) % n for s, n in zip(strides, sizes, strict=True)], -1)
+        digits = torch.as_tensor(radix.digit_table(spec.node_sizes), device=device)  # [C, K]
         cols = spec.columns
         node = torch.tensor([k for k, _, _ in cols], device=device, dtype=torch.long)
         state = torch.tensor([j for _, j, _ in cols], device=device, dtype=torch.long)

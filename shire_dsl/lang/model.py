@@ -9,9 +9,10 @@ they have been type checked.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from shire_dsl.lang import ast
+from shire_dsl.lang import ast, radix
 from shire_dsl.lang.envs import EnvSpaces
 from shire_dsl.lang.errors import NOWHERE, Diagnostic, Span
 
@@ -144,6 +145,18 @@ class CheckedIntuition:
                 return len(s.states)
         return len(self.node(name).states)
 
+    def parent_sizes(self, node: str) -> tuple[int, ...]:
+        return tuple(self.cardinality(p) for p in self.node(node).parents)
+
+    def row_index(self, node: str, parent_digits: Mapping[str, int]) -> int:
+        """The CPT row of ``node`` for its parents' states (state indices by parent name)."""
+        return radix.index([parent_digits[p] for p in self.node(node).parents],
+                           self.parent_sizes(node))
+
+    def row_digits(self, node: str, r: int) -> tuple[int, ...]:
+        """The parents' state indices of ``node``'s CPT row ``r`` (the inverse)."""
+        return radix.digits(r, self.parent_sizes(node))
+
     @property
     def n_evidence(self) -> int:
         return math.prod(len(s.states) for s in self.states)
@@ -151,3 +164,7 @@ class CheckedIntuition:
     @property
     def n_configs(self) -> int:
         return math.prod(len(self.node(a).states) for a in self.action_nodes)
+
+    def config_index(self, digits: Sequence[int]) -> int:
+        """The index of an action-node configuration (state indices, action-node order)."""
+        return radix.index(digits, [len(self.node(a).states) for a in self.action_nodes])

@@ -12,7 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 
-from shire_dsl.lang import ast, limits
+from shire_dsl.lang import ast, limits, radix
 from shire_dsl.lang.model import IntuitionNode
 from shire_dsl.lang.passes.context import WILDCARD, Context, fmt, kind_word
 
@@ -221,7 +221,7 @@ def _cpt(ctx: Context, d: ast.NodeDecl, role: str) -> IntuitionNode | None:
     table: list[tuple[float, ...]] = []
     lines: list[int] = []
     missing: list[tuple[int, ...]] = []
-    for combo in itertools.product(*[range(len(s)) for s in parent_states]):
+    for combo in radix.combos([len(s) for s in parent_states]):  # the table's row order
         row, probs = keyed[best[combo]] if combo in best else (default or (None, None))
         if row is None:
             missing.append(combo)
