@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from shire_dsl.guide import preference
 from shire_dsl.io.fsio import save_figure
 from shire_dsl.lang import radix
 
@@ -168,26 +169,13 @@ def action_labels(intuition) -> tuple[str, ...]:
     return tuple(f"{d}:{n}+" for d, n in enumerate(amap.dims) if n is not None)
 
 
-def _action_matrix(checked) -> torch.Tensor:
-    """M[a, c] = 1 where env action a is configuration c (Discrete action maps)."""
-    amap = checked.action_map
-    m = torch.zeros(len(amap.assignments), checked.n_configs, dtype=torch.float64)
-    for a, assign in enumerate(amap.assignments):
-        m[a, checked.config_index(assign)] = 1.0
-    return m
-
-
-def _positive_bits(checked) -> tuple[torch.Tensor, list[int]]:
+def _bound_bits(checked) -> tuple[torch.Tensor, list[int]]:
     """B[c, k] = 1 where configuration c puts bound dimension k's node in its positive
     (second) state; and the bound dimensions, in order (Box action maps)."""
     dims = [d for d, n in enumerate(checked.action_map.dims) if n is not None]
-    cards = [len(checked.node(n).states) for n in checked.action_nodes]
-    bits = torch.zeros(checked.n_configs, len(dims), dtype=torch.float64)
-    for c, combo in enumerate(radix.combos(cards)):
-        for k, d in enumerate(dims):
-            node = checked.action_map.dims[d]
-            bits[c, k] = float(combo[checked.action_nodes.index(node)] == 1)
-    return bits, dims
+    nodes = [checked.action_nodes.index(checked.action_map.dims[d]) for d in dims]
+    sizes = [len(checked.node(n).states) for n in checked.action_nodes]
+    return preference.positive_bits(sizes)[:, nodes], dims
 
 
 def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.ndarray,
@@ -195,25 +183,21 @@ def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.n
     """Per sample: the intuition's and the policy's distribution (over env actions for
     Discrete, P(positive) per bound dimension for Box), and agreement / confidence flags
     with the same definitions as the kernel's ``agreement``."""
-    from shire_dsl.guide.loss import CONFIDENCE_MARGIN
-
     checked = intuition.checked
     q = intuition.intuition(obs).double()
-    pref = intuition.preferred_action(obs)
     if isinstance(dist, torch.distributions.Categorical):
-        m = _action_matrix(checked)
-        qa = q @ m.T
-        qa = qa / qa.sum(-1, keepdim=True).clamp_min(1e-12)
+        configs = [checked.config_index(a) for a in checked.action_map.assignments]
+        qa = preference.action_probs(q, preference.action_matrix(configs, checked.n_configs))
         pa = dist.probs.double()
-        n = qa.shape[-1]
-        conf = qa.max(-1).values > 1 / n + CONFIDENCE_MARGIN * (1 - 1 / n)
-        agree = pa.argmax(-1) == pref
+        conf = preference.confident(qa)
+        agree = preference.top(qa).gather(-1, pa.argmax(-1, keepdim=True)).squeeze(-1)
         return qa.numpy(), pa.numpy(), agree.numpy(), conf.numpy()
-    bits, dims = _positive_bits(checked)
+    bits, dims = _bound_bits(checked)
     p = intuition.policy_probs(dist).double()
     qpos, ppos = q @ bits, p @ bits
-    conf = ((2 * qpos - 1).abs() > 1e-6).all(-1)
-    agree = (torch.sign(dist.loc[:, dims]) == pref[:, dims].to(dist.loc.dtype)).all(-1)
+    want = preference.signs(preference.leaning(q, bits))
+    conf = (want != 0).all(-1)
+    agree = (torch.sign(dist.loc[:, dims].double()) == want).all(-1)
     return qpos.numpy(), ppos.numpy(), agree.numpy(), conf.numpy()
 
 

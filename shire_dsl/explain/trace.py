@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from shire_dsl.compiler import reference, runtime
+from shire_dsl.guide import preference
 from shire_dsl.lang.errors import Diagnostic
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -163,16 +164,17 @@ def _box_actions(intuition: Intuition, q: torch.Tensor) -> tuple[dict[str, float
     actions: dict[str, float] = {}
     signs = []
     node_index = {n.name: i for i, n in enumerate(ir.action_nodes)}
+    positive = preference.positive_bits(ir.config_sizes, q.dtype)
     for d, node_name in enumerate(intuition.checked.action_map.dims):
         if node_name is None:
             actions[f"dim {d} (free)"] = math.nan  # not guided by the intuition
             signs.append(0)
             continue
         kk = node_index[node_name]
-        up = float(sum(q[c] for c in range(ir.n_configs) if ir.config_digits(c)[kk] == 1))
+        t = preference.leaning(q, positive[:, kk])
         node = ir.action_nodes[kk]
-        actions[f"dim {d} ({node_name}={node.states[1]}): P(positive)"] = up
-        signs.append(0 if abs(2 * up - 1) <= 1e-6 else (1 if up > 0.5 else -1))
+        actions[f"dim {d} ({node_name}={node.states[1]}): P(positive)"] = float((t + 1) / 2)
+        signs.append(int(preference.signs(t)))
     text = "signs " + ", ".join(
         f"dim {d}: {'+' if s > 0 else '-' if s < 0 else '0'}" for d, s in enumerate(signs))
     return actions, signs, text
@@ -181,8 +183,8 @@ def _box_actions(intuition: Intuition, q: torch.Tensor) -> tuple[dict[str, float
 def _discrete_actions(ir, q: torch.Tensor, notes: list[str]) -> tuple[dict[str, float], Any, str]:
     configs = ir.action_configs
     actions = {ir.action_label(a): float(q[configs[a]]) for a in range(ir.n_actions)}
-    scores = [float(q[configs[a]]) for a in range(ir.n_actions)]
-    preferred = max(range(ir.n_actions), key=scores.__getitem__)
+    qa = preference.action_probs(q, preference.action_matrix(configs, ir.n_configs, q.dtype))
+    preferred = int(preference.first_top(qa))
     unreachable = 1.0 - sum(float(q[c]) for c in set(configs))
     if unreachable > 1e-9:
         notes.append(f"{unreachable:.4f} of q is on configurations no env action produces")

@@ -18,6 +18,7 @@ from shire_dsl.compiler import runtime
 from shire_dsl.compiler.build import CompiledIntuition, compile_checked
 from shire_dsl.compiler.ir import IntuitionIR
 from shire_dsl.guide import loss as loss_mod
+from shire_dsl.guide import preference
 from shire_dsl.guide.loss import LossConstants, LossSpec, loss_function, output_type
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput, from_distribution
 from shire_dsl.guide.trust import IntuitionTrust, make_trust, resolve_settings
@@ -148,10 +149,9 @@ class IntuitionLoss:
         with torch.no_grad():
             q, k = self._q(obs, None)
             if self.spec.discrete_actions:
-                return (q @ k.config_to_action).argmax(-1)
-            t = 2 * (q @ k.q_cols) - 1
+                return preference.first_top(preference.action_probs(q, k.config_to_action))
             out = torch.zeros(q.shape[0], self.spec.n_actions, dtype=q.dtype, device=q.device)
-            out[:, k.box_dims] = torch.where(t.abs() > 1e-6, torch.sign(t), 0.0)
+            out[:, k.box_dims] = preference.signs(preference.leaning(q, k.q_cols))
             return out
 
     def policy_probs(self, output: PolicyOutput) -> torch.Tensor:

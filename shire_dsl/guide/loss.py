@@ -39,16 +39,15 @@ from typing import Any
 
 import torch
 
+from shire_dsl.guide import preference
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
+from shire_dsl.guide.preference import CONFIDENCE_MARGIN
 from shire_dsl.lang import radix
 
 # log(p) is taken of p clamped to at least this (cross-entropy loss).
 LOG_FLOOR = 1e-8
 _LOG_LOG_FLOOR = math.log(LOG_FLOOR)
 
-# Agreement counts a Discrete row as confident when the intuition's top env action has
-# more than 1/n + CONFIDENCE_MARGIN * (1 - 1/n) of the action-level distribution.
-CONFIDENCE_MARGIN = 0.1
 
 _SQRT2 = math.sqrt(2.0)
 
@@ -120,10 +119,8 @@ class LossConstants:
         self.q_cols = (digits[:, node] == state).to(dtype)  # [N_CONFIGS, J]
         self.col_weight = torch.tensor([w for _, _, w in cols], **f)
         if spec.discrete_actions:
-            self.action_to_config = torch.zeros(spec.n_actions, spec.n_configs, **f)
-            self.action_to_config[torch.arange(spec.n_actions, device=device),
-                                  torch.tensor(spec.action_configs, device=device)] = 1
-            self.config_to_action = self.action_to_config.T.contiguous()
+            self.config_to_action = preference.action_matrix(spec.action_configs, spec.n_configs, **f)
+            self.action_to_config = self.config_to_action.T.contiguous()
             self.score_cols = 2 * (self.action_to_config @ self.q_cols) - 1  # [N_ACTIONS, J]
             self.reachable = self.action_to_config.amax(0)
         else:
@@ -161,15 +158,11 @@ class LossConstants:
         confident (Discrete: the top action holds at most 1/n + CONFIDENCE_MARGIN (1 - 1/n);
         Box: some node is undecided, |t| <= 1e-6), which the agreement skips."""
         if not self.spec.discrete_actions:
-            t = 2 * (q @ self.q_cols) - 1
-            confident = (t.abs() > 1e-6).all(-1, keepdim=True)
-            return torch.where(confident, torch.sign(t), math.nan)
-        n = self.spec.n_actions
-        qa = q @ self.config_to_action
-        top = qa.max(-1, keepdim=True).values
-        share = top / qa.sum(-1, keepdim=True).clamp_min(1e-30)
-        confident = share > 1 / n + CONFIDENCE_MARGIN * (1 - 1 / n)
-        return torch.where(confident, (qa >= top - 1e-6).to(q.dtype), math.nan)
+            s = preference.signs(preference.leaning(q, self.q_cols))
+            return torch.where((s != 0).all(-1, keepdim=True), s, math.nan)
+        qa = preference.action_probs(q, self.config_to_action)
+        confident = preference.confident(qa).unsqueeze(-1)
+        return torch.where(confident, preference.top(qa).to(q.dtype), math.nan)
 
     def rows(self, q: torch.Tensor) -> torch.Tensor:
         return torch.cat([self.loss_rows(q), self.agreement_rows(q)], -1)

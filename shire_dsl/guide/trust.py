@@ -57,6 +57,7 @@ import torch
 from scipy.special import ndtr
 
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
+from shire_dsl.guide.preference import Preference, box_preference, discrete_preference
 
 # off: a constant pull. advantage: the per-row verdict above. gated: the same verdict, but a
 # row leaves its prior only as far as its evidence has been significant (``gate``, latched).
@@ -102,54 +103,6 @@ class TrustSettings:
         if self.kind not in TRUST_KINDS or self.kind == "off":
             raise ValueError(f"trust kind must be one of {', '.join(TRUST_KINDS[1:])}, "
                              f"got {self.kind!r}")
-
-
-@dataclass(frozen=True)
-class Preference:
-    """What the intuition prefers in each evidence row.
-
-    Discrete: ``preferred`` [E, n_actions] bool. Box: ``signs`` [E, D] in {-1, 0, +1}
-    (0: the dimension is free or its node leans neither way). ``opinion`` [E] bool: the
-    row prefers something and not everything.
-    """
-
-    opinion: torch.Tensor
-    preferred: torch.Tensor | None = None
-    signs: torch.Tensor | None = None
-
-    @property
-    def n_evidence(self) -> int:
-        return int(self.opinion.shape[0])
-
-    @property
-    def discrete(self) -> bool:
-        return self.preferred is not None
-
-
-def discrete_preference(table: torch.Tensor, action_configs: tuple[int, ...],
-                        tol: float = 1e-9) -> Preference:
-    """Preferences for ``Discrete(n)`` actions from q(c | e) and env action a -> configuration."""
-    q = table.to(torch.float64)[:, list(action_configs)]  # [E, n]
-    total = q.sum(1, keepdim=True)
-    n = q.shape[1]
-    q_act = torch.where(total > 0, q / total.clamp_min(1e-300), torch.full_like(q, 1.0 / n))
-    preferred = q_act > 1.0 / n + tol
-    k = preferred.sum(1)
-    return Preference(opinion=(k > 0) & (k < n), preferred=preferred)
-
-
-def box_preference(table: torch.Tensor, config_digits: list[tuple[int, ...]],
-                   node_dims: tuple[int, ...], n_dims: int, tol: float = 1e-9) -> Preference:
-    """Preferences for ``Box(D)`` actions: node k (configuration digit k, two states, the
-    second positive) gives the sign of dimension ``node_dims[k]``."""
-    t = table.to(torch.float64)
-    digits = torch.tensor(config_digits, dtype=torch.float64)  # [C, K]
-    p_pos = t @ digits  # [E, K]: P(node k positive | e)
-    signs = torch.zeros(t.shape[0], n_dims, dtype=torch.int64)
-    for k, d in enumerate(node_dims):
-        col = p_pos[:, k]
-        signs[:, d] = torch.where(col > 0.5 + tol, 1, torch.where(col < 0.5 - tol, -1, 0))
-    return Preference(opinion=(signs != 0).any(1), signs=signs)
 
 
 def _np(x: torch.Tensor | np.ndarray, dtype: Any = None) -> np.ndarray:
@@ -372,9 +325,7 @@ class IntuitionTrust:
         if spec.discrete_actions:
             pref = discrete_preference(intuition.table, spec.action_configs)
         else:
-            ir = intuition.ir
-            digits = [ir.config_digits(c) for c in range(ir.n_configs)]
-            pref = box_preference(intuition.table, digits, spec.box_dims, spec.n_actions)
+            pref = box_preference(intuition.table, spec.node_sizes, spec.box_dims, spec.n_actions)
         labels = tuple(intuition.ir.evidence_label(e) for e in range(intuition.ir.n_evidence))
         self.trust = Trust(pref, settings, labels)
 

@@ -45,8 +45,7 @@ def test_preference_tables():
     assert p.opinion.tolist() == [True, True, False]
     # Box: node 0 -> dim 1, node 1 -> dim 0; configurations (n0, n1) in mixed radix
     table = torch.tensor([[0.1, 0.1, 0.1, 0.7], [0.25, 0.25, 0.25, 0.25]], dtype=torch.float64)
-    digits = [(0, 0), (0, 1), (1, 0), (1, 1)]
-    b = box_preference(table, digits, (1, 0), 2)
+    b = box_preference(table, (2, 2), (1, 0), 2)
     assert b.signs.tolist() == [[1, 1], [0, 0]]
     assert b.opinion.tolist() == [True, False]
 
@@ -138,7 +137,7 @@ def test_soft_evidence_equals_hard_for_one_hot_memberships():
 def test_box_trust():
     # one dimension whose node prefers positive in row 0, negative in row 1
     table = torch.tensor([[0.2, 0.8], [0.8, 0.2]], dtype=torch.float64)
-    pref = box_preference(table, [(0,), (1,)], (0,), 1)
+    pref = box_preference(table, (2,), (0,), 1)
     trust = Trust(pref, TrustSettings(prior=0.5))
     g = torch.Generator().manual_seed(0)
     n = 4096
