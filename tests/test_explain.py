@@ -208,3 +208,20 @@ def test_a_strong_intuition_coefficient_makes_the_policy_follow_it(tmp_path, cap
 
 def test_explain_usage_errors(tmp_path):
     assert main(["explain", str(tmp_path)]) == 2
+
+
+def test_final_trust_reads_a_packed_grid_run(tmp_path):
+    """A committed grid keeps trust.csv gzipped; explain reads the same last row from it."""
+    import gzip
+
+    from shire_dsl.explain.report import final_trust
+
+    text = "update,steps,t0,t1\n1,2048,0.5,0.5\n2,4096,0.25,0.875\n"
+    plain, packed = tmp_path / "plain", tmp_path / "packed"
+    plain.mkdir()
+    packed.mkdir()
+    (plain / "trust.csv").write_text(text)
+    (packed / "trust.csv.gz").write_bytes(gzip.compress(text.encode()))
+    assert final_trust(plain, 2) == final_trust(packed, 2) == [0.25, 0.875]
+    assert final_trust(tmp_path, 2) is None  # no trust log at all
+    assert final_trust(plain, 3) is None  # a log of another intuition's rows

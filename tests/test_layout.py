@@ -68,3 +68,23 @@ def test_no_module_imports_upward(path: Path):
             bad.append(f"line {line}: {module} (floor {FLOORS[there]} above {here}'s {FLOORS[here]})")
     assert not bad, f"{rel} imports upward: " + "; ".join(bad)
 
+
+
+RUN_FILES = ("config.toml", "metrics.csv", "trust.csv", "result.json", "checkpoint.pt")
+
+
+@pytest.mark.parametrize("path", sorted(PKG.rglob("*.py")), ids=lambda p: str(p.relative_to(PKG)))
+def test_run_directory_names_are_spelled_only_in_runlog(path: Path):
+    """The run-directory layout is defined once (io/runlog.py); others use its constants.
+    Docstrings and help texts may name the files; string literals that are code may not."""
+    if path == PKG / "io" / "runlog.py":
+        return
+    tree = ast.parse(path.read_text())
+    docs = {id(n.body[0].value) for n in ast.walk(tree)
+            if isinstance(n, ast.Module | ast.FunctionDef | ast.ClassDef | ast.AsyncFunctionDef)
+            and n.body and isinstance(n.body[0], ast.Expr)
+            and isinstance(n.body[0].value, ast.Constant)}
+    bad = [f"{path.relative_to(PKG)}:{n.lineno}: {n.value!r}" for n in ast.walk(tree)
+           if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs
+           and n.value in RUN_FILES]
+    assert not bad, "use shire_dsl.io.runlog's *_FILE constants:\n" + "\n".join(bad)

@@ -11,6 +11,7 @@ This module wires the compiler and the PPO package together, like the CLI does.
 
 from __future__ import annotations
 
+import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 
 from shire_dsl.guide import preference
+from shire_dsl.io import runlog
 from shire_dsl.io.fsio import save_figure
 from shire_dsl.lang import radix
 
@@ -223,7 +225,7 @@ def scoring_intuitions(run_dirs: list[str | Path], override: str | Path | None =
     from shire_dsl.ppo.config import load_saved_config
     from shire_dsl.registry import default_intuition
 
-    configs = [load_saved_config(Path(d) / "config.toml") for d in run_dirs]
+    configs = [load_saved_config(Path(d) / runlog.CONFIG_FILE) for d in run_dirs]
     if override is not None:
         return [(Path(override), OWN if c.intuition and _same_file(Path(c.intuition), Path(override))
                  else "--intuition") for c in configs]
@@ -341,14 +343,14 @@ def _has_trust_values(combos: list[ComboStats]) -> bool:
 
 
 def final_trust(run_dir: str | Path, n_evidence: int) -> list[float] | None:
-    """The last row of a run's trust.csv (its trust per evidence row), None if it has none."""
+    """The last row of a run's trust.csv (its trust per evidence row), None if it has none.
+    A packed grid's trust.csv.gz is read as well."""
     import csv
 
-    path = Path(run_dir) / "trust.csv"
-    if not path.exists():
+    text = runlog.read_log(run_dir, runlog.TRUST_FILE)
+    if text is None:
         return None
-    with open(path, newline="") as fh:
-        rows = [r for r in csv.reader(fh)]
+    rows = list(csv.reader(io.StringIO(text)))
     if len(rows) < 2 or len(rows[-1]) != 2 + n_evidence:
         return None
     return [float(x) for x in rows[-1][2:]]

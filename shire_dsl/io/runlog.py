@@ -4,9 +4,14 @@ Layout::
 
     RUN/config.toml      the resolved config (re-run it with --config)
     RUN/metrics.csv      one row per update
+    RUN/trust.csv        per update, the trust of every evidence row (runs with trust)
     RUN/result.json      solved or not, steps and seconds to solve, final evaluation
     RUN/checkpoint.pt    the latest checkpoint, replaced atomically
     RUN/tb/              TensorBoard logs, when enabled
+    RUN.log              the console output, beside RUN (runs a grid starts)
+
+A committed grid keeps ``metrics.csv`` and ``trust.csv`` as ``.gz`` (``shire bench
+--pack``); :func:`log_path` finds whichever is there. These names are defined here only.
 
 Every update appends its metrics row first and writes the checkpoint after, so a kill
 between the two leaves a row the checkpoint does not know; ``--resume`` drops rows past
@@ -41,6 +46,32 @@ METRICS_FILE = "metrics.csv"
 TRUST_FILE = "trust.csv"  # per update: the trust of every evidence row (runs with trust)
 RESULT_FILE = "result.json"
 CHECKPOINT_FILE = "checkpoint.pt"
+PACKED_SUFFIX = ".gz"  # metrics.csv / trust.csv as a packed grid keeps them
+
+
+def log_path(run_dir: str | Path, name: str) -> Path:
+    """RUN/NAME, or RUN/NAME.gz where only the packed copy is there."""
+    plain = Path(run_dir) / name
+    packed = plain.with_name(name + PACKED_SUFFIX)
+    return packed if not plain.exists() and packed.exists() else plain
+
+
+def read_log(run_dir: str | Path, name: str) -> str | None:
+    """The text of RUN/NAME (or its packed copy), None if neither is there."""
+    path = log_path(run_dir, name)
+    if not path.exists():
+        return None
+    if path.suffix == PACKED_SUFFIX:
+        import gzip
+
+        return gzip.decompress(path.read_bytes()).decode("utf-8")
+    return path.read_text(encoding="utf-8")
+
+
+def console_log(run_dir: str | Path) -> Path:
+    """Where a grid writes a run's console output: RUN.log, beside the run directory."""
+    run_dir = Path(run_dir)
+    return run_dir.parent / f"{run_dir.name}.log"
 
 
 def _fmt(value: Any) -> str:
