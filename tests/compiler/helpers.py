@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import functools
-import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from shire_dsl.bench.overhead import rollout_observations
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "intuitions").glob("*.intuit"))
@@ -17,22 +18,9 @@ TEST_NETS = sorted(NETS.glob("*.intuit"))
 
 @functools.cache
 def env_observations(env_id: str, n: int = 400, seed: int = 0) -> np.ndarray:
-    """Observations from a random policy's rollouts (seeded), as a numpy array."""
-    import gymnasium as gym
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        env = gym.make(env_id)
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    out = []
-    while len(out) < n:
-        out.append(obs)
-        obs, _, term, trunc, _ = env.step(env.action_space.sample())
-        if term or trunc:
-            obs, _ = env.reset()
-    env.close()
-    return np.asarray(out)
+    """Observations from a random policy's rollouts (seeded), as a numpy array: the ones the
+    overhead benchmark measures on."""
+    return rollout_observations(env_id, n, seed)
 
 
 def obs_tensor(intuition, n: int = 400, seed: int = 0, dtype=torch.float32) -> torch.Tensor:
