@@ -23,6 +23,10 @@ COLORS = {"vanilla": "#444444", "shire": "#d1495b", "shire-notrust": "#edae49",
 STYLES = {"vanilla": "-", "shire": "-", "shire-notrust": "-", "shire-detached": "--"}
 
 
+# A committed grid may keep its run folders as one archive (fewer files in git's tree).
+RUNS_ARCHIVE = "runs.tar.gz"
+
+
 class MissingRunError(FileNotFoundError):
     """A record's run directory (or its metrics) is not there: the plot would drop a run."""
 
@@ -35,9 +39,12 @@ def metrics_path(run_dir: Path) -> Path:
 def _curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:
     path = metrics_path(run_dir)
     if not path.exists():
+        archive = run_dir.parent.parent / RUNS_ARCHIVE
+        hint = (f"this grid keeps its runs in {archive.name}: run `tar -xzf {archive.name}` in "
+                f"{archive.parent} first" if archive.exists()
+                else "restore the run directory or remove its record")
         raise MissingRunError(f"{path} does not exist: the grid's runs.jsonl records a run whose "
-                              "metrics are missing; restore the run directory or remove its "
-                              "record")
+                              f"metrics are missing; {hint}")
     steps, rets = [], []
     import gzip
 

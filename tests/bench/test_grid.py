@@ -239,3 +239,16 @@ def test_partly_wrong_controls_are_control_rows_in_two_environments():
     # the all-wrong controls are still there
     assert {"cartpole_angvel_swapped.intuit", "mountaincar_against.intuit"} <= {
         r.intuition for r in CONTROL_ROWS}
+
+
+def test_a_missing_run_of_an_archived_grid_says_to_untar(tmp_path: Path):
+    """A committed grid keeps its runs as runs.tar.gz; rebuilding its plot without untarring
+    names the archive and the command, instead of a bare missing file."""
+    from shire_dsl.bench import plots
+
+    run = tmp_path / "runs" / "CartPole-v1__vanilla__s0"
+    with pytest.raises(plots.MissingRunError, match="restore the run directory"):
+        plots._curve(run)
+    (tmp_path / plots.RUNS_ARCHIVE).write_bytes(b"")
+    with pytest.raises(plots.MissingRunError, match=r"tar -xzf runs\.tar\.gz"):
+        plots._curve(run)

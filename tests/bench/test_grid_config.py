@@ -82,14 +82,20 @@ def test_lunarlander_plain_command_plans_the_grids_settings(tmp_path):
 
 
 def _recorded() -> dict[tuple[str, str, str | None], dict]:
-    """One recorded run per (env, variant, intuition) of the committed grid."""
-    out = {}
-    for line in (RECORDED / "runs.jsonl").read_text().splitlines():
-        rec = json.loads(line)
-        cfg = RECORDED / rec["run_dir"] / "config.toml"
-        stem = rec["intuition"] and Path(rec["intuition"]).stem
-        if cfg.is_file():
-            out.setdefault((rec["env_id"], rec["variant"], stem), {**rec, "config": cfg})
+    """One recorded run per (env, variant, intuition) of the committed grid, with the text of
+    its config.toml (the run folders are committed as runs.tar.gz)."""
+    import tarfile
+
+    with tarfile.open(RECORDED / "runs.tar.gz") as tar:
+        configs = {m.name: m for m in tar.getmembers() if m.name.endswith("/config.toml")}
+        out = {}
+        for line in (RECORDED / "runs.jsonl").read_text().splitlines():
+            rec = json.loads(line)
+            member = configs.get(f"{rec['run_dir']}/config.toml")
+            stem = rec["intuition"] and Path(rec["intuition"]).stem
+            if member is not None and (rec["env_id"], rec["variant"], stem) not in out:
+                text = tar.extractfile(member).read().decode("utf-8")
+                out[(rec["env_id"], rec["variant"], stem)] = {**rec, "config": text}
     return out
 
 
@@ -105,7 +111,7 @@ def test_the_recorded_grid_configs_are_what_the_grid_plans_today(tmp_path):
             continue
         compared += 1
         now = _plan(spec.command(tmp_path / spec.key)[3:]).model_dump(mode="json")
-        then = tomllib.loads(rec["config"].read_text())
+        then = tomllib.loads(rec["config"])
         # The intuition's own settings (coef, schedule, trust) come from its file, which may
         # have been tuned since; everything PPO runs with must be as recorded.
         for key, value in now.items():
