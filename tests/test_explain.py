@@ -225,3 +225,36 @@ def test_final_trust_reads_a_packed_grid_run(tmp_path):
     assert final_trust(plain, 2) == final_trust(packed, 2) == [0.25, 0.875]
     assert final_trust(tmp_path, 2) is None  # no trust log at all
     assert final_trust(plain, 3) is None  # a log of another intuition's rows
+
+
+def test_explain_agreement_counts_tied_top_actions_as_the_kernel_does():
+    """Where two actions tie at the top of the intuition's row, a policy choosing either one
+    agrees, in explain's per-sample flags and in the kernel's agreement alike."""
+    import torch
+
+    from shire_dsl.explain.report import _distributions
+    from shire_dsl.guide import compile_source
+
+    text = """intuition tie for "MountainCar-v0" {
+  observe velocity = obs[1]
+  state motion {leftward, rightward} = threshold(velocity, 0.0)
+  node push {left, coast, right} given motion {
+    leftward: 0.45, 0.45, 0.1
+    rightward: 0.1, 0.1, 0.8
+  }
+  actions discrete {
+    0: push=left
+    1: push=coast
+    2: push=right
+  }
+}
+"""
+    intuition = compile_source(text)
+    obs = torch.tensor([[-0.5, -0.01], [-0.5, -0.01], [-0.5, 0.01]])
+    probs = torch.tensor([[0.2, 0.7, 0.1], [0.1, 0.1, 0.8], [0.1, 0.1, 0.8]])
+    dist = torch.distributions.Categorical(probs=probs)
+    _, _, agree, confident = _distributions(intuition, obs, dist)
+    assert agree.tolist() == [True, False, True]  # coast ties with left in the first row
+    assert confident.tolist() == [True, True, True]
+    rows = intuition.prepare(obs, torch.float64)
+    assert float(intuition.agreement(rows, dist)) == pytest.approx(2 / 3)
