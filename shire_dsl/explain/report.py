@@ -171,13 +171,12 @@ def action_labels(intuition) -> tuple[str, ...]:
     return tuple(f"{d}:{n}+" for d, n in enumerate(amap.dims) if n is not None)
 
 
-def _bound_bits(checked) -> tuple[torch.Tensor, list[int]]:
+def _bound_bits(ir) -> tuple[torch.Tensor, list[int]]:
     """B[c, k] = 1 where configuration c puts bound dimension k's node in its positive
     (second) state; and the bound dimensions, in order (Box action maps)."""
-    dims = [d for d, n in enumerate(checked.action_map.dims) if n is not None]
-    nodes = [checked.action_nodes.index(checked.action_map.dims[d]) for d in dims]
-    sizes = [len(checked.node(n).states) for n in checked.action_nodes]
-    return preference.positive_bits(sizes)[:, nodes], dims
+    dims = list(ir.box_dims)  # action node k (configuration order) -> its dimension
+    order = sorted(range(len(dims)), key=dims.__getitem__)
+    return preference.positive_bits(ir.config_sizes)[:, order], [dims[k] for k in order]
 
 
 def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.ndarray,
@@ -185,16 +184,15 @@ def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.n
     """Per sample: the intuition's and the policy's distribution (over env actions for
     Discrete, P(positive) per bound dimension for Box), and agreement / confidence flags
     with the same definitions as the kernel's ``agreement``."""
-    checked = intuition.checked
     q = intuition.intuition(obs).double()
     if isinstance(dist, torch.distributions.Categorical):
-        configs = [checked.config_index(a) for a in checked.action_map.assignments]
-        qa = preference.action_probs(q, preference.action_matrix(configs, checked.n_configs))
+        ir = intuition.ir
+        qa = preference.action_probs(q, preference.action_matrix(ir.action_configs, ir.n_configs))
         pa = dist.probs.double()
         conf = preference.confident(qa)
         agree = preference.top(qa).gather(-1, pa.argmax(-1, keepdim=True)).squeeze(-1)
         return qa.numpy(), pa.numpy(), agree.numpy(), conf.numpy()
-    bits, dims = _bound_bits(checked)
+    bits, dims = _bound_bits(intuition.ir)
     p = intuition.policy_probs(dist).double()
     qpos, ppos = q @ bits, p @ bits
     want = preference.signs(preference.leaning(q, bits))
