@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from shire_dsl.guide import preference
+from shire_dsl.guide import preference, probe
 from shire_dsl.io import runlog
 from shire_dsl.io.fsio import save_figure
 from shire_dsl.lang import radix
@@ -51,48 +51,25 @@ class RolloutResult:
         }
 
 
-def _env_action(intuition, obs: np.ndarray, space) -> Any:
-    """The intuition's preferred env action for one observation."""
-    from gymnasium import spaces
-
-    x = torch.as_tensor(np.asarray(obs)[None])
-    pref = intuition.preferred_action(x)
-    if isinstance(space, spaces.Discrete):
-        return int(pref[0])
-    signs = pref[0].detach().cpu().numpy().astype(np.float64)
-    # Full torque in the preferred direction; free dimensions stay at the middle.
-    mid, half = (space.high + space.low) / 2, (space.high - space.low) / 2
-    return (mid + signs * half).astype(space.dtype)
-
-
-def _episode(env, act, seed: int, max_steps: int | None) -> float:
-    obs, _ = env.reset(seed=seed)
-    total, steps, done = 0.0, 0, False
-    while not done:
-        obs, reward, term, trunc, _ = env.step(act(obs))
-        total += float(reward)
-        steps += 1
-        done = term or trunc or (max_steps is not None and steps >= max_steps)
-    return total
-
-
 def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
                       max_steps: int | None = None,
                       env_kwargs: dict[str, Any] | None = None) -> RolloutResult:
     """Mean return of acting greedily on ``intuition`` alone, and of a random policy, on
-    ``gymnasium.make(env_id, **env_kwargs)`` (check the intuition with the same kwargs)."""
+    ``gymnasium.make(env_id, **env_kwargs)`` (check the intuition with the same kwargs): the
+    teacher and the episode loop that ``trust returns`` measures with (guide/probe.py)."""
     import gymnasium as gym
 
     env = gym.make(intuition.env_id, **dict(env_kwargs or {}))
     try:
-        ours = [_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
-                         max_steps) for i in range(episodes)]
-        env.action_space.seed(seed)
-        rand = [_episode(env, lambda o: env.action_space.sample(), seed + i, max_steps)
+        teacher = probe.Teacher(intuition, env.action_space)
+        ours = [probe.run_episode(env, teacher.act, seed + i, max_steps)[0]
                 for i in range(episodes)]
+        rand = probe.RandomPolicy(env.action_space, seed)
+        theirs = [probe.run_episode(env, rand.act, seed + i, max_steps)[0]
+                  for i in range(episodes)]
     finally:
         env.close()
-    return RolloutResult(intuition.env_id, episodes, seed, tuple(ours), tuple(rand))
+    return RolloutResult(intuition.env_id, episodes, seed, tuple(ours), tuple(theirs))
 
 
 # ---------------------------------------------------------------- explain
@@ -127,6 +104,8 @@ class Explanation:
     steps: int = 0
     scored_against: str = OWN  # why this intuition: its own, the other run's, --intuition
     trust_kind: str | None = None  # the run's trust kind (config), where it is shown
+    # trust returns: what the run measured of the intuition and when it let go (result.json)
+    measured: dict[str, Any] | None = None
 
     @property
     def agreement(self) -> float:
@@ -137,6 +116,7 @@ class Explanation:
         return {
             "run_dir": self.run_dir, "env_id": self.env_id, "intuition": self.intuition_file,
             "scored_against": self.scored_against, "trust_kind": self.trust_kind,
+            "intuition_measured": self.measured,
             "episodes": self.episodes, "steps": self.steps, "mean_return": self.mean_return,
             "agreement": None if math.isnan(self.agreement) else self.agreement,
             "labels": list(self.labels),
@@ -325,7 +305,32 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
             c.trust = t
         kind = getattr(config, "intuition_trust", None) if _has_trust_values(combos) else None
     return Explanation(str(run_dir), config.env_id, str(path), episodes, float(np.mean(returns)),
-                       action_labels(intuition), combos, steps, why, kind)
+                       action_labels(intuition), combos, steps, why, kind,
+                       measured_intuition(run_dir) if why == OWN else None)
+
+
+def measured_intuition(run_dir: str | Path) -> dict[str, Any] | None:
+    """What a ``trust returns`` run measured of its intuition (result.json), or None."""
+    result = runlog.read_json(Path(run_dir) / runlog.RESULT_FILE)
+    report = (result or {}).get("intuition_trust")
+    return report if isinstance(report, dict) and report.get("probe") else None
+
+
+def _measured_line(m: dict[str, Any]) -> str:
+    """One line: the intuition's greedy return beside random's, and when the pull let go."""
+    p = m["probe"]
+    line = (f"  the intuition as a policy: greedy return {p['intuition_return']:.1f} against "
+            f"random {p['random_return']:.1f} over {p['intuition']['episodes']} episodes "
+            f"({p['steps']:,} env steps, counted)")
+    if p.get("rows_dropped"):
+        line += f"; rows dropped: {', '.join(p['rows_dropped'])}"
+    w = m.get("withdrawn")
+    if w:
+        entropy = "" if w.get("entropy") is None else f", policy entropy {w['entropy']:.2f}"
+        line += f"; pull withdrawn at {w['steps']:,} steps ({w['reason']}{entropy})"
+    else:
+        line += "; the pull was never withdrawn"
+    return line
 
 
 # How explain names each trust kind's column (trust.csv holds one number per row for all).
@@ -333,6 +338,7 @@ TRUST_KIND_NOTES = {
     "advantage": "per row",
     "gated": "per row, significance-gated",
     "critic": "per sample, the row's mean over the last rollout",
+    "returns": "the pull's factor, judged by the intuition's return",
 }
 
 
@@ -378,6 +384,8 @@ def render(explanations: list[Explanation]) -> str:
                      f"scored against {ex.intuition_file}: {ex.scored_against}"
                      + (f"; trust {ex.trust_kind} ({TRUST_KIND_NOTES.get(ex.trust_kind, '')})"
                         if ex.trust_kind else ""))
+        if ex.measured:
+            lines.append(_measured_line(ex.measured))
     lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
     state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
     head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"
@@ -398,7 +406,8 @@ def render(explanations: list[Explanation]) -> str:
             line += f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
             if _has_trust(ex):
                 line += f"  {'–' if c.trust is None else f'{c.trust:.2f}':>9}"
-                if c.trust is not None and c.trust < OVERRULED:
+                # returns: the column is the pull's factor, which says nothing about one row
+                if c.trust is not None and c.trust < OVERRULED and ex.trust_kind != "returns":
                     line += "  (the policy overruled the intuition here)"
         lines.append(line)
     return "\n".join(lines)

@@ -48,11 +48,15 @@ class StepOut:
     rows: torch.Tensor
     agreement: float | None
     trust_mean: float | None
+    # trust returns: the guiding intuition's greedy return and a random policy's (its probe)
+    intuition_return: float | None = None
+    random_return: float | None = None
 
     def log(self) -> dict[str, float | None]:
         """The step's values under the metrics' column names."""
         return {"intuition_coef": self.coef, "agreement": self.agreement,
-                "trust_mean": self.trust_mean}
+                "trust_mean": self.trust_mean, "intuition_return": self.intuition_return,
+                "random_return": self.random_return}
 
 
 class IntuitionStep:
@@ -71,9 +75,26 @@ class IntuitionStep:
         self.measure_agreement = agreement
 
     def coef(self, step: int, recent_return: Callable[[], float | None]) -> float:
-        """λ at env step ``step``; only ``until_reward`` asks for the recent return."""
-        needs_return = self.schedule.kind == "until_reward"
-        return self.schedule(step, recent_return() if needs_return else None)
+        """λ at env step ``step``: the schedule's, times the trust's gate where it has one
+        (``trust returns``). Only ``until_reward`` and the gate ask for the recent return."""
+        gate = getattr(self.trust, "gate", None)
+        needs_return = self.schedule.kind == "until_reward" or gate is not None
+        recent = recent_return() if needs_return else None
+        coef = self.schedule(step, recent)
+        return coef * gate(step, recent) if gate is not None else coef
+
+    def measure(self, seed: int, budget: int, env_kwargs: dict[str, Any] | None = None) -> int:
+        """Before the first update: let a trust that judges the intuition as a policy
+        measure it (``trust returns``); the env steps it took (0 for other kinds)."""
+        measure = getattr(self.trust, "measure", None)
+        if measure is None or self.trust.measured:
+            return 0
+        return int(measure(seed, budget, env_kwargs))
+
+    def report(self) -> dict[str, Any] | None:
+        """What the trust says about the run for result.json (``trust returns``), or None."""
+        report = getattr(self.trust, "report", None)
+        return report() if callable(report) else None
 
     def __call__(self, rollout: Rollout, step: int,
                  recent_return: Callable[[], float | None]) -> StepOut:
@@ -90,7 +111,10 @@ class IntuitionStep:
             # the agreement reads the rows' agreement columns, which trust leaves alone
             agreement = (float(self.aux.agreement(rows, output))
                          if self.measure_agreement else None)
-        return StepOut(coef, trained, agreement, self.trust_mean())
+        probe = getattr(trust, "probe", None)
+        return StepOut(coef, trained, agreement, self.trust_mean(),
+                       None if probe is None else probe.teacher_return,
+                       None if probe is None else probe.random.mean)
 
     def trust_mean(self) -> float | None:
         mean = getattr(self.trust, "mean", None)

@@ -58,11 +58,13 @@ from scipy.special import ndtr
 
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 from shire_dsl.guide.preference import Preference, box_preference, discrete_preference
+from shire_dsl.lang.model import TRUST_KINDS
 
 # off: a constant pull. advantage: the per-row verdict above. gated: the same verdict, but a
 # row leaves its prior only as far as its evidence has been significant (``gate``, latched).
 # critic: a per-sample verdict, the per-row one refined by a learned head (guide/critic.py).
-TRUST_KINDS = ("off", "advantage", "gated", "critic")
+# returns: the intuition judged as a policy by its return (guide/returns.py).
+# The list itself is the language's (lang/model.py).
 # What a loss clause without a trust option gets, chosen on the tuning seeds (CartPole:
 # right, partly wrong and all wrong files; benchmarks/results/trust_tuning/TUNING.md).
 DEFAULT_KIND = "gated"
@@ -90,6 +92,12 @@ class TrustSettings:
     prior: float = 1.0  # the trust of a row with no evidence
     rate: float = 1.0  # sharpness: the verdict is Phi(rate * gap / standard error)
     memory: float = 1000.0  # cap on a row's information sum x^2 (about 4000 samples at pi = 0.5)
+    # returns (guide/returns.py): drop the rows whose removal raises the greedy return; halve
+    # a pull that has not improved the student's return by ``progress`` of |R_T - R_0| for
+    # ``patience`` of the step budget (None: never).
+    ablate: bool = False
+    patience: float | None = None
+    progress: float = 0.05
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("prior", 0.0, 1.0), ("rate", 0.0, math.inf),
@@ -98,6 +106,9 @@ class TrustSettings:
             if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"trust {name} must be a finite number in [{lo:g}, {hi:g}], "
                                  f"got {v!r}")
+        if self.patience is not None and not (math.isfinite(self.patience) and self.patience > 0):
+            raise ValueError(f"trust patience must be a share of the step budget > 0, "
+                             f"got {self.patience!r}")
         if self.memory <= 0:
             raise ValueError(f"trust memory must be > 0, got {self.memory!r}")
         if self.kind not in TRUST_KINDS or self.kind == "off":
@@ -367,12 +378,17 @@ def make_trust(intuition: Any, settings: TrustSettings) -> IntuitionTrust:
         from shire_dsl.guide.critic import CriticTrust  # torch modules: only where used
 
         return CriticTrust(intuition, settings)
+    if settings.kind == "returns":
+        from shire_dsl.guide.returns import ReturnsTrust
+
+        return ReturnsTrust(intuition, settings)
     return IntuitionTrust(intuition, settings)
 
 
 def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
                      file_kind: str | None = None, file_prior: float | None = None,
-                     file_rate: float | None = None, memory: float | None = None
+                     file_rate: float | None = None, memory: float | None = None,
+                     ablate: bool | None = None, patience: float | None = None
                      ) -> TrustSettings | None:
     """The run's trust: explicit values first, then the .intuit file's, then the defaults
     (DEFAULT_KIND). None when the resolved kind is ``off``."""
@@ -388,4 +404,6 @@ def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
 
     return TrustSettings(kind=kind, prior=first(prior, file_prior, base.prior),
                          rate=first(rate, file_rate, base.rate),
-                         memory=first(memory, base.memory))
+                         memory=first(memory, base.memory),
+                         ablate=base.ablate if ablate is None else bool(ablate),
+                         patience=base.patience if patience is None else (patience or None))

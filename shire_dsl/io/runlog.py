@@ -36,7 +36,8 @@ from shire_dsl.io.fsio import AppendFile, write_atomic
 METRICS_COLUMNS = (
     "update", "steps", "wall_s", "episodes", "ep_return_mean", "ep_length_mean",
     "policy_loss", "value_loss", "entropy", "intuition_loss", "intuition_coef",
-    "agreement", "trust_mean", "approx_kl", "clip_frac", "explained_var", "learning_rate", "sps",
+    "agreement", "trust_mean", "intuition_return", "random_return", "approx_kl", "clip_frac",
+    "explained_var", "learning_rate", "sps",
 )
 # Columns that depend on the clock; everything else is a function of seed and config.
 TIMING_COLUMNS = ("wall_s", "sps")
@@ -147,6 +148,15 @@ class MetricsWriter:
 def read_metrics(path: str | Path) -> list[dict[str, str]]:
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+def read_json(path: Path) -> dict | None:
+    """A JSON object written by :func:`write_json`, or None where the file is absent."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def write_json(path: Path, data: dict) -> None:

@@ -232,7 +232,7 @@ class LossDecl:
     schedule: str | None = None  # "constant" | "linear" | "until_reward"
     schedule_value: Expr | None = None
     schedule_window: Expr | None = None  # until_reward R over N episodes: N
-    trust: str | None = None  # "off" | "advantage" | "gated" | "critic"
+    trust: str | None = None  # one of lang.model.TRUST_KINDS
     trust_settings: tuple[TrustSetting, ...] = ()
     span: Span = _span()
     # Where each option was written, for "given twice" errors and formatting order.

@@ -99,6 +99,11 @@ class BoxActionMap:
 # training episodes is compared with R, in `shire train` and the SB3 callback alike.
 UNTIL_REWARD_WINDOW = 10
 
+# The trust kinds, the one list (grammar.lark's TRUST_KIND spells the same words; a test ties
+# them): off, a constant pull; advantage, gated and critic judge rows by one-step advantages;
+# returns judges the intuition as a policy by the return it earns (docs/trust.md).
+TRUST_KINDS: tuple[str, ...] = ("off", "advantage", "gated", "critic", "returns")
+
 
 @dataclass(frozen=True)
 class LossSpec:
@@ -111,7 +116,7 @@ class LossSpec:
     # until_reward: the training episodes whose mean return is compared with R (None otherwise).
     schedule_window: int | None = None
     # Per-evidence-row trust (see shire_dsl.guide.trust); None: the runtime's default.
-    trust: str | None = None  # "off" | "advantage" | "gated" | "critic"
+    trust: str | None = None  # one of TRUST_KINDS
     trust_prior: float | None = None
     trust_rate: float | None = None
 

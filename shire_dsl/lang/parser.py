@@ -25,6 +25,7 @@ from lark.exceptions import (
 from shire_dsl.lang import ast
 from shire_dsl.lang.errors import Diagnostic, ShireError, Span
 from shire_dsl.lang.limits import BOM, MAX_FILE_BYTES, MAX_NESTING, too_large
+from shire_dsl.lang.model import TRUST_KINDS
 
 # The comments of the parse in progress, handed over by the lexer (COMMENT is an ignored
 # terminal, and lark calls an ignored terminal's callback too); None: nobody is collecting.
@@ -279,7 +280,7 @@ _TERMINAL_WORDS = {
     "STRING": 'a string such as "CartPole-v1"',
     "LOSS_KIND": "'hinge' or 'cross_entropy'",
     "SCHEDULE_KIND": "'constant', 'linear' or 'until_reward'",
-    "TRUST_KIND": "'off', 'advantage', 'gated' or 'critic'",
+    "TRUST_KIND": ", ".join(f"'{k}'" for k in TRUST_KINDS[:-1]) + f" or '{TRUST_KINDS[-1]}'",
     "COMP_OP": "a comparison",
     "ADD_OP": "'+' or '-'",
     "MUL_OP": "'*' or '/'",

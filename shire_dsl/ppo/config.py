@@ -20,6 +20,7 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from shire_dsl.guide.aux import parse_schedule
+from shire_dsl.lang.model import TRUST_KINDS
 from shire_dsl.registry import SOLVED_REWARD
 
 
@@ -85,11 +86,15 @@ class PPOConfig(BaseModel):
     intuition_coef: float | None = Field(None, ge=0)
     intuition_schedule: str | None = None
     intuition_detach: bool = False
-    # Per-evidence-row trust learned from the advantages (None: the file's, else the default)
-    intuition_trust: Literal["off", "advantage", "gated", "critic"] | None = None
+    # Trust: how far to follow the intuition (None: the file's, else the default; docs/trust.md)
+    intuition_trust: Literal[TRUST_KINDS] | None = None  # type: ignore[valid-type]
     intuition_trust_prior: float | None = Field(None, ge=0, le=1)
     intuition_trust_rate: float | None = Field(None, gt=0)
     intuition_trust_memory: float | None = Field(None, gt=0)
+    # trust returns: drop rows whose removal raises the greedy return; halve a pull that has not
+    # paid for this share of the step budget (0: never)
+    intuition_trust_ablate: bool | None = None
+    intuition_trust_patience: float | None = Field(None, ge=0)
 
     # Solved-state protocol
     solved_reward: float | None = Field(

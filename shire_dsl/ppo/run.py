@@ -24,6 +24,7 @@ from shire_dsl.guide.aux import (
     format_schedule,
     parse_schedule,
 )
+from shire_dsl.guide.probe import probe_seed
 from shire_dsl.guide.step import IntuitionStep
 from shire_dsl.io import runlog
 from shire_dsl.ppo.algorithm import PPO
@@ -76,13 +77,16 @@ def intuition_step(config: PPOConfig, aux: AuxiliaryLoss | None
         raise ValueError(f"intuition_trust: the auxiliary loss {aux!r} has no new_trust()")
     if new_trust is not None:
         trust = new_trust(config.intuition_trust, config.intuition_trust_prior,
-                          config.intuition_trust_rate, config.intuition_trust_memory)
+                          config.intuition_trust_rate, config.intuition_trust_memory,
+                          config.intuition_trust_ablate, config.intuition_trust_patience)
     t = trust.settings if trust is not None else None
     config = config.model_copy(update={
         "intuition_trust": t.kind if t else "off",
         "intuition_trust_prior": t.prior if t else None,
         "intuition_trust_rate": t.rate if t else None,
-        "intuition_trust_memory": t.memory if t else None})
+        "intuition_trust_memory": t.memory if t else None,
+        "intuition_trust_ablate": t.ablate if t and t.kind == "returns" else None,
+        "intuition_trust_patience": (t.patience or 0.0) if t and t.kind == "returns" else None})
     return config, IntuitionStep(aux, schedule, trust)
 
 
@@ -255,17 +259,31 @@ class Run:
         return f"SOLVED at {p.global_step:,} steps: eval mean {res.mean:.2f} >= {ssr:g}"
 
     # -- the loop --------------------------------------------------------------------------
+    def _measure_intuition(self) -> None:
+        """Before the first update, a trust that judges the intuition as a policy measures it
+        on separately seeded envs; those steps count, in the run's steps and its budget."""
+        c, p = self.config, self.ppo
+        if p.intuition is None or p.update_idx:
+            return
+        steps = p.intuition.measure(probe_seed(c.seed), c.steps_run, c.env_kwargs)
+        if steps:
+            p.global_step += steps
+            self.progress.message(f"measured the intuition in {steps:,} env steps (counted)")
+
     def run(self) -> TrainOutput:
         c, p = self.config, self.ppo
         self._t0 = time.perf_counter()
+        self._measure_intuition()
         session_start_step = p.global_step
-        try:
-            while p.update_idx < c.num_updates and not self.solve.stopped:
+        try:  # the budget counts every env step, the intuition's measurement included
+            while (p.update_idx < c.num_updates and not self.solve.stopped
+                   and p.global_step + c.rollout_size <= c.steps_run):
                 row = p.iterate()
                 row.update(wall_s=self._wall(), sps=(p.global_step - session_start_step)
                            / max(1e-9, time.perf_counter() - self._t0))
                 if p.intuition is None:
-                    row.update(intuition_coef=None, trust_mean=None)
+                    row.update(intuition_coef=None, trust_mean=None, intuition_return=None,
+                               random_return=None)
                 self._log(row)
                 note = self.check_solved()
                 if note:
@@ -273,7 +291,8 @@ class Run:
                 if self.solve.solved and c.stop_on_solve:
                     self.solve.stopped = True
                 self.progress.update(p.global_step, row["sps"], row["ep_return_mean"])
-                last = p.update_idx >= c.num_updates or self.solve.stopped
+                last = (p.update_idx >= c.num_updates or self.solve.stopped
+                        or p.global_step + c.rollout_size > c.steps_run)
                 if last or (c.checkpoint_every and p.update_idx % c.checkpoint_every == 0):
                     self._save_checkpoint()
             result = self._finish()
@@ -321,6 +340,7 @@ class Run:
             "updates": p.update_idx,
             "wall_s": self._wall(),
             "final_eval": final,
+            "intuition_trust": (p.intuition.report() if p.intuition is not None else None),
         }
         if self.run_dir is not None:
             runlog.write_json(self.run_dir / runlog.RESULT_FILE, result)

@@ -93,6 +93,16 @@ class TrustTerm:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._trust.load_state_dict(state)
 
+    def __getattr__(self, name: str) -> Any:
+        # trust returns judges the intuition as a policy: its probe and gate pass through
+        if name in RETURNS_API:
+            return getattr(self._trust, name)
+        raise AttributeError(name)
+
+
+# What the intuition step reads of a trust that measures the intuition (guide/returns.py).
+RETURNS_API = ("gate", "measure", "measured", "probe", "report")
+
 
 def intuition_term(intuition: Any) -> IntuitionTerm:
     """The loss of a compiled intuition (``shire_dsl.load`` / ``compile_source``)."""

@@ -13,14 +13,16 @@ the rows of the intuition loss from the rollout's raw observations, per-evidence
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
 from shire_dsl.guide.aux import UNTIL_REWARD_WINDOW, CoefSchedule, parse_schedule
+from shire_dsl.guide.probe import probe_seed
 from shire_dsl.guide.step import IntuitionStep, Rollout
-from shire_dsl.sb3._adapter import TrustTerm
+from shire_dsl.sb3._adapter import RETURNS_API, TrustTerm
 from shire_dsl.sb3.buffer import IntuitionRolloutBuffer
 from shire_dsl.sb3.policy import IntuitionPolicy
 
@@ -98,6 +100,18 @@ class IntuitionCallback(BaseCallback):
                                             _CallbackTrust(self) if trusted else None,
                                             self.log_agreement)
 
+    def _on_training_start(self) -> None:
+        """``trust returns`` measures the intuition as a policy before the first rollout, on
+        ``gymnasium.make`` of the intuition's env seeded apart from the model's; its env
+        steps are added to ``num_timesteps`` (so they count, in the logs and the budget)."""
+        assert self.intuition_step is not None
+        seed = self.model.seed if self.model.seed is not None else 0
+        budget = int(self.locals.get("total_timesteps", self.model._total_timesteps))
+        steps = self.intuition_step.measure(probe_seed(seed), budget)
+        self.model.num_timesteps += steps
+        if steps and self.verbose:
+            print(f"IntuitionCallback: measured the intuition in {steps} env steps (counted)")
+
     def _on_step(self) -> bool:
         return True
 
@@ -170,3 +184,9 @@ class _CallbackTrust:
     def mean(self) -> float | None:
         trust = self.callback.trust
         return None if trust is None else trust.mean()
+
+    def __getattr__(self, name: str) -> Any:
+        trust = self.__dict__["callback"].trust
+        if name in RETURNS_API and trust is not None:
+            return getattr(trust, name)
+        raise AttributeError(name)

@@ -63,7 +63,8 @@ def test_schedule_prepare_trust_agreement_in_order_with_one_output():
     assert aux.calls == ["prepare", "trust", "agreement"] and made == [1]
     assert out.coef == 1.0
     torch.testing.assert_close(out.rows, 0.5 * aux.prepare(torch.arange(3.0).unsqueeze(1)))
-    assert out.log() == {"intuition_coef": 1.0, "agreement": 0.25, "trust_mean": 0.75}
+    assert out.log() == {"intuition_coef": 1.0, "agreement": 0.25, "trust_mean": 0.75,
+                         "intuition_return": None, "random_return": None}
 
 
 def test_no_trust_no_agreement_never_makes_the_output():

@@ -4,7 +4,7 @@ trust) resolved against the action nodes."""
 from __future__ import annotations
 
 from shire_dsl.lang import ast
-from shire_dsl.lang.model import UNTIL_REWARD_WINDOW, LossSpec
+from shire_dsl.lang.model import TRUST_KINDS, UNTIL_REWARD_WINDOW, LossSpec
 from shire_dsl.lang.passes.context import Context, fmt, kind_word
 
 
@@ -94,7 +94,8 @@ def _trust(ctx: Context, decl: ast.LossDecl) -> dict[str, float | None]:
             continue
         if decl.trust == "off":
             ctx.error(f"trust off takes no {setting.key}", setting.span,
-                      "write 'trust advantage', 'trust gated' or 'trust critic' to learn one")
+                      "write " + " or ".join(f"'trust {k}'" for k in TRUST_KINDS[1:])
+                      + " to judge the intuition")
         if setting.key == "prior":
             value = ctx.constant(setting.value, "trust prior", nonnegative=True)
             if value is not None and value > 1:
