@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from shire_dsl.compiler.reference import encode_sample, evaluate
+from shire_dsl.compiler.reference import encode_sample, evaluate, evidence_weights
 from shire_dsl.guide import compile_source, load
 from tests.compiler.helpers import SHIPPED, TEST_NETS, kernel_values, obs_tensor, random_obs
 
@@ -25,11 +25,24 @@ def _expected_evidence(it, obs: torch.Tensor) -> list[int]:
     return out
 
 
+def _expected_weights(it, obs: torch.Tensor) -> torch.Tensor:
+    """[N, n_evidence]: the reference's evidence memberships (one-hot for a hard file)."""
+    if not it.soft:
+        index = torch.tensor(_expected_evidence(it, obs))
+        return torch.nn.functional.one_hot(index, it.ir.n_evidence).double()
+    return torch.tensor(np.array([evidence_weights(it.checked, encode_sample(it.checked, row.tolist()))
+                                  for row in obs]))
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_kernel_encodes_env_observations_like_the_reference(path):
     it = load(path)
     for obs in (obs_tensor(it), random_obs(it, 300, seed=3)):
-        assert it.encode(obs).tolist() == _expected_evidence(it, obs)
+        if it.soft:  # a shipped file may have soft states: memberships, not indices
+            torch.testing.assert_close(it.encode(obs).double(), _expected_weights(it, obs),
+                                       atol=1e-5, rtol=0)
+        else:
+            assert it.encode(obs).tolist() == _expected_evidence(it, obs)
         q = it.intuition(obs)
         assert q.shape == (len(obs), it.ir.n_configs)
         torch.testing.assert_close(q.sum(-1), torch.ones(len(obs), dtype=q.dtype))
@@ -42,8 +55,8 @@ def test_float32_and_float64(path, dtype):
     obs = obs_tensor(it, dtype=dtype)
     q = it.intuition(obs, dtype) if it.checked.env.obs_kind == "discrete" else it.intuition(obs)
     assert q.dtype == dtype
-    expected = it.table[torch.tensor(_expected_evidence(it, obs))].to(dtype)
-    torch.testing.assert_close(q, expected)
+    expected = (_expected_weights(it, obs) @ it.table.double()).to(dtype)
+    torch.testing.assert_close(q, expected, atol=1e-5 if it.soft else None, rtol=0 if it.soft else None)
     rows = it.prepare(obs)
     assert rows.dtype == torch.float32
     k = it.constants(torch.device("cpu"), torch.float64)
@@ -141,8 +154,6 @@ def test_soft_memberships_match_the_reference_and_sum_to_one(name):
     assert m.shape == (200, it.ir.n_evidence)
     torch.testing.assert_close(m.sum(-1), torch.ones(200, dtype=m.dtype))
     assert bool((m >= -1e-12).all())
-    from shire_dsl.compiler.reference import evidence_weights
-
     for i in range(len(obs)):
         sample = encode_sample(it.checked, obs[i].tolist())
         np.testing.assert_allclose(m[i].numpy(), evidence_weights(it.checked, sample), atol=1e-9)
