@@ -29,6 +29,8 @@ ROLLOUTS = {
     "lunarlander.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 50),
     "lunarlander_refined.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 50),
     "lunarlander_antiparallel.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 100),
+    # The landing net flies the lander down as a policy of its own (the SSR is 200).
+    "lunarlander_lander.intuit": (10, lambda r: r.intuition_mean > 200),
     "swimmer.intuit": (3, lambda r: r.intuition_mean > r.random_mean + 100),
     "taxi.intuit": (20, lambda r: r.intuition_mean > r.random_mean + 300),
 }
