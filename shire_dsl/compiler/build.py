@@ -1,6 +1,6 @@
 """One checked intuition compiled: its IR, its exact table and its loaded kernel module.
 
-    CheckedIntuition --ir.lower--> IntuitionIR --infer--> table q(c | e)
+    CheckedIntuition --lower--> IntuitionIR --infer--> table q(c | e)
                                         \\--codegen--> kernel source --runtime--> module
 """
 
@@ -14,7 +14,8 @@ from types import ModuleType
 import torch
 
 from shire_dsl.compiler import codegen, infer, runtime
-from shire_dsl.compiler.ir import IntuitionIR, lower
+from shire_dsl.compiler.ir import IntuitionIR
+from shire_dsl.compiler.lower import lower
 from shire_dsl.lang.model import CheckedIntuition
 
 

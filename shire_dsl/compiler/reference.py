@@ -1,7 +1,7 @@
 """A slow, obviously-correct evaluator of one observation, in plain Python floats.
 
 It is the kernel's specification in executable form: it walks the same lowered IR the code
-generator prints (``ir.lower``), every node meaning what ``shire_dsl.lang.functions.fold``
+generator prints (``lower.lower``), every node meaning what ``shire_dsl.lang.functions.fold``
 says (the same table of functions), abstract states follow docs/design.md, and nothing is
 vectorised. ``trace`` (``shire inspect --obs``) explains an observation with it, the tests
 compare the generated kernel with it, and the overhead benchmark uses it as the
@@ -14,7 +14,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from shire_dsl.compiler.ir import Expr, IntuitionIR, lower, lower_expr
+from shire_dsl.compiler.ir import Expr, IntuitionIR
+from shire_dsl.compiler.lower import lower, lower_expr
 from shire_dsl.lang import ast
 from shire_dsl.lang.functions import fold
 from shire_dsl.lang.model import AbstractState, CheckedIntuition

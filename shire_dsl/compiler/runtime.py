@@ -18,6 +18,7 @@ from typing import Any
 
 import torch
 
+from shire_dsl.compiler import names
 from shire_dsl.lang.errors import Diagnostic, ShireError, Span
 
 
@@ -283,7 +284,7 @@ def check_finite(kernel: dict, obs: torch.Tensor, values: dict[str, Any],
     """
     meta = kernel.get("VALUES") or tuple(
         Value(i, i, "input", i, (1, 1, 1, 1), True) for i in values
-        if i.startswith("o_") or i in checked)
+        if i.startswith(f"{names.OBSERVATION}_") or i in checked)
     rows = [r for r in (_first_bad(values[m.ident]) for m in meta
                         if m.kind == "observation" or m.ident in checked) if r is not None]
     if not rows:

@@ -83,10 +83,7 @@ def _record(text: str, name: str) -> dict | None:
         rec[f"encode/{dt}"] = _run(lambda obs=obs, dt=dt: enc(obs, dt))
         # in slices too: a batch whose NaN check fails still has the others' evidence
         rec[f"encode/{dt}/slices"] = [_run(lambda x=x, dt=dt: enc(x, dt)) for x in obs.split(32)]
-        if compiled.checked.env.obs_kind == "box":
-            coerced = obs
-        else:
-            coerced = obs.long()
+        coerced = obs if compiled.checked.env.obs_kind == "box" else obs.long()
         v = _run(lambda c=coerced, dt=dt: enc.values(c, dt))
         if isinstance(v, dict):
             rec[f"values/{dt}"] = {k: x for k, x in v.items() if k not in ("obs", "dt")}

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shire_dsl.compiler import infer
-from shire_dsl.compiler.ir import lower
+from shire_dsl.compiler.lower import lower
 from shire_dsl.compiler.reference import encode_sample, evidence_weights
 from shire_dsl.guide import compile_source, load
 from shire_dsl.io.bif import pgmpy_table, to_pgmpy
