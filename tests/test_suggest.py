@@ -216,12 +216,3 @@ def test_labels_and_values_for_box_actions_and_discrete_observations():
     assert np.all(np.abs(lab.x) <= 1)
     names = {name for name, kind, _ in values(taxi, obs) if kind == "observation"}
     assert names and all(len(v) == n for _, _, v in values(taxi, obs))
-
-
-def test_gae_of_an_episode_matches_the_recursion():
-    from shire_dsl.explain.suggest import _gae
-
-    r, v, g, lam = np.array([1.0, 0.0, 2.0]), np.array([0.5, 1.0, 1.5]), 0.9, 0.8
-    d = [r[0] + g * v[1] - v[0], r[1] + g * v[2] - v[1], r[2] + g * 3.0 - v[2]]  # truncated: V = 3
-    want = [d[0] + g * lam * (d[1] + g * lam * d[2]), d[1] + g * lam * d[2], d[2]]
-    assert np.allclose(_gae(r, v, 3.0, g, lam), want)

@@ -24,6 +24,7 @@ from shire_dsl.guide import preference
 from shire_dsl.io import runlog
 from shire_dsl.io.fsio import save_figure
 from shire_dsl.lang import radix
+from shire_dsl.ppo.episode import run_episode
 
 
 @dataclass(frozen=True)
@@ -65,17 +66,6 @@ def _env_action(intuition, obs: np.ndarray, space) -> Any:
     return (mid + signs * half).astype(space.dtype)
 
 
-def _episode(env, act, seed: int, max_steps: int | None) -> float:
-    obs, _ = env.reset(seed=seed)
-    total, steps, done = 0.0, 0, False
-    while not done:
-        obs, reward, term, trunc, _ = env.step(act(obs))
-        total += float(reward)
-        steps += 1
-        done = term or trunc or (max_steps is not None and steps >= max_steps)
-    return total
-
-
 def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
                       max_steps: int | None = None,
                       env_kwargs: dict[str, Any] | None = None) -> RolloutResult:
@@ -85,10 +75,10 @@ def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
 
     env = gym.make(intuition.env_id, **dict(env_kwargs or {}))
     try:
-        ours = [_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
-                         max_steps) for i in range(episodes)]
+        ours = [run_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
+                            max_steps).total for i in range(episodes)]
         env.action_space.seed(seed)
-        rand = [_episode(env, lambda o: env.action_space.sample(), seed + i, max_steps)
+        rand = [run_episode(env, lambda o: env.action_space.sample(), seed + i, max_steps).total
                 for i in range(episodes)]
     finally:
         env.close()
@@ -250,6 +240,11 @@ def scoring_intuitions(run_dirs: list[str | Path], override: str | Path | None =
     return [(path, f"the shipped default for {env_id} (vanilla run)") for _ in configs]
 
 
+def _greedy(agent, obs: np.ndarray) -> Any:
+    act = agent.act(np.asarray(obs)[None])[0]
+    return int(act) if act.dim() == 0 else act.numpy()
+
+
 def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: int
               ) -> tuple[list[float], int]:
     """Roll out ``agent`` greedily and add every step to its combination in ``combos``;
@@ -260,18 +255,10 @@ def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: i
     env = gym.make(config.env_id, **dict(config.env_kwargs or {}))  # the env it trained on
     returns, steps = [], 0
     try:
-        for ep in range(episodes):
-            obs, _ = env.reset(seed=seed + ep)
-            seen: list[np.ndarray] = []
-            total, done = 0.0, False
-            while not done:
-                seen.append(np.asarray(obs))
-                act = agent.act(np.asarray(obs)[None])[0]
-                action = int(act) if act.dim() == 0 else act.numpy()
-                obs, reward, term, trunc, _ = env.step(action)
-                total += float(reward)
-                done = term or trunc
-            returns.append(total)
+        for k in range(episodes):
+            ep = run_episode(env, lambda o: _greedy(agent, o), seed + k)
+            returns.append(ep.total)
+            seen = ep.obs
             x = torch.as_tensor(np.stack(seen))
             with torch.no_grad():
                 dist = agent.distribution(x)

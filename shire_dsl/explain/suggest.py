@@ -62,6 +62,8 @@ from shire_dsl.lang import ast
 from shire_dsl.lang.errors import Span
 from shire_dsl.lang.format import format_tree
 from shire_dsl.lang.parser import parse_with_comments
+from shire_dsl.ppo.episode import run_episode
+from shire_dsl.ppo.gae import gae
 
 # A side of a split holds at least this many samples, and this share of the row's.
 MIN_SIDE = 30
@@ -119,41 +121,18 @@ def _reward_scale(run_dir: Path, config: Any) -> tuple[float, float]:
     return math.sqrt(float(np.asarray(state["var"])) + 1e-8), float(config.reward_clip)
 
 
-def _gae(rewards: np.ndarray, values: np.ndarray, last: float, gamma: float,
-         lam: float) -> np.ndarray:
-    """GAE of one finished episode; ``last`` is V of what follows its last step (0 if the
-    episode terminated)."""
-    adv = np.zeros_like(values)
-    gae, next_v = 0.0, last
-    for t in range(len(values) - 1, -1, -1):
-        gae = rewards[t] + gamma * next_v - values[t] + gamma * lam * gae
-        adv[t] = gae
-        next_v = values[t]
-    return adv
-
-
 def _episode(env: Any, agent: Any, rng: np.random.Generator, seed: int, scale: tuple[float, float]
              ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, float]:
     """Observations, actions, GAE advantages and the return of one episode."""
     c = agent.config
-    obs, _ = env.reset(seed=seed)
-    seen, acts, rewards, final = [], [], [], None
     box = not agent.space.discrete_actions
-    while True:
-        seen.append(np.array(obs, copy=True))
-        a = _sample_action(agent, obs, rng)
-        acts.append(a)
-        step = np.clip(a, agent.space.act_low, agent.space.act_high) if box else int(a)
-        obs, reward, term, trunc, _ = env.step(step)
-        rewards.append(float(reward))
-        if term or trunc:
-            final = None if term else np.array(obs, copy=True)
-            break
-    total = float(sum(rewards))
-    r = np.clip(np.asarray(rewards) / scale[0], -scale[1], scale[1])
-    values = agent.value(np.stack(seen)).double().numpy()
-    last = 0.0 if final is None else float(agent.value(final[None])[0])
-    return seen, acts, _gae(r, values, last, c.gamma, c.gae_lambda), total
+    ep = run_episode(env, lambda obs: _sample_action(agent, obs, rng), seed,
+                     to_env=lambda a: np.clip(a, agent.space.act_low, agent.space.act_high) if box
+                     else int(a))
+    r = np.clip(np.asarray(ep.rewards) / scale[0], -scale[1], scale[1])
+    values = agent.value(np.stack(ep.obs)).double().numpy()
+    last = 0.0 if ep.terminated else float(agent.value(ep.final_obs[None])[0])
+    return ep.obs, ep.actions, gae(r, values, np.zeros_like(values), last, c.gamma, c.gae_lambda), ep.total
 
 
 def collect(run_dir: str | Path, agent: Any, episodes: int, seed: int) -> Rollout:

@@ -188,6 +188,8 @@ def policy_episodes(agent, episodes: int, seed: int, deterministic: bool = True,
     import gymnasium as gym
     import torch
 
+    from shire_dsl.ppo.episode import run_episode
+
     own = env is None
     if own:
         env = gym.make(agent.config.env_id, **(agent.config.env_kwargs or {}))
@@ -196,14 +198,10 @@ def policy_episodes(agent, episodes: int, seed: int, deterministic: bool = True,
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             for i in range(episodes):
-                obs, _ = env.reset(seed=seed + i)
-                done = False
-                while not done:
-                    action = _act(agent, np.asarray(obs)[None], deterministic)
-                    obs_out.append(np.asarray(obs))
-                    act_out.append(action)
-                    obs, _, term, trunc, _ = env.step(action.item() if action.ndim == 0 else action)
-                    done = term or trunc
+                ep = run_episode(env, lambda o: _act(agent, np.asarray(o)[None], deterministic),
+                                 seed + i, to_env=lambda a: a.item() if a.ndim == 0 else a)
+                obs_out += ep.obs
+                act_out += ep.actions
     finally:
         if own:
             env.close()

@@ -32,6 +32,7 @@ from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.step import IntuitionStep, Rollout
 from shire_dsl.ppo.config import PPOConfig
 from shire_dsl.ppo.envs import make_vec_env, space_info
+from shire_dsl.ppo.gae import gae
 from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
 from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
 from shire_dsl.ppo.policy import ActorCritic
@@ -157,17 +158,8 @@ class PPO:
             final = self.policy.value(self._normalized(np.stack([o for _, _, o in truncations])))
             for (t, i, _), v in zip(truncations, final.numpy(), strict=True):
                 rewards[t, i] += c.gamma * v
-        # GAE, a reverse loop over time (vectorised over envs).
-        adv = np.zeros((T, N), np.float32)
-        gae = np.zeros(N, np.float32)
-        not_done = 1.0 - self.dones
-        gamma, lam = np.float32(c.gamma), np.float32(c.gamma * c.gae_lambda)
         next_value = self.policy.value(self._normalized(self.next_obs)).numpy()
-        for t in range(T - 1, -1, -1):
-            delta = rewards[t] + gamma * next_value * not_done[t] - values[t]
-            gae = delta + lam * not_done[t] * gae
-            adv[t] = gae
-            next_value = values[t]
+        adv = gae(rewards, values, self.dones, next_value, c.gamma, c.gae_lambda)  # float32
         return {
             "obs": b_obs, "actions": b_act,
             "actor_out": out,  # the rollout policy's output (trust and agreement read it)
