@@ -12,7 +12,8 @@ import pytest
 import shire_dsl
 from shire_dsl import registry
 from shire_dsl.cli import main
-from shire_dsl.explain import ComboStats, Explanation, evidence_names, render, rollout_intuition
+from shire_dsl.explain import ComboStats, Explanation, evidence_names, rollout_intuition
+from shire_dsl.explain import render_explanations as render
 
 ROOT = Path(__file__).resolve().parents[1]
 INTUITIONS = ROOT / "intuitions"
@@ -163,6 +164,19 @@ def test_render_trust_column_header_matches_its_rows(order):
     assert [r[col - 4:col] for r in rows] == ["0.90", "0.20"]
 
 
+def test_explain_and_suggest_distrust_the_same_rows():
+    """One threshold: the rows explain says the policy overruled are those --suggest calls
+    distrusted."""
+    from shire_dsl.explain import DISTRUSTED
+    from shire_dsl.explain.splits import RowSuggestion
+
+    trust = [DISTRUSTED - 0.01, DISTRUSTED, 0.9]
+    rows = render([_synthetic("a", trust)]).splitlines()[3:]  # after the run, intuition and header
+    overruled = ["overruled" in r for r in rows]
+    assert overruled == [RowSuggestion(k, ("s",), t, 0, 0.0).distrusted for k, t in enumerate(trust)]
+    assert overruled == [True, False, False]
+
+
 def test_render_names_the_trust_kind_of_a_per_sample_run():
     """trust.csv has one number per row for every kind; explain says what it means."""
     ex = _synthetic("a", [0.9, 0.2])
@@ -214,7 +228,7 @@ def test_final_trust_reads_a_packed_grid_run(tmp_path):
     """A committed grid keeps trust.csv gzipped; explain reads the same last row from it."""
     import gzip
 
-    from shire_dsl.explain.report import final_trust
+    from shire_dsl.io.runlog import final_trust
 
     text = "update,steps,t0,t1\n1,2048,0.5,0.5\n2,4096,0.25,0.875\n"
     plain, packed = tmp_path / "plain", tmp_path / "packed"

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
-from shire_dsl.explain.suggest import Labelled, RowSuggestion, Side, analyse_row, refine_source
+from shire_dsl.explain.rewrite import refine_source
+from shire_dsl.explain.splits import Labelled, RowSuggestion, Side, analyse_row
 from shire_dsl.guide.intuition import compile_source
 from shire_dsl.guide.trust import IntuitionTrust, TrustSettings
 from shire_dsl.lang import check_source
@@ -196,7 +197,8 @@ def test_a_node_that_reads_only_some_of_the_rows_states_is_not_split():
 def test_labels_and_values_for_box_actions_and_discrete_observations():
     """Swimmer (Box actions: the follow test is on the signs) and Taxi (one integer
     observation, decoded into digits): every sample gets a row and a contrast in [-1, 1]."""
-    from shire_dsl.explain.suggest import Rollout, label, values
+    from shire_dsl.explain.rollout import Rollout
+    from shire_dsl.explain.splits import label, values
     from shire_dsl.guide.intuition import load
     from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 

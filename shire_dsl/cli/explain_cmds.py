@@ -97,7 +97,7 @@ def _run_env(run_dir: str) -> str:
 
 def run_explain(args: argparse.Namespace) -> int:
     from shire_dsl.cli.train_cmds import resolve_intuition_path
-    from shire_dsl.explain import explain_run, plot, render, scoring_intuitions
+    from shire_dsl.explain import explain_run, plot, render_explanations, scoring_intuitions
 
     _positive("--episodes", args.episodes)
     if args.out and not args.suggest:
@@ -123,14 +123,14 @@ def run_explain(args: argparse.Namespace) -> int:
     try:
         chosen = scoring_intuitions(args.run_dirs, override)
         kwargs = env_kwargs.parse(args.env_kwargs)
-        explanations = [explain_run(d, args.episodes or 10, args.seed, path, why, kwargs)
-                        for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
+        explanations = [explain_run(d, args.episodes or 10, args.seed, scoring=s, env_kwargs=kwargs)
+                        for d, s in zip(args.run_dirs, chosen, strict=True)]
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.format == "json":
         print(json.dumps([ex.as_dict() for ex in explanations], indent=2))
     else:
-        print(render(explanations))
+        print(render_explanations(explanations))
     if args.plot:
         wrote = plot(explanations, Path(args.plot))
         if not args.quiet:
@@ -139,7 +139,8 @@ def run_explain(args: argparse.Namespace) -> int:
 
 
 def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
-    from shire_dsl.explain.suggest import render, suggest_run
+    from shire_dsl.explain.render import render_suggestions
+    from shire_dsl.explain.suggest import suggest_run
 
     try:
         s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override,
@@ -147,7 +148,7 @@ def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     as_json = args.format == "json"
-    print(json.dumps(s.as_dict(), indent=2) if as_json else render(s))
+    print(json.dumps(s.as_dict(), indent=2) if as_json else render_suggestions(s))
     if args.out:
         out = sys.stderr if as_json else sys.stdout
         if s.refined is None:

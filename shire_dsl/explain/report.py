@@ -1,17 +1,14 @@
-"""Intuitions as policies, and trained policies against their intuitions.
+"""``shire explain RUN``: a trained policy against its intuition, by abstract state.
 
-``rollout_intuition`` acts greedily on an intuition alone (the argmax of q mapped to an
-env action) next to a uniformly random policy: a sanity check before training with it.
-``explain_run`` rolls out a trained policy and, for every abstract-state combination it
-visits, compares the policy's action distribution with the intuition's: the paper's
-claim that a SHIRE policy learns the encoded elementary behaviour, made measurable.
-
-This module wires the compiler and the PPO package together, like the CLI does.
+``explain_run`` rolls out a trained policy greedily and, for every abstract-state
+combination it visits, compares the policy's action distribution with the intuition's:
+the paper's claim that a SHIRE policy learns the encoded elementary behaviour, made
+measurable. Which intuition a run is scored against is :mod:`.provenance`'s, the text and
+chart :mod:`.render`'s.
 """
 
 from __future__ import annotations
 
-import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,76 +17,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from shire_dsl.explain.provenance import Provenance, Scoring, own_trust, scoring_intuitions
+from shire_dsl.explain.rollout import greedy_episodes
 from shire_dsl.guide import preference
-from shire_dsl.io import runlog
-from shire_dsl.io.fsio import save_figure
 from shire_dsl.lang import radix
-from shire_dsl.ppo.episode import run_episode
-
-
-@dataclass(frozen=True)
-class RolloutResult:
-    env_id: str
-    episodes: int
-    seed: int
-    intuition_returns: tuple[float, ...]
-    random_returns: tuple[float, ...]
-
-    @property
-    def intuition_mean(self) -> float:
-        return float(np.mean(self.intuition_returns))
-
-    @property
-    def random_mean(self) -> float:
-        return float(np.mean(self.random_returns))
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "env_id": self.env_id, "episodes": self.episodes, "seed": self.seed,
-            "intuition_mean": self.intuition_mean,
-            "intuition_std": float(np.std(self.intuition_returns)),
-            "random_mean": self.random_mean, "random_std": float(np.std(self.random_returns)),
-        }
-
-
-def _env_action(intuition, obs: np.ndarray, space) -> Any:
-    """The intuition's preferred env action for one observation."""
-    from gymnasium import spaces
-
-    x = torch.as_tensor(np.asarray(obs)[None])
-    pref = intuition.preferred_action(x)
-    if isinstance(space, spaces.Discrete):
-        return int(pref[0])
-    signs = pref[0].detach().cpu().numpy().astype(np.float64)
-    # Full torque in the preferred direction; free dimensions stay at the middle.
-    mid, half = (space.high + space.low) / 2, (space.high - space.low) / 2
-    return (mid + signs * half).astype(space.dtype)
-
-
-def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
-                      max_steps: int | None = None,
-                      env_kwargs: dict[str, Any] | None = None) -> RolloutResult:
-    """Mean return of acting greedily on ``intuition`` alone, and of a random policy, on
-    ``gymnasium.make(env_id, **env_kwargs)`` (check the intuition with the same kwargs)."""
-    import gymnasium as gym
-
-    env = gym.make(intuition.env_id, **dict(env_kwargs or {}))
-    try:
-        ours = [run_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
-                            max_steps).total for i in range(episodes)]
-        env.action_space.seed(seed)
-        rand = [run_episode(env, lambda o: env.action_space.sample(), seed + i, max_steps).total
-                for i in range(episodes)]
-    finally:
-        env.close()
-    return RolloutResult(intuition.env_id, episodes, seed, tuple(ours), tuple(rand))
-
-
-# ---------------------------------------------------------------- explain
-
-
-# Why a run is scored against the intuition it is: said in explain's header.
-OWN = "its own"
+from shire_dsl.ppo.episode import Episode
 
 
 @dataclass
@@ -115,8 +47,13 @@ class Explanation:
     labels: tuple[str, ...]  # columns of the distributions
     combos: list[ComboStats] = field(default_factory=list)
     steps: int = 0
-    scored_against: str = OWN  # why this intuition: its own, the other run's, --intuition
+    scored_against: str = Provenance.OWN.value  # why this intuition (Scoring.why)
     trust_kind: str | None = None  # the run's trust kind (config), where it is shown
+
+    @property
+    def has_trust(self) -> bool:
+        """Whether the run's trust is shown (a trust column, the trust kind)."""
+        return any(c.trust is not None for c in self.combos)
 
     @property
     def agreement(self) -> float:
@@ -191,239 +128,56 @@ def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.n
     return qpos.numpy(), ppos.numpy(), agree.numpy(), conf.numpy()
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    a, b = Path(a), Path(b)
-    if a.resolve() == b.resolve():
-        return True
-    try:
-        return a.read_bytes() == b.read_bytes()
-    except OSError:
-        return False
-
-
-def scoring_intuitions(run_dirs: list[str | Path], override: str | Path | None = None
-                       ) -> list[tuple[Path, str]]:
-    """For each run, the intuition to score it against and why (for the header).
-
-    Each SHIRE run is scored against the intuition it trained with; a vanilla run against
-    the SHIRE run's, or the env's shipped default when every run is vanilla. ``override``
-    (``--intuition``) replaces all of them. Two SHIRE runs trained on different intuitions,
-    without ``override``, have no common table: ValueError naming both.
-    """
-    from shire_dsl.ppo.config import load_saved_config
-    from shire_dsl.registry import default_intuition
-
-    configs = [load_saved_config(Path(d) / runlog.CONFIG_FILE) for d in run_dirs]
-    if override is not None:
-        return [(Path(override), OWN if c.intuition and _same_file(Path(c.intuition), Path(override))
-                 else "--intuition") for c in configs]
-    trained = [(str(d), Path(c.intuition)) for d, c in zip(run_dirs, configs, strict=True)
-               if c.intuition]
-    for d, path in trained:
-        if not path.is_file():
-            raise ValueError(f"{d} trained with {path}, which is no longer there; "
-                             "pass --intuition FILE")
-    if len(trained) == 2 and not _same_file(trained[0][1], trained[1][1]):
-        raise ValueError(f"the runs trained on different intuitions ({trained[0][0]}: "
-                         f"{trained[0][1]}; {trained[1][0]}: {trained[1][1]}); "
-                         "pass --intuition FILE to score both against one")
-    if trained:
-        d, path = trained[0]
-        return [(Path(c.intuition) if c.intuition else path,
-                 OWN if c.intuition else f"the one {d} trained with (this run is vanilla)")
-                for c in configs]
-    env_id = configs[0].env_id
-    path = default_intuition(env_id)
-    if path is None:
-        raise ValueError(f"{run_dirs[0]}: a vanilla run of {env_id}, and no shipped "
-                         "intuition for it; pass --intuition FILE")
-    return [(path, f"the shipped default for {env_id} (vanilla run)") for _ in configs]
-
-
-def _greedy(agent, obs: np.ndarray) -> Any:
-    act = agent.act(np.asarray(obs)[None])[0]
-    return int(act) if act.dim() == 0 else act.numpy()
-
-
-def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: int
-              ) -> tuple[list[float], int]:
-    """Roll out ``agent`` greedily and add every step to its combination in ``combos``;
-    the episode returns and the step count."""
-    import gymnasium as gym
-
-    config = agent.config
-    env = gym.make(config.env_id, **dict(config.env_kwargs or {}))  # the env it trained on
-    returns, steps = [], 0
-    try:
-        for k in range(episodes):
-            ep = run_episode(env, lambda o: _greedy(agent, o), seed + k)
-            returns.append(ep.total)
-            seen = ep.obs
-            x = torch.as_tensor(np.stack(seen))
-            with torch.no_grad():
-                dist = agent.distribution(x)
-                evidence = intuition.encode(x)
-                if evidence.dim() > 1:  # soft memberships: count the most likely combination
-                    evidence = evidence.argmax(-1)
-                qd, pd, agree, conf = _distributions(intuition, x, dist)
-            for i, e in enumerate(evidence.cpu().numpy()):
-                c = combos[int(e)]
-                c.visits += 1
-                c.intuition = qd[i] if c.intuition is None else c.intuition + qd[i]
-                c.policy = pd[i] if c.policy is None else c.policy + pd[i]
-                c.confident += int(conf[i])
-                c.agree += int(agree[i] and conf[i])
-            steps += len(seen)
-    finally:
-        env.close()
+def _tabulate(intuition, agent, episodes: list[Episode], combos: list[ComboStats]) -> None:
+    """Add every step of ``episodes`` (of ``agent``) to its combination in ``combos``, then
+    turn the sums of distributions into means."""
+    for ep in episodes:
+        x = torch.as_tensor(np.stack(ep.obs))
+        with torch.no_grad():
+            dist = agent.distribution(x)
+            evidence = intuition.encode(x)
+            if evidence.dim() > 1:  # soft memberships: count the most likely combination
+                evidence = evidence.argmax(-1)
+            qd, pd, agree, conf = _distributions(intuition, x, dist)
+        for i, e in enumerate(evidence.cpu().numpy()):
+            c = combos[int(e)]
+            c.visits += 1
+            c.intuition = qd[i] if c.intuition is None else c.intuition + qd[i]
+            c.policy = pd[i] if c.policy is None else c.policy + pd[i]
+            c.confident += int(conf[i])
+            c.agree += int(agree[i] and conf[i])
     for c in combos:
         if c.visits:
             c.intuition = c.intuition / c.visits
             c.policy = c.policy / c.visits
-    return returns, steps
 
 
 def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
-                intuition_path: str | Path | None = None, why: str | None = None,
+                intuition_path: str | Path | None = None, scoring: Scoring | None = None,
                 env_kwargs: dict[str, Any] | None = None) -> Explanation:
     """Roll out a run's greedy policy and tabulate it by abstract-state combination, on the
-    env it trained on (``env_kwargs`` laid over the run's own).
-
-    Without ``intuition_path`` the run is scored as :func:`scoring_intuitions` says."""
-
+    env it trained on (``env_kwargs`` laid over the run's own). The intuition: ``scoring``'s
+    (:func:`scoring_intuitions`), else the one it picks for this run, ``intuition_path``
+    overriding."""
     import shire_dsl
     from shire_dsl.ppo import load_agent
 
-    if intuition_path is None:
-        intuition_path, why = scoring_intuitions([run_dir])[0]
-    elif why is None:
-        why = scoring_intuitions([run_dir], intuition_path)[0][1]
-    path = intuition_path
+    if scoring is None:
+        scoring = scoring_intuitions([run_dir], intuition_path)[0]
+    path = scoring.path
     agent = load_agent(run_dir, env_kwargs)
     config = agent.config
     intuition = shire_dsl.load(path, env_kwargs=config.env_kwargs)
     if intuition.env_id != config.env_id:
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
     combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
-    returns, steps = _tabulate(agent, intuition, combos, episodes, seed)
-    kind = None
-    if why == OWN:  # trust is the run's own, in the rows of the intuition it trained with
-        for c, t in zip(combos, final_trust(run_dir, len(combos)) or (), strict=False):
-            c.trust = t
-        kind = getattr(config, "intuition_trust", None) if _has_trust_values(combos) else None
-    return Explanation(str(run_dir), config.env_id, str(path), episodes, float(np.mean(returns)),
-                       action_labels(intuition), combos, steps, why, kind)
-
-
-# How explain names each trust kind's column (trust.csv holds one number per row for all).
-TRUST_KIND_NOTES = {
-    "advantage": "per row",
-    "gated": "per row, significance-gated",
-    "critic": "per sample, the row's mean over the last rollout",
-}
-
-
-def _has_trust_values(combos: list[ComboStats]) -> bool:
-    return any(c.trust is not None for c in combos)
-
-
-def final_trust(run_dir: str | Path, n_evidence: int) -> list[float] | None:
-    """The last row of a run's trust.csv (its trust per evidence row), None if it has none.
-    A packed grid's trust.csv.gz is read as well."""
-    import csv
-
-    text = runlog.read_log(run_dir, runlog.TRUST_FILE)
-    if text is None:
-        return None
-    rows = list(csv.reader(io.StringIO(text)))
-    if len(rows) < 2 or len(rows[-1]) != 2 + n_evidence:
-        return None
-    return [float(x) for x in rows[-1][2:]]
-
-
-# Below this trust, explain says the policy overruled the intuition in that row.
-OVERRULED = 0.5
-
-
-def _fmt_dist(v: np.ndarray | None) -> str:
-    return "–" if v is None else " ".join(f"{x:.2f}" for x in v)
-
-
-def _has_trust(ex: Explanation) -> bool:
-    """Whether ``ex`` gets a trust column (header and rows both ask this, per run)."""
-    return any(c.trust is not None for c in ex.combos)
-
-
-def render(explanations: list[Explanation]) -> str:
-    """A text table; two explanations (vanilla and SHIRE) go side by side."""
-    first = explanations[0]
-    lines = []
-    for ex in explanations:
-        agr = "n/a" if math.isnan(ex.agreement) else f"{ex.agreement:.1%}"
-        lines.append(f"{ex.run_dir}: {ex.env_id}, {ex.episodes} episodes, {ex.steps} steps, "
-                     f"mean return {ex.mean_return:.1f}, agreement on confident rows {agr}; "
-                     f"scored against {ex.intuition_file}: {ex.scored_against}"
-                     + (f"; trust {ex.trust_kind} ({TRUST_KIND_NOTES.get(ex.trust_kind, '')})"
-                        if ex.trust_kind else ""))
-    lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
-    state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
-    head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"
-    for i, ex in enumerate(explanations):
-        tag = f"[{i + 1}] " if len(explanations) > 1 else ""
-        head += f"  {tag + 'visits':>12}  {tag + 'policy':<{6 * len(first.labels)}}"
-        if _has_trust(ex):
-            head += f"  {tag + 'trust':>9}"
-    lines.append(head)
-    for k, combo in enumerate(first.combos):
-        cols = [ex.combos[k] for ex in explanations]
-        if not any(c.visits for c in cols):
-            continue
-        intu = next((c.intuition for c in cols if c.intuition is not None), None)
-        line = f"{', '.join(combo.names):<{state_w}}  {_fmt_dist(intu):<{6 * len(first.labels)}}"
-        for ex, c in zip(explanations, cols, strict=True):
-            share = f"{c.visits} ({c.visits / ex.steps:.0%})" if ex.steps else "0"
-            line += f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
-            if _has_trust(ex):
-                line += f"  {'–' if c.trust is None else f'{c.trust:.2f}':>9}"
-                if c.trust is not None and c.trust < OVERRULED:
-                    line += "  (the policy overruled the intuition here)"
-        lines.append(line)
-    return "\n".join(lines)
-
-
-def plot(explanations: list[Explanation], out: Path) -> Path:
-    """Bar chart: per visited combination, the probability of the intuition's preferred
-    action under the intuition and under each policy."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    first = explanations[0]
-    idx = [k for k, c in enumerate(first.combos)
-           if any(ex.combos[k].visits for ex in explanations)]
-    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(idx) + 2), 4))
-    width = 0.8 / (1 + len(explanations))
-    xs = np.arange(len(idx))
-    intu_vals, pols = [], [[] for _ in explanations]
-    for k in idx:
-        intu = next(ex.combos[k].intuition for ex in explanations if ex.combos[k].intuition is not None)
-        j = int(np.argmax(intu))
-        intu_vals.append(intu[j])
-        for e, ex in enumerate(explanations):
-            pol = ex.combos[k].policy
-            pols[e].append(float(pol[j]) if pol is not None else 0.0)
-    ax.bar(xs, intu_vals, width, label="intuition", color="#888888")
-    for e, ex in enumerate(explanations):
-        ax.bar(xs + (e + 1) * width, pols[e], width, label=f"policy: {Path(ex.run_dir).name}")
-    ax.set_xticks(xs + width * len(explanations) / 2)
-    ax.set_xticklabels([", ".join(first.combos[k].names) for k in idx], rotation=30, ha="right",
-                       fontsize=8)
-    ax.set_ylabel("P(intuition's preferred action)")
-    ax.set_ylim(0, 1)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{first.env_id}: policy vs intuition by abstract state")
-    fig.tight_layout()
-    save_figure(fig, out, dpi=110)
-    plt.close(fig)
-    return out
+    rolled = greedy_episodes(agent, episodes, seed)
+    _tabulate(intuition, agent, rolled, combos)
+    for c, t in zip(combos, own_trust(run_dir, scoring, len(combos)) or (), strict=False):
+        c.trust = t
+    ex = Explanation(str(run_dir), config.env_id, str(path), episodes,
+                     float(np.mean([ep.total for ep in rolled])), action_labels(intuition), combos,
+                     sum(len(ep.obs) for ep in rolled), scoring.why)
+    if ex.has_trust:
+        ex.trust_kind = getattr(config, "intuition_trust", None)
+    return ex

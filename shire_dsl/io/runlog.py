@@ -68,6 +68,18 @@ def read_log(run_dir: str | Path, name: str) -> str | None:
     return path.read_text(encoding="utf-8")
 
 
+def final_trust(run_dir: str | Path, n_evidence: int) -> list[float] | None:
+    """The last row of a run's trust.csv (its trust in each evidence row, a packed grid's
+    trust.csv.gz too); None if it has none, or rows of another size (another intuition's)."""
+    text = read_log(run_dir, TRUST_FILE)
+    if text is None:
+        return None
+    rows = list(csv.reader(io.StringIO(text)))
+    if len(rows) < 2 or len(rows[-1]) != 2 + n_evidence:
+        return None
+    return [float(x) for x in rows[-1][2:]]
+
+
 def console_log(run_dir: str | Path) -> Path:
     """Where a grid writes a run's console output: RUN.log, beside the run directory."""
     run_dir = Path(run_dir)
