@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import re
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
-from shire_dsl import registry
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.vocab import add_format, add_out, add_quiet
 from shire_dsl.io import runlog
 
-# Flags that change the config; --resume continues with the saved config, so not with these.
-_CONFIG_FLAGS = ("env", "env_kwargs", "hyperparams", "hyperparams_key", "intuition", "intuition_coef",
-                 "intuition_schedule", "intuition_detach", "steps", "seed", "config", "overrides",
-                 "num_envs", "vector_async", "stop_on_solve", "solved_reward", "tensorboard", "out",
-                 "print_config")
+# Flags that --resume takes besides itself: every other one would change the saved config.
+_RESUME_TAKES = frozenset({"help", "resume", "quiet"})
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,7 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     _env_flags(t)
     _intuition_flags(t)
     _run_flags(t)
-    t.set_defaults(func=run_train)
+    t.set_defaults(func=run_train, resume_conflicts={
+        a.dest: next(o for o in a.option_strings if o.startswith("--"))
+        for a in t._actions if a.dest not in _RESUME_TAKES})
     _eval_parser(sub)
 
 
@@ -128,43 +124,24 @@ def _eval_parser(sub: argparse._SubParsersAction) -> None:
 
 def resolve_intuition_path(value: str, env_id: str | None) -> Path:
     """``--intuition``: a path, a shipped name or ``default`` (see registry.resolve_intuition)."""
-    try:
-        return registry.resolve_intuition(value, env_id)
-    except LookupError as exc:
-        raise UsageError(f"--intuition {exc}") from None
-
-
-def load_intuition(path: str | Path, kwargs: dict[str, Any] | None = None) -> Any:
-    """``shire_dsl.load``, checked against the env made with ``kwargs``: the compiled
-    intuition is PPO's auxiliary loss; its errors become usage errors."""
-    import shire_dsl
-    from shire_dsl.lang import ShireError
+    from shire_dsl.ppo import plan
 
     try:
-        return shire_dsl.load(path, env_kwargs=kwargs)
-    except ShireError as exc:
-        raise UsageError(f"cannot load intuition {path}:\n{exc}") from None
-
-
-def _check_env(env_id: str) -> None:
-    import gymnasium as gym
-
-    from shire_dsl.ppo.envs import env_spec
-
-    try:
-        env_spec(env_id)
-    except gym.error.Error as exc:
-        raise UsageError(f"env_id: unknown environment {env_id!r} ({exc})") from None
-    except ImportError as exc:
-        raise UsageError(f"env_id: {env_id!r}: cannot import its module ({exc})") from None
+        return plan.resolve_intuition_path(value, env_id)
+    except plan.PlanError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _gather_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    from shire_dsl.ppo.config import parse_override
+    """--set and the named flags, by the config key each sets."""
+    from shire_dsl.ppo.config import ConfigError, parse_override
 
     overrides: dict[str, Any] = {}
     for item in args.overrides:
-        key, value = parse_override(item)
+        try:
+            key, value = parse_override(item)
+        except ConfigError as exc:
+            raise UsageError(f"config: {exc}") from None
         overrides[key] = value
     named = {
         "env_id": args.env,
@@ -185,21 +162,9 @@ def _gather_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return overrides
 
 
-def _default_run_dir(env_id: str, intuition: str | None, seed: int) -> Path:
-    tag = Path(intuition).stem if intuition else "vanilla"
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    # one portable path component: "mypkg.envs:Line-v0" and "ALE/Pong-v5" hold ':' and '/'
-    name = re.sub(r"[^A-Za-z0-9._-]", "_", f"{env_id}-{tag}-s{seed}-{stamp}")
-    base = Path("runs") / name
-    out, n = base, 1
-    while out.exists():
-        n += 1
-        out = base.with_name(f"{base.name}-{n}")
-    return out
-
-
 def run_train(args: argparse.Namespace) -> int:
     from shire_dsl.ppo.config import config_to_toml
+    from shire_dsl.ppo.plan import default_run_dir
 
     if args.resume:
         return _resume(args)
@@ -207,9 +172,7 @@ def run_train(args: argparse.Namespace) -> int:
     if args.print_config:
         sys.stdout.write(config_to_toml(config))
         return 0
-    run_dir = Path(args.out) if args.out else _default_run_dir(
-        config.env_id, config.intuition, config.seed
-    )
+    run_dir = Path(args.out) if args.out else default_run_dir(config)
     if (run_dir / runlog.METRICS_FILE).exists():
         raise UsageError(f"--out {run_dir}: already holds a run (use --resume {run_dir})")
     return _train(config, aux, run_dir, resume=False, quiet=args.quiet)
@@ -218,10 +181,10 @@ def run_train(args: argparse.Namespace) -> int:
 def _resume(args: argparse.Namespace) -> int:
     from shire_dsl.ppo.config import ConfigError, load_saved_config
 
-    given = [f for f in _CONFIG_FLAGS if getattr(args, f) not in (None, [], False)]
+    given = [flag for dest, flag in args.resume_conflicts.items()
+             if getattr(args, dest) not in (None, [], False)]
     if given:
-        flags = ", ".join("--" + f.replace("_", "-") for f in given)
-        raise UsageError(f"--resume continues with the run's saved config; drop {flags}")
+        raise UsageError(f"--resume continues with the run's saved config; drop {', '.join(given)}")
     run_dir = Path(args.resume)
     if not (run_dir / runlog.CONFIG_FILE).is_file():
         raise UsageError(f"--resume {run_dir}: not a run directory (no config.toml)")
@@ -229,75 +192,26 @@ def _resume(args: argparse.Namespace) -> int:
         config = load_saved_config(run_dir / runlog.CONFIG_FILE)
     except ConfigError as exc:
         raise UsageError(f"config: {exc}") from None
-    aux = load_intuition(config.intuition, config.env_kwargs) if config.intuition else None
+    from shire_dsl.ppo.plan import PlanError, load_intuition
+
+    try:
+        aux = load_intuition(config.intuition, config.env_kwargs) if config.intuition else None
+    except PlanError as exc:
+        raise UsageError(str(exc)) from None
     return _train(config, aux, run_dir, resume=True, quiet=args.quiet)
 
 
-def _preset(args: argparse.Namespace, env_id: str | None) -> tuple[dict[str, Any] | None, str | None]:
-    """The --hyperparams entry (None: the shipped preset) and the env id, which is the
-    entry's key when no --env says otherwise."""
-    from shire_dsl.ppo.config import read_hyperparams
-
-    if not args.hyperparams:
-        if args.hyperparams_key:
-            raise UsageError("--hyperparams-key picks an entry of --hyperparams FILE: give the file")
-        return None, env_id
-    key = args.hyperparams_key or env_id
-    if not key:
-        raise UsageError("--hyperparams: which entry? give --env ENV or --hyperparams-key KEY")
-    return read_hyperparams(args.hyperparams, key), env_id or key
-
-
 def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
-    """The resolved config and the intuition loss ``shire train ARGS`` runs with; nothing is
-    trained or written."""
-    from shire_dsl.ppo.config import ConfigError, read_config_file, resolve_config
+    """The resolved config and the intuition loss ``shire train ARGS`` runs with
+    (``ppo.plan.plan_train``); nothing is trained or written."""
+    from shire_dsl.ppo.plan import PlanError, TrainRequest, plan_train
 
+    request = TrainRequest(args.config, args.hyperparams, args.hyperparams_key, args.intuition,
+                           _gather_overrides(args))
     try:
-        file_values = read_config_file(args.config) if args.config else {}
-        overrides = _gather_overrides(args)
-        preset, env_id = _preset(args, overrides.get("env_id") or file_values.get("env_id"))
-        _merge_env_kwargs(preset, file_values, overrides)
-        intuition = (args.intuition or overrides.pop("intuition", None)
-                     or file_values.pop("intuition", None) or (preset or {}).pop("intuition", None))
-        path = None
-        if intuition:
-            path = resolve_intuition_path(str(intuition), env_id)
-            env_id = env_id or _declared_env(path)
-            overrides["intuition"] = str(path)
-        if not env_id:
-            raise UsageError("no environment: give --env ENV (or env_id in --config)")
-        _check_env(env_id)
-        config = resolve_config(env_id, file_values, overrides, preset)
-    except ConfigError as exc:
-        raise UsageError(f"config: {exc}") from None
-    aux = None if path is None else load_intuition(path, config.env_kwargs)
-    kernel_env = getattr(aux, "env_id", None)
-    if kernel_env is not None and kernel_env != config.env_id:
-        raise UsageError(f"intuition {path.name} is for {kernel_env!r}, but the env is {config.env_id!r}")
-    return config, aux
-
-
-def _merge_env_kwargs(*layers: dict[str, Any] | None) -> None:
-    """Env kwargs add up across the layers (a later one wins per key) instead of replacing
-    the table: the merged table goes into the last layer given one."""
-    tables = [layer["env_kwargs"] for layer in layers
-              if layer and isinstance(layer.get("env_kwargs"), dict)]
-    last = next((layer for layer in reversed(layers) if layer and "env_kwargs" in layer), None)
-    if len(tables) > 1 and last is not None:
-        last["env_kwargs"] = {k: v for table in tables for k, v in table.items()}
-
-
-def _declared_env(path: Path) -> str:
-    """The env an .intuit file declares (parsed only: it is checked once the kwargs are known)."""
-    from shire_dsl.lang import ShireError
-    from shire_dsl.lang.limits import read_source
-    from shire_dsl.lang.parser import parse
-
-    try:
-        return parse(read_source(path), str(path)).env_id
-    except ShireError as exc:
-        raise UsageError(f"cannot load intuition {path}:\n{exc}") from None
+        return plan_train(request)
+    except PlanError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
@@ -332,6 +246,7 @@ def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
 def run_eval(args: argparse.Namespace) -> int:
     from shire_dsl.ppo import load_agent
     from shire_dsl.ppo.config import ConfigError
+    from shire_dsl.ppo.plan import plan_eval
 
     if args.episodes is not None and args.episodes < 1:
         raise UsageError("--episodes must be >= 1")
@@ -342,48 +257,37 @@ def run_eval(args: argparse.Namespace) -> int:
         agent = load_agent(run_dir, env_kwargs.parse(args.env_kwargs))
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         raise UsageError(str(exc)) from None
+    plan = plan_eval(agent.config, args.episodes, args.seed, False if args.stochastic else None)
     if args.record:
-        return _record(agent, run_dir, args)
-    deterministic = None if args.stochastic is None else False
-    res = agent.evaluate(args.episodes, seed=args.seed, deterministic=deterministic)
-    greedy = agent.config.eval_deterministic if deterministic is None else deterministic
-    mode = "greedy" if greedy else "stochastic"
+        return _record(agent, run_dir, args.record, plan)
+    res = agent.evaluate(plan.episodes, plan.seed, plan.deterministic)
     if args.format == "json":
         import json
 
-        from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
-
-        seed = eval_seed(agent.config.seed, FINAL_EVAL) if args.seed is None else args.seed
         print(json.dumps({"run_dir": str(run_dir), "env_id": agent.config.env_id, **res.as_dict(),
-                          "returns": list(res.returns), "mode": mode, "seed": seed,
+                          "returns": list(res.returns), "mode": plan.mode, "seed": plan.seed,
                           "policy_steps": agent.step}))
         return 0
     print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
-          f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
+          f"over {res.episodes} episodes ({plan.mode}, policy after {agent.step:,} steps)")
     sys.stdout.flush()
     return 0
 
 
-def _record(agent, run_dir: Path, args: argparse.Namespace) -> int:
+def _record(agent, run_dir: Path, name: str, plan) -> int:
     """``shire eval --record``: the episodes go through minari.DataCollector, one env."""
     import numpy as np
 
     from shire_dsl.fit.data import DataError, record_minari
-    from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
 
-    c = agent.config
-    episodes = args.episodes or c.final_eval_episodes or 100  # as agent.evaluate resolves them
-    seed = eval_seed(c.seed, FINAL_EVAL) if args.seed is None else args.seed
-    deterministic = c.eval_deterministic if args.stochastic is None else not args.stochastic
     try:
-        dataset = record_minari(agent, args.record, episodes, seed, deterministic=deterministic)
+        dataset = record_minari(agent, name, plan.episodes, plan.seed, deterministic=plan.deterministic)
     except DataError as exc:
         raise UsageError(str(exc)) from None
     except ValueError as exc:  # minari: a bad or taken dataset id
-        raise UsageError(f"--record {args.record}: {exc}") from None
+        raise UsageError(f"--record {name}: {exc}") from None
     returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
-    mode = "greedy" if deterministic else "stochastic"
     print(f"{run_dir}: {agent.config.env_id}: return {returns.mean():.2f} +/- {returns.std():.2f} "
-          f"over {len(returns)} episodes ({mode}, policy after {agent.step:,} steps); recorded "
-          f"as Minari dataset {args.record!r} ({dataset.total_steps:,} steps)")
+          f"over {len(returns)} episodes ({plan.mode}, policy after {agent.step:,} steps); recorded "
+          f"as Minari dataset {name!r} ({dataset.total_steps:,} steps)")
     return 0

@@ -1,14 +1,16 @@
 """A minimal, fast PPO that takes an auxiliary (intuition) loss through one hook.
 
-This package imports nothing from ``shire_dsl.lang`` or ``shire_dsl.compiler``: any object
-with the :class:`AuxiliaryLoss` methods can be passed as ``aux``.
+The training side imports nothing from ``shire_dsl.lang`` or ``shire_dsl.compiler``: any
+object with the :class:`AuxiliaryLoss` methods can be passed as ``aux``. Only run planning
+(``plan``, what ``shire train`` calls) loads the intuition a run names.
 
     from shire_dsl.ppo import resolve_config, train, load_agent
     out = train(resolve_config("CartPole-v1", overrides={"total_steps": 20_000}), aux=None,
                 run_dir="runs/cp")
 
-``algorithm`` holds PPO itself (rollout, GAE, update; no file I/O), ``run`` the run around
-it (config, resume, checkpoints, metrics, the solve protocol, result.json).
+``algorithm`` holds PPO itself (rollout, GAE, update; no file I/O; its ``state_dict``),
+``run`` the run around it (resume, checkpoints, metrics, result.json), ``solve`` the solve
+protocol, ``plan`` run planning (config layering, the intuition, eval defaults).
     agent = load_agent("runs/cp"); agent.act(raw_obs); agent.distribution(raw_obs)
 """
 

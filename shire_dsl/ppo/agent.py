@@ -13,8 +13,9 @@ from torch.distributions import Distribution
 from shire_dsl.io import runlog
 from shire_dsl.ppo.config import PPOConfig, load_saved_config
 from shire_dsl.ppo.envs import SpaceInfo, env_space_info
-from shire_dsl.ppo.evaluate import FINAL_EVAL, EvalResult, eval_seed, evaluate
+from shire_dsl.ppo.evaluate import EvalResult, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer
+from shire_dsl.ppo.plan import plan_eval
 from shire_dsl.ppo.policy import ActorCritic
 
 
@@ -55,16 +56,12 @@ class Agent:
 
     def evaluate(self, episodes: int | None = None, seed: int | None = None,
                  deterministic: bool | None = None) -> EvalResult:
-        """Run evaluation episodes on freshly seeded envs. Left as None, each argument is
-        the run's final evaluation's (``final_eval_episodes``, or 100 if the run had none;
-        the seed ``eval_seed(seed, FINAL_EVAL)``; ``eval_deterministic``), so that the
-        evaluation of the final checkpoint repeats result.json's ``final_eval``."""
-        c = self.config
-        return evaluate(self.policy, self.obs_norm, c.env_id,
-                        episodes or c.final_eval_episodes or 100,
-                        eval_seed(c.seed, FINAL_EVAL) if seed is None else seed,
-                        deterministic=c.eval_deterministic if deterministic is None else deterministic,
-                        env_kwargs=c.env_kwargs)
+        """Run evaluation episodes on freshly seeded envs; each argument left as None is the
+        run's final evaluation's (``plan.plan_eval``), so that evaluating the final
+        checkpoint repeats result.json's ``final_eval``."""
+        c, e = self.config, plan_eval(self.config, episodes, seed, deterministic)
+        return evaluate(self.policy, self.obs_norm, c.env_id, e.episodes, e.seed,
+                        deterministic=e.deterministic, env_kwargs=c.env_kwargs)
 
 
 def load_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None) -> Agent:

@@ -103,6 +103,45 @@ class PPO:
         """Mean return of the last ``window`` finished training episodes (None: none yet)."""
         return float(np.mean(list(self.ep_returns)[-window:])) if self.ep_returns else None
 
+    def state_dict(self) -> dict:
+        """What the algorithm needs to continue where it stopped: counters, networks,
+        optimiser, normalisers, RNGs, the recent episodes, and the intuition step's state
+        (SB3's ``_get_torch_save_params``). The envs are not saved: a resumed run starts
+        fresh episodes (``reset_envs``)."""
+        step = self.intuition.state_dict() if self.intuition is not None else {}
+        return {
+            "update": self.update_idx,
+            "global_step": self.global_step,
+            "policy": self.policy.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "obs_norm": self.obs_norm.state_dict(),
+            "reward_norm": self.reward_norm.state_dict(),
+            "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
+            "episodes": {"count": self.episode_count, "returns": list(self.ep_returns),
+                         "lengths": list(self.ep_lengths)},
+            "schedule_latched_off": step.get("schedule_latched_off", False),
+            "trust": step.get("trust"),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from ``state`` (:meth:`state_dict`'s)."""
+        self.update_idx = int(state["update"])
+        self.global_step = int(state["global_step"])
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.obs_norm.load_state_dict(state["obs_norm"])
+        self.reward_norm.load_state_dict(state["reward_norm"])
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])
+        self.episode_count = int(state["episodes"]["count"])
+        self.ep_returns.clear()
+        self.ep_returns.extend(float(x) for x in state["episodes"]["returns"])
+        self.ep_lengths.clear()
+        self.ep_lengths.extend(int(x) for x in state["episodes"]["lengths"])
+        if self.intuition is not None:
+            self.intuition.load_state_dict({"schedule_latched_off": state["schedule_latched_off"],
+                                            "trust": state["trust"]})
+
     # -- 1. rollout ----------------------------------------------------------------------
     def collect_rollout(self) -> list[tuple[int, int, np.ndarray]]:
         """Step the envs ``num_steps`` times with the current policy. Returns the

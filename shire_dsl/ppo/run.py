@@ -1,5 +1,5 @@
 """One training run around the algorithm: config, resume, checkpoints, metrics, the solve
-protocol, result.json.
+protocol (:mod:`shire_dsl.ppo.solve`), result.json.
 
 :func:`train` (or :class:`Run` and its :meth:`Run.run`) builds the intuition's step from the
 config and the auxiliary loss, the :class:`~shire_dsl.ppo.algorithm.PPO` that learns, and a
@@ -11,11 +11,9 @@ checkpoint.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import torch
 
 from shire_dsl.guide.aux import (
     UNTIL_REWARD_WINDOW,
@@ -31,6 +29,7 @@ from shire_dsl.ppo.config import PPOConfig, config_to_toml
 from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
+from shire_dsl.ppo.solve import Solve
 
 CHECKPOINT_FORMAT = 1
 
@@ -99,18 +98,6 @@ class TrainOutput:
     run_dir: Path | None = None
 
 
-@dataclass
-class _SolveState:
-    solved: bool = False
-    steps: int | None = None
-    seconds: float | None = None
-    eval: dict | None = None
-    checks: int = 0
-    episodes_at_last_check: int = -1
-    stopped: bool = False
-    history: list = field(default_factory=list)
-
-
 class Run:
     """One training run: the algorithm plus its run directory; :meth:`run` trains it.
 
@@ -127,7 +114,7 @@ class Run:
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.progress = runlog.Progress(config.steps_run, progress, stream)
         self.ppo = self.algorithm(config, step)
-        self.solve = _SolveState()
+        self.solve = Solve(config)
         self.metrics: list[dict[str, Any]] = []
         self.wall_offset = 0.0
         self.writer = self.tb = self.trust_writer = None
@@ -172,46 +159,17 @@ class Run:
             self.tb = runlog.TensorBoardLog(d / "tb")
 
     def checkpoint_state(self) -> dict:
-        """Everything needed to continue: networks, optimiser, normalisers, RNGs, counters."""
-        p = self.ppo
-        step = p.intuition.state_dict() if p.intuition is not None else {}
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "update": p.update_idx,
-            "global_step": p.global_step,
-            "wall_s": self._wall(),
-            "policy": p.policy.state_dict(),
-            "optimizer": p.optimizer.state_dict(),
-            "obs_norm": p.obs_norm.state_dict(),
-            "reward_norm": p.reward_norm.state_dict(),
-            "rng": {"numpy": p.rng.bit_generator.state, "torch": torch.get_rng_state()},
-            "episodes": {"count": p.episode_count, "returns": list(p.ep_returns),
-                         "lengths": list(p.ep_lengths)},
-            "solve": asdict(self.solve),
-            "schedule_latched_off": step.get("schedule_latched_off", False),
-            "trust": step.get("trust"),
-        }
+        """Everything needed to continue: the algorithm's state, the solve protocol's, the
+        wall time so far."""
+        return {"format": CHECKPOINT_FORMAT, "wall_s": self._wall(),
+                "solve": self.solve.state_dict(), **self.ppo.state_dict()}
 
     def _restore(self, state: dict) -> None:
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"unsupported checkpoint format {state.get('format')!r}")
-        p = self.ppo
-        p.update_idx = int(state["update"])
-        p.global_step = int(state["global_step"])
+        self.ppo.load_state_dict(state)
+        self.solve.load_state_dict(state["solve"])
         self.wall_offset = float(state["wall_s"])
-        p.policy.load_state_dict(state["policy"])
-        p.optimizer.load_state_dict(state["optimizer"])
-        p.obs_norm.load_state_dict(state["obs_norm"])
-        p.reward_norm.load_state_dict(state["reward_norm"])
-        p.rng.bit_generator.state = state["rng"]["numpy"]
-        torch.set_rng_state(state["rng"]["torch"])
-        p.episode_count = int(state["episodes"]["count"])
-        p.ep_returns.extend(float(x) for x in state["episodes"]["returns"])
-        p.ep_lengths.extend(int(x) for x in state["episodes"]["lengths"])
-        self.solve = _SolveState(**state["solve"])
-        if p.intuition is not None:
-            p.intuition.load_state_dict({"schedule_latched_off": state["schedule_latched_off"],
-                                         "trust": state.get("trust")})
 
     def _save_checkpoint(self) -> None:
         if self.run_dir is not None:
@@ -223,57 +181,24 @@ class Run:
     def _wall(self) -> float:
         return self.wall_offset + (time.perf_counter() - self._t0)
 
-    # -- the solved-state protocol -------------------------------------------------------
-    def check_solved(self) -> str:
-        """Confirm a crossing of the training-return mean with evaluation episodes.
-
-        Triggered only once ``solve_window`` training episodes have finished and the mean
-        return of the last ``solve_window`` of them reaches the Solved State Reward: a
-        window not yet full never triggers (the mean of a few lucky early episodes is not
-        "100 consecutive episodes"). ``solve_eval_episodes`` evaluation episodes on
-        separately seeded envs then decide; after a failed check the next waits for
-        ``solve_recheck_episodes`` more training episodes.
-        """
-        c, s, p = self.config, self.solve, self.ppo
-        ssr = c.resolved_solved_reward
-        if ssr is None or s.solved or len(p.ep_returns) < c.solve_window:
-            return ""  # ep_returns keeps at least solve_window episodes (its maxlen)
-        recent = p.return_mean(c.solve_window)
-        if recent is None or recent < ssr:
-            return ""
-        if s.checks and p.episode_count - s.episodes_at_last_check < c.solve_recheck_episodes:
-            return ""
-        res = evaluate(p.policy, p.obs_norm, c.env_id, c.solve_eval_episodes,
-                       seed=eval_seed(c.seed, s.checks), deterministic=c.eval_deterministic,
-                       env_kwargs=c.env_kwargs)
-        s.checks += 1
-        s.episodes_at_last_check = p.episode_count
-        s.history.append({"steps": p.global_step, "mean": res.mean})
-        if res.mean < ssr:
-            return f"solve check {s.checks}: eval {res.mean:.2f} < {ssr:g}"
-        s.solved, s.steps, s.seconds, s.eval = True, p.global_step, self._wall(), res.as_dict()
-        return f"SOLVED at {p.global_step:,} steps: eval mean {res.mean:.2f} >= {ssr:g}"
-
     # -- the loop --------------------------------------------------------------------------
     def run(self) -> TrainOutput:
         c, p = self.config, self.ppo
         self._t0 = time.perf_counter()
         session_start_step = p.global_step
         try:
-            while p.update_idx < c.num_updates and not self.solve.stopped:
+            while p.update_idx < c.num_updates and not self.solve.stop:
                 row = p.iterate()
                 row.update(wall_s=self._wall(), sps=(p.global_step - session_start_step)
                            / max(1e-9, time.perf_counter() - self._t0))
                 if p.intuition is None:
                     row.update(intuition_coef=None, trust_mean=None)
                 self._log(row)
-                note = self.check_solved()
+                note = self.solve.check(p, self._wall())
                 if note:
                     self.progress.message(note)
-                if self.solve.solved and c.stop_on_solve:
-                    self.solve.stopped = True
                 self.progress.update(p.global_step, row["sps"], row["ep_return_mean"])
-                last = p.update_idx >= c.num_updates or self.solve.stopped
+                last = p.update_idx >= c.num_updates or self.solve.stop
                 if last or (c.checkpoint_every and p.update_idx % c.checkpoint_every == 0):
                     self._save_checkpoint()
             result = self._finish()
@@ -296,7 +221,7 @@ class Run:
             self.tb.write(row)
 
     def _finish(self) -> dict[str, Any]:
-        c, s, p = self.config, self.solve, self.ppo
+        c, p = self.config, self.ppo
         final = None
         if c.final_eval_episodes:
             final = evaluate(p.policy, p.obs_norm, c.env_id, c.final_eval_episodes,
@@ -310,13 +235,7 @@ class Run:
             "intuition_coef": c.intuition_coef if guided else None,
             "intuition_schedule": c.intuition_schedule if guided else None,
             "intuition_detach": c.intuition_detach if guided else None,
-            "solved_reward": c.resolved_solved_reward,
-            "solved": s.solved,
-            "steps_to_solve": s.steps,
-            "seconds_to_solve": s.seconds,
-            "solve_eval": s.eval,
-            "solve_checks": s.checks,
-            "stopped_on_solve": s.stopped,
+            **self.solve.result(),
             "total_steps": p.global_step,
             "updates": p.update_idx,
             "wall_s": self._wall(),

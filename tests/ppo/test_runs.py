@@ -96,7 +96,7 @@ def test_failed_checks_are_spaced_and_unreachable_thresholds_never_check(monkeyp
         calls.append(seed)
         return EvalResult(0.0, 0.0, episodes, (0.0,) * episodes)
 
-    monkeypatch.setattr("shire_dsl.ppo.run.evaluate", failing_eval)
+    monkeypatch.setattr("shire_dsl.ppo.solve.evaluate", failing_eval)
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=4096, solved_reward=10.0, solve_window=10, solve_recheck_episodes=30,
         final_eval_episodes=0))
@@ -117,7 +117,7 @@ def test_the_solve_check_waits_for_a_full_window_of_episodes(monkeypatch):
         seen.append(seed)
         return EvalResult(1e9, 0.0, episodes, (1e9,) * episodes)
 
-    monkeypatch.setattr("shire_dsl.ppo.run.evaluate", passing_eval)
+    monkeypatch.setattr("shire_dsl.ppo.solve.evaluate", passing_eval)
     # Any return crosses -1e9, so only the window decides when the check fires.
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=4096, solved_reward=-1e9, solve_window=50, final_eval_episodes=0))
