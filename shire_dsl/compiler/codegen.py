@@ -339,7 +339,7 @@ class KernelWriter(ExprWriter):
             if k < len(cases) - 1:
                 self.line(f"{left} = {left} * (1 - {c})", cond.span.line)
         ordered = ", ".join(members[i] for i in range(len(s.states)))
-        self.line(f"{ident} = _rt.stack_memberships([{ordered}], obs.shape[0], dt, obs.device)",
+        self.line(f"{ident} = _rt.stack_memberships([{ordered}], obs.shape[0], obs.device, dt)",
                   s.span.line)
 
     # ------------------------------------------------------------ evidence and encode

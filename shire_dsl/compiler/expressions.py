@@ -223,13 +223,13 @@ class ExprWriter(Emitter):
         options, n, first = args[1:], len(args) - 1, x.args[0]
         values = f"({', '.join(o.code for o in options)}{',' if n == 1 else ''})"
         if not (first.op == "ref" and first.name in self.digits):
-            return Printed(f"_rt.select({args[0].code}, {values}, dt, obs.device)")
+            return Printed(f"_rt.select({args[0].code}, {values}, obs.device, dt)")
         ident, radix = self.digits[first.name]  # a decode digit: a whole number in [0, radix)
         self.reads.add(ident)
         index = ident if radix <= n else f"{ident}.clamp(max={n - 1})"
         if all(o.const is not None for o in options):
             return Printed(f"_rt.constant({values}, obs.device, dt).index_select(0, {index})")
-        return Printed(f"_rt.pick({index}, {values}, dt, obs.device)")
+        return Printed(f"_rt.pick({index}, {values}, obs.device, dt)")
 
     # ------------------------------------------------------------ statements
     def bound(self, x: Expr, e: Printed) -> Printed:

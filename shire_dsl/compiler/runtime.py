@@ -99,21 +99,21 @@ def select_index(i: torch.Tensor, n: int) -> torch.Tensor:
     return torch.nan_to_num(torch.round(i), nan=0.0).clamp(0, n - 1).long()
 
 
-def select(x: torch.Tensor, options: tuple, dt: torch.dtype, device: torch.device) -> torch.Tensor:
+def select(x: torch.Tensor, options: tuple, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
     """``select(x, options...)``: option round(x) (half to even, clamped) of each sample, NaN
     where x is NaN or infinite (``lang.functions.fold``'s meaning)."""
     index = select_index(x, len(options))
     if any(isinstance(o, torch.Tensor) for o in options):
-        picked = pick(index, options, dt, device)
+        picked = pick(index, options, device, dtype)
     else:
-        picked = constant(options, device, dt).index_select(0, index)
+        picked = constant(options, device, dtype).index_select(0, index)
     return torch.where(torch.isfinite(x), picked, math.nan)
 
 
-def pick(index: torch.Tensor, options: tuple, dt: torch.dtype, device: torch.device) -> torch.Tensor:
+def pick(index: torch.Tensor, options: tuple, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
     """``select`` among options some of which are tensors: option ``index`` [B] of each
-    sample (a constant option becomes a 0-dim tensor of ``dt``)."""
-    tensors = [o if isinstance(o, torch.Tensor) else torch.tensor(o, dtype=dt, device=device)
+    sample (a constant option becomes a 0-dim tensor of ``dtype``)."""
+    tensors = [o if isinstance(o, torch.Tensor) else torch.tensor(o, dtype=dtype, device=device)
                for o in options]
     return torch.stack(torch.broadcast_tensors(*tensors), -1).gather(-1, index.unsqueeze(-1)).squeeze(-1)
 
@@ -133,10 +133,10 @@ def soft_bins(x: torch.Tensor, edges: torch.Tensor, softness: float) -> torch.Te
     return cdf[:, :-1] - cdf[:, 1:]
 
 
-def stack_memberships(columns: list, n: int, dt: torch.dtype, dev: torch.device) -> torch.Tensor:
+def stack_memberships(columns: list, n: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
     """Per-state memberships stacked into [B, S]; a folded constant fills its column."""
     return torch.stack([c if isinstance(c, torch.Tensor) else
-                        torch.full((n,), float(c), dtype=dt, device=dev) for c in columns], -1)
+                        torch.full((n,), float(c), dtype=dtype, device=device) for c in columns], -1)
 
 
 @dataclass(frozen=True)

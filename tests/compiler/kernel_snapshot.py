@@ -16,6 +16,7 @@ from __future__ import annotations
 import ast as pyast
 import hashlib
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -39,7 +40,7 @@ def _sources() -> dict[str, str]:
             if isinstance(node, pyast.Constant) and isinstance(node.value, str) and (
                     "intuition " in node.value and "{" in node.value):
                 digest = hashlib.sha256(node.value.encode()).hexdigest()[:10]
-                out[f"{path.relative_to(ROOT)}:{node.lineno}:{digest}"] = node.value
+                out[f"{path.relative_to(ROOT)}:{digest}"] = node.value  # by content, not line
     return out
 
 
@@ -121,8 +122,13 @@ def _same(a, b) -> bool:
     return type(a) is type(b) and a == b
 
 
+def _by_content(records: dict) -> dict:
+    """Test strings keyed by file and content (dumps before this keyed them by line too)."""
+    return {re.sub(r":\d+:(?=[0-9a-f]{10}$)", ":", k): v for k, v in records.items()}
+
+
 def compare(before: str, after: str) -> int:
-    a, b = torch.load(before, weights_only=False), torch.load(after, weights_only=False)
+    a, b = (_by_content(torch.load(p, weights_only=False)) for p in (before, after))
     bad = 0
     for name in sorted(a.keys() | b.keys()):
         if name not in a or name not in b:
