@@ -7,7 +7,7 @@ intuition's own coefficient) and the ``IntuitionCallback``. Variants: ``vanilla`
 (the paper's constant pull, trust off) and ``shire_trust`` (per-evidence-row trust, the
 adapter's default); ``--variants`` picks (default: vanilla and shire).
 
-"Solved" is the project's protocol (DESIGN.md, the in-house trainer's check): once the mean
+"Solved" is the project's protocol (the in-house trainer's check, shire_dsl/ppo/solve.py): once the mean
 return of the last 100 training episodes reaches the Solved State Reward, 100 deterministic
 evaluation episodes (observation normaliser frozen) must also average at least it; a
 failed check is retried after 10 more training episodes. Steps to solve is the step count

@@ -120,22 +120,6 @@ class IntuitionPolicy(ActorCriticPolicy):
     def set_extra_state(self, state: dict[str, Any]) -> None:
         self._trust_state = state.get("trust")
 
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # A model saved before the trust state was the module's extra state kept it in three
-        # buffers (sums, seen, updates): read them as the state they were.
-        # (and, for a while, a critic's heads as the extra state {"trust_critic": ...}).
-        legacy = [prefix + f"intuition_trust_{k}" for k in ("sums", "seen", "updates")]
-        if all(k in state_dict for k in legacy):
-            sums, seen, updates = (state_dict.pop(k) for k in legacy)
-            extra = state_dict.get(prefix + "_extra_state")
-            critic = extra.get("trust_critic") if isinstance(extra, dict) else None
-            trust = None if int(updates) == 0 else {"sums": sums.cpu(), "seen": seen.cpu(),
-                                                    "updates": int(updates)}
-            if trust is not None and critic is not None:
-                trust["critic"] = critic
-            state_dict[prefix + "_extra_state"] = {"trust": trust}
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-
     # -- the rows of one minibatch -------------------------------------------------------
     def bind_rows(self, obs: torch.Tensor, rows: torch.Tensor) -> None:
         """The intuition rows for ``obs``: used by the next ``evaluate_actions(obs, ...)``."""

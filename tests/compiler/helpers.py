@@ -89,7 +89,7 @@ def _indicator(ir, k: int, dtype=torch.float64) -> torch.Tensor:
 
 
 def reference_loss(intuition, q: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-    """DESIGN.md's loss from q [B, C] and the policy's p [B, C], written the long way:
+    """docs/design.md's loss from q [B, C] and the policy's p [B, C], written the long way:
     the hinge one-vs-rest over every state of every action node (no two-state shortcut,
     no pre-scaled rows), the cross-entropy against q renormalised onto the reachable
     configurations. Differentiable in p."""

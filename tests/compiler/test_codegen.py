@@ -83,7 +83,7 @@ def test_compile_source_exposes_the_api():
     namespace: dict = {}
     exec(compile(it.kernel_source, "cartpole_kernel.py", "exec"), namespace)
     assert namespace["encode"](obs).tolist() == [0, 1]
-    # prepare + loss is DESIGN.md's hinge: max(0, m - y z) scaled by |2q - 1| = 0.6 per row,
+    # prepare + loss is docs/design.md's hinge: max(0, m - y z) scaled by |2q - 1| = 0.6 per row,
     # m = 0.8 the file's margin.
     from shire_dsl.guide.policy_output import CategoricalOutput
 

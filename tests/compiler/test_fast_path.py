@@ -1,5 +1,5 @@
 """The loss PPO trains with (rows prepared once per rollout, then the policy's output per
-minibatch) equals DESIGN.md's loss written the long way: same value, same gradient."""
+minibatch) equals docs/design.md's loss written the long way: same value, same gradient."""
 
 from __future__ import annotations
 

@@ -35,7 +35,7 @@ def _indicator(ir, k: int) -> np.ndarray:
 
 
 def reference_hinge(it, q: np.ndarray, p: np.ndarray) -> float:
-    """DESIGN.md's hinge, one-vs-rest over every state of every action node (no shortcut)."""
+    """docs/design.md's hinge, one-vs-rest over every state of every action node (no shortcut)."""
     ir = it.ir
     loss = it.checked.loss
     weights = dict(loss.weights)

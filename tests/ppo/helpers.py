@@ -11,7 +11,7 @@ from gymnasium import spaces
 class CartPoleLeanAux:
     """"Push the cart toward the pole's lean" written by hand against the AuxiliaryLoss
     protocol: q(push right) = 0.8 when the pole angle obs[2] > 0, else 0.2, and the hinge
-    loss of DESIGN.md on the policy's p(right), scaled by the row's confidence."""
+    loss of docs/design.md on the policy's p(right), scaled by the row's confidence."""
 
     def __init__(self, coef: float = 1.0, schedule: str = "constant",
                  schedule_value: float | None = None, margin: float = 1.0) -> None:

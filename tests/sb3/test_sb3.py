@@ -394,16 +394,3 @@ def test_the_trust_state_is_saved_whatever_its_shape(tmp_path):
     kept = PPO.load(tmp_path / "model.zip", device="cpu").policy.trust_state()
     assert kept["kind"] == "another" and kept["updates"] == 4
     assert torch.equal(kept["table"], state["table"])
-
-
-def test_a_model_saved_with_the_old_trust_buffers_still_loads():
-    model = PPO(IntuitionPolicy, _venv("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
-                policy_kwargs=dict(intuition=CARTPOLE), device="cpu")
-    n_evidence = model.policy.intuition.ir.n_evidence
-    old = {k: v for k, v in model.policy.state_dict().items() if k != "_extra_state"}
-    old.update(intuition_trust_sums=torch.ones(4, n_evidence, dtype=torch.float64),
-               intuition_trust_seen=torch.full((n_evidence,), 2.0, dtype=torch.float64),
-               intuition_trust_updates=torch.tensor(3))
-    model.policy.load_state_dict(old)  # strict, as SB3 loads
-    kept = model.policy.trust_state()
-    assert kept["updates"] == 3 and torch.equal(kept["sums"], old["intuition_trust_sums"])
