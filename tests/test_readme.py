@@ -39,3 +39,11 @@ def test_the_two_commands_come_first():
     assert commands[1].endswith("python -m pytest")
     ci = (ROOT / ".ci" / "run").read_text()
     assert "python -m pytest" in ci and "pip install -q -e '.[dev]'" in ci
+
+
+def test_benchmarks_readme_names_every_script_under_benchmarks():
+    page = (ROOT / "benchmarks" / "README.md").read_text()
+    scripts = [p for p in (ROOT / "benchmarks").rglob("*") if p.suffix in (".py", ".sh")]
+    assert scripts
+    missing = [str(p.relative_to(ROOT)) for p in scripts if f"`{p.name}`" not in page]
+    assert not missing, f"benchmarks/README.md does not name {missing}"
