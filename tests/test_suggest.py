@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from shire_dsl.cli import main
-from shire_dsl.explain.suggest import Labelled, RowSuggestion, Side, analyse_row, refine_source
+from shire_dsl.explain.rewrite import refine_source
+from shire_dsl.explain.splits import Labelled, RowSuggestion, Side, analyse_row
 from shire_dsl.guide.intuition import compile_source
 from shire_dsl.guide.trust import IntuitionTrust, TrustSettings
 from shire_dsl.lang import check_source
@@ -196,7 +197,8 @@ def test_a_node_that_reads_only_some_of_the_rows_states_is_not_split():
 def test_labels_and_values_for_box_actions_and_discrete_observations():
     """Swimmer (Box actions: the follow test is on the signs) and Taxi (one integer
     observation, decoded into digits): every sample gets a row and a contrast in [-1, 1]."""
-    from shire_dsl.explain.suggest import Rollout, label, values
+    from shire_dsl.explain.rollout import Rollout
+    from shire_dsl.explain.splits import label, values
     from shire_dsl.guide.intuition import load
     from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 
@@ -216,12 +218,3 @@ def test_labels_and_values_for_box_actions_and_discrete_observations():
     assert np.all(np.abs(lab.x) <= 1)
     names = {name for name, kind, _ in values(taxi, obs) if kind == "observation"}
     assert names and all(len(v) == n for _, _, v in values(taxi, obs))
-
-
-def test_gae_of_an_episode_matches_the_recursion():
-    from shire_dsl.explain.suggest import _gae
-
-    r, v, g, lam = np.array([1.0, 0.0, 2.0]), np.array([0.5, 1.0, 1.5]), 0.9, 0.8
-    d = [r[0] + g * v[1] - v[0], r[1] + g * v[2] - v[1], r[2] + g * 3.0 - v[2]]  # truncated: V = 3
-    want = [d[0] + g * lam * (d[1] + g * lam * d[2]), d[1] + g * lam * d[2], d[2]]
-    assert np.allclose(_gae(r, v, 3.0, g, lam), want)

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from shire_dsl.guide import preference
+from shire_dsl.guide.episode import run_episode
 
 # The probe's seeds are drawn from the run seed and this tag, so that the probes of runs
 # seeded s and s + 1 share no episode (evaluations use s + 500,000 and s + k * 1,000,000).
@@ -98,19 +99,6 @@ class RandomPolicy:
 
     def act(self, obs: Any) -> Any:
         return self.space.sample()
-
-
-def run_episode(env: Any, act: Callable[[Any], Any], seed: int,
-                max_steps: int | None = None) -> tuple[float, int]:
-    """One episode on ``env`` reset with ``seed``: (return, steps)."""
-    obs, _ = env.reset(seed=seed)
-    total, steps, done = 0.0, 0, False
-    while not done:
-        obs, reward, term, trunc, _ = env.step(act(obs))
-        total += float(reward)
-        steps += 1
-        done = term or trunc or (max_steps is not None and steps >= max_steps)
-    return total, steps
 
 
 @dataclass(frozen=True)
@@ -225,9 +213,9 @@ def _measure(env: Any, act: Callable[[Any], Any], seed: int, n_max: int,
     returns: list[float] = []
     steps = 0
     while len(returns) < n_max and not (returns and done(returns)):
-        ret, n = run_episode(env, act, seed + len(returns))
-        returns.append(ret)
-        steps += n
+        ep = run_episode(env, act, seed + len(returns))
+        returns.append(ep.total)
+        steps += len(ep.rewards)
     return Returns(tuple(returns), steps)
 
 
@@ -257,12 +245,12 @@ def _probe(env: Any, intuition: Any, seed: int, s: ProbeSettings,
     r_ret: list[float] = []
     t_steps = r_steps = 0
     while len(t_ret) < s.max_episodes:  # paired: teacher and random on the same seed
-        ret, n = run_episode(env, teacher.act, seed + len(t_ret))
-        t_ret.append(ret)
-        t_steps += n
-        ret, n = run_episode(env, rand.act, seed + len(r_ret))
-        r_ret.append(ret)
-        r_steps += n
+        ep = run_episode(env, teacher.act, seed + len(t_ret))
+        t_ret.append(ep.total)
+        t_steps += len(ep.rewards)
+        ep = run_episode(env, rand.act, seed + len(r_ret))
+        r_ret.append(ep.total)
+        r_steps += len(ep.rewards)
         gain, se = paired_se(t_ret, r_ret)
         if len(t_ret) >= s.min_episodes and (se <= s.rel_se * abs(gain)
                                              or (len(t_ret) >= 3 and gain + s.z * se < 0)):
@@ -322,4 +310,4 @@ def _raises(returns: Sequence[float], base: Sequence[float], scale: float,
 
 
 __all__ = ["PROBE_SEED_TAG", "Probe", "ProbeSettings", "RandomPolicy", "Returns", "Teacher",
-           "probe", "probe_seed", "run_episode"]
+           "probe", "probe_seed"]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import shire_dsl
-from shire_dsl.guide.probe import ProbeSettings, Teacher, probe, probe_seed, run_episode
+from shire_dsl.guide.episode import run_episode
+from shire_dsl.guide.probe import ProbeSettings, Teacher, probe, probe_seed
 from shire_dsl.guide.returns import MIN_FACTOR, ReturnsTrust
 from shire_dsl.guide.trust import TrustSettings, make_trust
 from shire_dsl.io import runlog
@@ -56,7 +57,7 @@ def test_rollout_measures_with_the_probes_teacher():
     res = rollout_intuition(it, episodes=3, seed=40)
     env = gym.make("CartPole-v1")
     teacher = Teacher(it, env.action_space)
-    ours = tuple(run_episode(env, teacher.act, 40 + i)[0] for i in range(3))
+    ours = tuple(run_episode(env, teacher.act, 40 + i).total for i in range(3))
     assert res.intuition_returns == ours
 
 
