@@ -11,7 +11,11 @@ from __future__ import annotations
 import contextvars
 import dataclasses
 import functools
+import hashlib
+import os
 import re
+import sys
+from pathlib import Path
 
 from lark import Lark, Token, Transformer_NonRecursive, v_args
 from lark.exceptions import (
@@ -49,7 +53,30 @@ def _lark() -> Lark:
         propagate_positions=True,
         maybe_placeholders=True,
         lexer_callbacks={"COMMENT": _collect_comment},
+        cache=grammar_cache_file(),
     )
+
+
+def grammar_cache_file() -> str | bool:
+    """Where the built parser is kept between processes (False: nowhere writable).
+
+    Building it compares every pair of terminals (the strict check), some 0.5 s of each
+    ``shire check``; loading it takes 40 ms. Lark stores a hash of the grammar text, its
+    options (strict included) and its version in the file and builds afresh, strictly,
+    when one differs or the file is torn, so a stale file costs one build, never a parse.
+    The file is the user's own (``$XDG_CACHE_HOME`` or ``~/.cache``), not a shared /tmp
+    name, because lark unpickles it."""
+    import lark
+
+    grammar = (Path(__file__).parent / "grammar.lark").read_bytes()
+    key = hashlib.sha256(grammar + f"{lark.__version__} {sys.version_info[:2]}".encode()).hexdigest()
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    folder = os.path.join(base, "shire-dsl")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError:
+        return False
+    return os.path.join(folder, f"grammar-{key[:16]}.lark-cache")
 
 
 @dataclasses.dataclass(frozen=True)
