@@ -75,9 +75,9 @@ RUN_FILES = ("config.toml", "metrics.csv", "trust.csv", "result.json", "checkpoi
 
 @pytest.mark.parametrize("path", sorted(PKG.rglob("*.py")), ids=lambda p: str(p.relative_to(PKG)))
 def test_run_directory_names_are_spelled_only_in_runlog(path: Path):
-    """The run-directory layout is defined once (io/runlog.py); others use its constants.
+    """The run-directory layout is defined once (io/rundir.py); others use its constants.
     Docstrings and help texts may name the files; string literals that are code may not."""
-    if path == PKG / "io" / "runlog.py":
+    if path == PKG / "io" / "rundir.py":
         return
     tree = ast.parse(path.read_text())
     docs = {id(n.body[0].value) for n in ast.walk(tree)
@@ -87,4 +87,4 @@ def test_run_directory_names_are_spelled_only_in_runlog(path: Path):
     bad = [f"{path.relative_to(PKG)}:{n.lineno}: {n.value!r}" for n in ast.walk(tree)
            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs
            and n.value in RUN_FILES]
-    assert not bad, "use shire_dsl.io.runlog's *_FILE constants:\n" + "\n".join(bad)
+    assert not bad, "use shire_dsl.io.rundir's *_FILE constants:\n" + "\n".join(bad)

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from shire_dsl.bench.grid import RunSpec
-from shire_dsl.io import runlog
+from shire_dsl.io import rundir
 from shire_dsl.watchdog import kill_children, run_watched
 
 
@@ -41,14 +41,14 @@ def execute_run(spec: RunSpec, run_dir: str | Path, log_tail: int = 2000) -> Out
     """Run one grid cell to completion and read its ``result.json``."""
     run_dir = Path(run_dir)
     start = time.monotonic()
-    result_path = run_dir / runlog.RESULT_FILE
+    result_path = run_dir / rundir.RESULT_FILE
     if result_path.exists():  # finished earlier, but the driver died before recording it
         return Outcome(spec, run_dir, True, json.loads(result_path.read_text()), None, 0.0)
-    resume = (run_dir / runlog.CHECKPOINT_FILE).exists() and (run_dir / runlog.CONFIG_FILE).exists()
+    resume = (run_dir / rundir.CHECKPOINT_FILE).exists() and (run_dir / rundir.CONFIG_FILE).exists()
     if run_dir.exists() and not resume:
         shutil.rmtree(run_dir)  # started but no checkpoint yet: nothing worth keeping
     run_dir.parent.mkdir(parents=True, exist_ok=True)
-    log_path = runlog.console_log(run_dir)
+    log_path = rundir.console_log(run_dir)
     with open(log_path, "ab") as log:
         returncode = run_watched(spec.command(run_dir, resume=resume), stdout=log,
                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)

@@ -13,7 +13,7 @@ import numpy as np
 
 from shire_dsl.bench.grid import Row
 from shire_dsl.bench.tables import records_for
-from shire_dsl.io import runlog
+from shire_dsl.io import rundir
 from shire_dsl.io.fsio import save_figure
 
 COLORS = {"vanilla": "#444444", "shire": "#d1495b", "shire-notrust": "#edae49",
@@ -33,7 +33,7 @@ class MissingRunError(FileNotFoundError):
 
 def metrics_path(run_dir: Path) -> Path:
     """metrics.csv, or the metrics.csv.gz a committed grid keeps instead."""
-    return runlog.log_path(run_dir, runlog.METRICS_FILE)
+    return rundir.log_path(run_dir, rundir.METRICS_FILE)
 
 
 def _curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:

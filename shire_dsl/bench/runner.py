@@ -20,7 +20,7 @@ from shire_dsl.bench.grid import (
 )
 from shire_dsl.bench.plots import learning_curves
 from shire_dsl.bench.tables import table1, table2
-from shire_dsl.io import runlog
+from shire_dsl.io import rundir
 from shire_dsl.io.fsio import append_durable, write_atomic
 
 
@@ -204,14 +204,14 @@ def pack_grid(out: Path) -> tuple[int, int]:
     for rec in records.values():
         d = Path(rec["run_dir"])
         d = d if d.is_absolute() else out / d
-        for log in (d / runlog.METRICS_FILE, d / runlog.TRUST_FILE):
+        for log in (d / rundir.METRICS_FILE, d / rundir.TRUST_FILE):
             if log.exists():
                 text = _round_csv(log.read_text(encoding="utf-8"))
-                write_atomic(log.with_name(log.name + runlog.PACKED_SUFFIX),
+                write_atomic(log.with_name(log.name + rundir.PACKED_SUFFIX),
                              gzip.compress(text.encode(), mtime=0))
                 removed += log.stat().st_size
                 log.unlink()
-        for extra in (d / runlog.CHECKPOINT_FILE, runlog.console_log(d)):
+        for extra in (d / rundir.CHECKPOINT_FILE, rundir.console_log(d)):
             if extra.exists():
                 removed += extra.stat().st_size
                 extra.unlink()

@@ -178,26 +178,25 @@ def run_inspect(args: argparse.Namespace) -> int:
 
 def _inspect_one(path: Path, args: argparse.Namespace, obs: list[float] | None) -> int:
     from shire_dsl.explain import describe
-    from shire_dsl.explain.trace import trace
-    from shire_dsl.guide import load
     from shire_dsl.lang import ShireError
 
     try:
-        intuition = load(path, env_kwargs=env_kwargs.parse(args.env_kwargs))
+        ir, table, intuition = _inspect_target(path, args, obs)
     except ShireError as exc:
         _print_errors(path, exc)
         return 1
 
     sections: list[tuple[str, str | None]] = []  # (text, the language that colours it on a terminal)
     if not (args.dot or args.kernel or obs is not None):
-        ir = intuition.ir
         sections += [(describe.graph_text(ir), "intuit"), ("CPTs:\n" + describe.cpt_text(ir), "intuit"),
-                     (describe.table_text(ir, intuition.table), "intuit")]
+                     (describe.table_text(ir, table), "intuit")]
     if args.dot:
-        sections.append((describe.graph_dot(intuition.ir), None))
+        sections.append((describe.graph_dot(ir), None))
     if args.kernel:
         sections.append((intuition.kernel_source.rstrip(), "python"))
     if obs is not None:
+        from shire_dsl.explain.trace import trace
+
         row = _obs_row(intuition, obs)
         try:
             sections.append((trace(intuition, row).render(), "intuit"))
@@ -206,6 +205,23 @@ def _inspect_one(path: Path, args: argparse.Namespace, obs: list[float] | None) 
             return 1
     _emit("\n\n".join(_coloured(text, language) for text, language in sections))
     return 0
+
+
+def _inspect_target(path: Path, args: argparse.Namespace, obs: list[float] | None):
+    """(IR, table, compiled intuition or None). The kernel is built (torch) only for --kernel
+    and --obs; the graph, the CPTs and the table come from the checker and exact inference."""
+    kwargs = env_kwargs.parse(args.env_kwargs)
+    if args.kernel or obs is not None:
+        from shire_dsl.guide import load
+
+        intuition = load(path, env_kwargs=kwargs)
+        return intuition.ir, intuition.table, intuition
+    from shire_dsl.compiler.infer import exact_table
+    from shire_dsl.compiler.ir import lower
+    from shire_dsl.lang import check_file
+
+    ir = lower(check_file(path, kwargs))
+    return ir, exact_table(ir), None
 
 
 def _coloured(text: str, language: str | None) -> str:

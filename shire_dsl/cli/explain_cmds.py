@@ -10,7 +10,7 @@ from pathlib import Path
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS
 from shire_dsl.cli.vocab import add_format, add_out, add_quiet
-from shire_dsl.io import runlog
+from shire_dsl.io import rundir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,7 +90,7 @@ def _run_env(run_dir: str) -> str:
     from shire_dsl.ppo.config import ConfigError, load_saved_config
 
     try:
-        return load_saved_config(Path(run_dir) / runlog.CONFIG_FILE).env_id
+        return load_saved_config(Path(run_dir) / rundir.CONFIG_FILE).env_id
     except ConfigError as exc:
         raise UsageError(f"{run_dir}: {exc}") from None
 
@@ -107,9 +107,9 @@ def run_explain(args: argparse.Namespace) -> int:
     if len(args.run_dirs) > 2:
         raise UsageError("explain takes one or two run directories")
     for d in args.run_dirs:
-        if not (Path(d) / runlog.CONFIG_FILE).is_file():
+        if not (Path(d) / rundir.CONFIG_FILE).is_file():
             raise UsageError(f"{d}: not a run directory (no config.toml)")
-        if not (Path(d) / runlog.CHECKPOINT_FILE).is_file():
+        if not (Path(d) / rundir.CHECKPOINT_FILE).is_file():
             raise UsageError(f"{d}: the run has no checkpoint yet")
     envs = {d: _run_env(d) for d in args.run_dirs}
     if len(set(envs.values())) > 1:

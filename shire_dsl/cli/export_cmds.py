@@ -8,7 +8,7 @@ from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.vocab import add_quiet, alias
-from shire_dsl.io import runlog
+from shire_dsl.io import rundir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,7 +67,7 @@ def run_export(args: argparse.Namespace) -> int:
     )
     from shire_dsl.ppo.config import ConfigError
 
-    if not (Path(args.run_dir) / runlog.CONFIG_FILE).is_file():
+    if not (Path(args.run_dir) / rundir.CONFIG_FILE).is_file():
         raise UsageError(f"{args.run_dir}: not a run directory (no config.toml)")
     try:
         agent = load_agent(args.run_dir, env_kwargs.parse(args.env_kwargs))

@@ -106,7 +106,7 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def _table_warnings(checked) -> list:
-    # Imported here: it compiles (torch), which a file with errors never needs.
+    # Imported here: it infers the table, which a file with errors never needs.
     from shire_dsl.explain.diagnose import unreachable_q
 
     return unreachable_q(checked)

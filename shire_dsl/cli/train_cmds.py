@@ -12,7 +12,7 @@ from typing import Any
 from shire_dsl import registry
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.vocab import add_format, add_out, add_quiet
-from shire_dsl.io import runlog
+from shire_dsl.io import rundir
 
 # Flags that change the config; --resume continues with the saved config, so not with these.
 _CONFIG_FLAGS = ("env", "env_kwargs", "hyperparams", "hyperparams_key", "intuition", "intuition_coef",
@@ -210,7 +210,7 @@ def run_train(args: argparse.Namespace) -> int:
     run_dir = Path(args.out) if args.out else _default_run_dir(
         config.env_id, config.intuition, config.seed
     )
-    if (run_dir / runlog.METRICS_FILE).exists():
+    if (run_dir / rundir.METRICS_FILE).exists():
         raise UsageError(f"--out {run_dir}: already holds a run (use --resume {run_dir})")
     return _train(config, aux, run_dir, resume=False, quiet=args.quiet)
 
@@ -223,10 +223,10 @@ def _resume(args: argparse.Namespace) -> int:
         flags = ", ".join("--" + f.replace("_", "-") for f in given)
         raise UsageError(f"--resume continues with the run's saved config; drop {flags}")
     run_dir = Path(args.resume)
-    if not (run_dir / runlog.CONFIG_FILE).is_file():
+    if not (run_dir / rundir.CONFIG_FILE).is_file():
         raise UsageError(f"--resume {run_dir}: not a run directory (no config.toml)")
     try:
-        config = load_saved_config(run_dir / runlog.CONFIG_FILE)
+        config = load_saved_config(run_dir / rundir.CONFIG_FILE)
     except ConfigError as exc:
         raise UsageError(f"config: {exc}") from None
     aux = load_intuition(config.intuition, config.env_kwargs) if config.intuition else None
@@ -336,7 +336,7 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise UsageError("--episodes must be >= 1")
     run_dir = Path(args.run_dir)
-    if not (run_dir / runlog.CONFIG_FILE).is_file():
+    if not (run_dir / rundir.CONFIG_FILE).is_file():
         raise UsageError(f"{run_dir}: not a run directory (no config.toml)")
     try:
         agent = load_agent(run_dir, env_kwargs.parse(args.env_kwargs))

@@ -2,9 +2,31 @@
 
 The training-time object built on it, :class:`shire_dsl.guide.IntuitionLoss`, lives in
 :mod:`shire_dsl.guide`; this package knows nothing of losses or training.
+
+Re-exports only. Names load on first use (PEP 562): ``ir`` and ``infer`` are numpy only, and
+``shire check`` and ``shire inspect`` read the table through them without importing torch.
 """
 
-from shire_dsl.compiler.build import CompiledIntuition, compile_checked
-from shire_dsl.compiler.runtime import ObservationError
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_WHERE = {
+    "CompiledIntuition": "shire_dsl.compiler.build",
+    "compile_checked": "shire_dsl.compiler.build",
+    "ObservationError": "shire_dsl.compiler.runtime",
+}
 
 __all__ = ["CompiledIntuition", "ObservationError", "compile_checked"]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from shire_dsl.compiler.build import CompiledIntuition, compile_checked
+    from shire_dsl.compiler.runtime import ObservationError
+
+
+def __getattr__(name: str) -> Any:
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module 'shire_dsl.compiler' has no attribute {name!r}")
+    return getattr(importlib.import_module(where), name)

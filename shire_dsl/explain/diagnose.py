@@ -30,7 +30,7 @@ def unreachable_q(checked: CheckedIntuition, table=None) -> list[Diagnostic]:
     ``UNREACHABLE_SHARE`` of q on configurations no env action produces; else nothing.
 
     ``table`` is q as [n_evidence, n_configs] (a tensor or array); by default it is
-    compiled from ``checked`` by ``shire_dsl.compiler.compile_checked``.
+    inferred from ``checked`` (``compiler.infer``, numpy only: no kernel, no torch).
     """
     amap = checked.action_map
     if not isinstance(amap, DiscreteActionMap):  # every sign pattern is some Box action
@@ -42,9 +42,10 @@ def unreachable_q(checked: CheckedIntuition, table=None) -> list[Diagnostic]:
     if not unreached:
         return []
     if table is None:
-        from shire_dsl.compiler import compile_checked
+        from shire_dsl.compiler.infer import exact_table
+        from shire_dsl.compiler.ir import lower
 
-        table = compile_checked(checked).table
+        table = exact_table(lower(checked))
     states_of = {n: checked.node(n).states for n in names}
     ev_names = [s.name for s in checked.states]
     ev_cards = [len(s.states) for s in checked.states]

@@ -1,17 +1,6 @@
-"""A run directory: config, metrics.csv, result.json, checkpoints, TensorBoard, progress.
-
-Layout::
-
-    RUN/config.toml      the resolved config (re-run it with --config)
-    RUN/metrics.csv      one row per update
-    RUN/trust.csv        per update, the trust of every evidence row (runs with trust)
-    RUN/result.json      solved or not, steps and seconds to solve, final evaluation
-    RUN/checkpoint.pt    the latest checkpoint, replaced atomically
-    RUN/tb/              TensorBoard logs, when enabled
-    RUN.log              the console output, beside RUN (runs a grid starts)
-
-A committed grid keeps ``metrics.csv`` and ``trust.csv`` as ``.gz`` (``shire bench
---pack``); :func:`log_path` finds whichever is there. These names are defined here only.
+"""Writing and reading a run's files: metrics.csv, checkpoints, result.json, TensorBoard,
+progress. The layout (the file names, where a packed log is) is :mod:`shire_dsl.io.rundir`'s;
+its names are re-exported here for the trainer, which writes them all.
 
 Every update appends its metrics row first and writes the checkpoint after, so a kill
 between the two leaves a row the checkpoint does not know; ``--resume`` drops rows past
@@ -32,6 +21,17 @@ from typing import Any
 import torch
 
 from shire_dsl.io.fsio import AppendFile, write_atomic
+from shire_dsl.io.rundir import (  # noqa: F401 - re-exported: the trainer writes these files
+    CHECKPOINT_FILE,
+    CONFIG_FILE,
+    METRICS_FILE,
+    PACKED_SUFFIX,
+    RESULT_FILE,
+    TRUST_FILE,
+    console_log,
+    log_path,
+    read_log,
+)
 
 METRICS_COLUMNS = (
     "update", "steps", "wall_s", "episodes", "ep_return_mean", "ep_length_mean",
@@ -40,38 +40,6 @@ METRICS_COLUMNS = (
 )
 # Columns that depend on the clock; everything else is a function of seed and config.
 TIMING_COLUMNS = ("wall_s", "sps")
-
-CONFIG_FILE = "config.toml"
-METRICS_FILE = "metrics.csv"
-TRUST_FILE = "trust.csv"  # per update: the trust of every evidence row (runs with trust)
-RESULT_FILE = "result.json"
-CHECKPOINT_FILE = "checkpoint.pt"
-PACKED_SUFFIX = ".gz"  # metrics.csv / trust.csv as a packed grid keeps them
-
-
-def log_path(run_dir: str | Path, name: str) -> Path:
-    """RUN/NAME, or RUN/NAME.gz where only the packed copy is there."""
-    plain = Path(run_dir) / name
-    packed = plain.with_name(name + PACKED_SUFFIX)
-    return packed if not plain.exists() and packed.exists() else plain
-
-
-def read_log(run_dir: str | Path, name: str) -> str | None:
-    """The text of RUN/NAME (or its packed copy), None if neither is there."""
-    path = log_path(run_dir, name)
-    if not path.exists():
-        return None
-    if path.suffix == PACKED_SUFFIX:
-        import gzip
-
-        return gzip.decompress(path.read_bytes()).decode("utf-8")
-    return path.read_text(encoding="utf-8")
-
-
-def console_log(run_dir: str | Path) -> Path:
-    """Where a grid writes a run's console output: RUN.log, beside the run directory."""
-    run_dir = Path(run_dir)
-    return run_dir.parent / f"{run_dir.name}.log"
 
 
 def _fmt(value: Any) -> str:

@@ -33,8 +33,8 @@ def diagnostics(text: str, file: str) -> list[dict[str, object]]:
 
 
 def _table_warnings(checked) -> list[Diagnostic]:
-    # As `shire check` does: rows of the compiled table no observation can reach. It
-    # compiles (torch), which only a file without errors gets to.
+    # As `shire check` does: rows of the table q that put their weight where no env action
+    # goes. It infers the table, which only a file without errors gets to.
     from shire_dsl.explain.diagnose import unreachable_q
 
     return list(unreachable_q(checked))
