@@ -14,7 +14,7 @@ from shire_dsl import registry
 from shire_dsl.cli import main
 from shire_dsl.explain import ComboStats, Explanation, evidence_names, render, rollout_intuition
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 INTUITIONS = ROOT / "intuitions"
 
 # file -> (episodes, check on (intuition returns, random returns))

@@ -16,7 +16,7 @@ from shire_dsl.guide.trust import IntuitionTrust, TrustSettings
 from shire_dsl.lang import check_source
 from shire_dsl.lang.format import format_source
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # Always push left: right where the pole falls to the left (lean < 0), wrong where it falls
 # to the right. The state on the cart's position says nothing about that.
