@@ -108,6 +108,29 @@ def test_table2_ratio():
     assert "| CartPole | 2 | 0.250 | 223 | 892× |" in text
 
 
+# The fast tier's grid: one seed, one 256-step rollout (the slow tier runs TINY's two seeds).
+ONE_ROLLOUT = ["--rows", "cartpole", "--variants", "vanilla", "--steps", "CartPole-v1=256",
+               "--set", "CartPole-v1:num_envs=1", "--set", "CartPole-v1:num_steps=256",
+               "--set", "CartPole-v1:batch_size=64", "--set", "CartPole-v1:n_epochs=1",
+               "--set", "CartPole-v1:final_eval_episodes=1"]
+
+
+def test_a_one_seed_grid_runs_records_writes_its_tables_and_skips(tmp_path: Path, capsys):
+    out = tmp_path / "grid"
+    args = ["bench", *ONE_ROLLOUT, "--seeds", "1", "--out", str(out),
+            "--overhead", str(tmp_path / "none.json")]
+    assert main(args) == 0
+    recs = read_records(out / "runs.jsonl")
+    assert list(recs) == ["CartPole-v1__vanilla__s0"]
+    assert recs["CartPole-v1__vanilla__s0"]["total_steps"] == 256
+    assert (out / "runs" / "CartPole-v1__vanilla__s0" / "result.json").exists()
+    assert (out / "table1.md").exists() and (out / "learning_curves.png").exists()
+    capsys.readouterr()
+    assert main(args) == 0  # recorded: nothing runs again
+    assert "0 run(s) finished now, 1 skipped" in capsys.readouterr().out
+
+
+@pytest.mark.slow
 def test_tiny_grid_runs_records_and_skips(tmp_path: Path, capsys):
     out = tmp_path / "grid"
     args = ["bench", *TINY, "--seeds", "2", "--out", str(out), "--workers", "2",
@@ -152,6 +175,7 @@ def test_tiny_grid_runs_records_and_skips(tmp_path: Path, capsys):
     assert "CartPole-v1__vanilla__s0/metrics.csv does not exist" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_killed_grid_resumes_without_losing_finished_runs(tmp_path: Path):
     out = tmp_path / "grid"
     cmd = [sys.executable, "-m", "shire_dsl", "bench", "--rows", "cartpole", "--variants",
@@ -196,6 +220,7 @@ def test_a_bad_set_value_stops_the_grid_before_any_run(tmp_path: Path, item, cap
     assert not (tmp_path / "runs").exists()  # nothing was started
 
 
+@pytest.mark.slow
 def test_ray_executor_on_a_local_instance(tmp_path: Path):
     pytest.importorskip("ray")
     out = tmp_path / "grid"

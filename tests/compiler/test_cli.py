@@ -72,6 +72,7 @@ def test_table_file_and_standalone_kernel_module(compiled):
         assert it.name == module.NAME and it.env_id == module.ENV_ID
 
 
+@pytest.mark.slow
 def test_big_tables_are_read_from_the_pt_file(tmp_path):
     out = tmp_path / "k"
     assert main(["compile", str(NET["functions"]), "-o", str(out), "-q"]) == 0

@@ -14,6 +14,7 @@ from shire_dsl.compiler.reference import encode_sample
 from shire_dsl.guide import compile_source
 from shire_dsl.lang.functions import FUNCTIONS
 from tests.compiler.helpers import kernel_values
+from tests.profiles import examples
 
 NAMES = ["a", "b", "c", "d"]
 NUMERIC = {name: f for name, f in FUNCTIONS.items() if name not in ("where", "select")}
@@ -53,7 +54,7 @@ def condition(depth: int):
     )
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(80), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(numeric(3), condition(2), st.integers(0, 2**31 - 1))
 def test_random_expressions_match_the_reference(expr, cond, seed):
     text = f"""intuition expr for "CartPole-v1" {{
@@ -103,7 +104,7 @@ def test_random_expressions_match_the_reference(expr, cond, seed):
         assert got.tolist() == want
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(condition(2), condition(1), st.integers(0, 2**31 - 1))
 def test_random_soft_cases_match_the_reference(first, second, seed):
     text = f"""intuition soft for "CartPole-v1" {{

@@ -15,6 +15,7 @@ from shire_dsl.guide import compile_source, load
 from shire_dsl.io.bif import pgmpy_table, to_pgmpy
 from shire_dsl.lang import check_file
 from tests.compiler.helpers import SHIPPED, TEST_NETS, random_obs
+from tests.profiles import examples
 
 SMALL_NETS = [p for p in TEST_NETS if p.stem != "functions"]  # that one has 331776 rows
 
@@ -129,7 +130,7 @@ def random_nets(draw):
     return "\n".join(lines) + "\n"
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(random_nets())
 def test_random_nets_match_pgmpy_and_the_kernel_uses_the_table(text):
     it = compile_source(text, "rnd.intuit")

@@ -57,7 +57,8 @@ def test_rollout_bad_flags_exit_2(tmp_path):
     assert main(["rollout", str(tmp_path / "nope.intuit")]) == 2
 
 
-COMMON = ["--env", "CartPole-v1", "--steps", "6000", "--seed", "3", "-q",
+# explain reads whatever a run holds, so the runs it reads are short ones.
+COMMON = ["--env", "CartPole-v1", "--steps", "2048", "--seed", "3", "-q",
           "--set", "final_eval_episodes=0"]
 
 
@@ -75,7 +76,7 @@ def two_runs(tmp_path_factory) -> tuple[Path, Path]:
 def angle_run(tmp_path_factory) -> Path:
     """A SHIRE run on cartpole.intuit: not the shipped default (cartpole_angvel.intuit)."""
     run = tmp_path_factory.mktemp("runs") / "angle"
-    assert main(["train", *COMMON, "--steps", "3000", "--intuition", "cartpole",
+    assert main(["train", *COMMON, "--steps", "1024", "--intuition", "cartpole",
                  "--out", str(run)]) == 0
     return run
 
@@ -194,6 +195,7 @@ def test_explain_json_accounts_for_every_step(two_runs, capsys):
     assert 0.0 <= ex["agreement"] <= 1.0
 
 
+@pytest.mark.slow
 def test_a_strong_intuition_coefficient_makes_the_policy_follow_it(tmp_path, capsys):
     run = tmp_path / "follow"
     assert main(["train", "--env", "CartPole-v1", "--steps", "3000", "--seed", "0", "-q",

@@ -158,6 +158,7 @@ def half_left_run(tmp_path_factory) -> Path:
     return run
 
 
+@pytest.mark.slow
 def test_suggest_cli_splits_the_half_wrong_row_on_the_pole(half_left_run, capsys, tmp_path):
     out = tmp_path / "refined.intuit"
     assert main(["explain", str(half_left_run), "--suggest", "--episodes", "30",
@@ -176,9 +177,10 @@ def test_suggest_cli_splits_the_half_wrong_row_on_the_pole(half_left_run, capsys
     assert len(refined.states) == 2
 
 
-def test_suggest_usage_errors(half_left_run, tmp_path):
-    assert main(["explain", str(half_left_run), "--suggest-out", str(tmp_path / "x")]) == 2
-    assert main(["explain", str(half_left_run), str(half_left_run), "--suggest"]) == 2
+def test_suggest_usage_errors(tmp_path):
+    run = str(tmp_path)  # the flags are refused before the run is read: any directory will do
+    assert main(["explain", run, "--suggest-out", str(tmp_path / "x")]) == 2
+    assert main(["explain", run, run, "--suggest"]) == 2
 
 
 def test_a_node_that_reads_only_some_of_the_rows_states_is_not_split():

@@ -23,6 +23,7 @@ from shire_dsl.guide import compile_source
 from shire_dsl.lang import ShireError, check, check_source, parse
 from shire_dsl.lang.format import format_tree
 from shire_dsl.lang.limits import MAX_NESTING
+from tests.profiles import examples
 
 TEMPLATE = '''intuition deep for "CartPole-v1" {
   observe x = obs[0], w = obs[3]
@@ -93,7 +94,7 @@ def _check(text: str):
         return None
 
 
-MANY = settings(max_examples=1000, deadline=None,
+MANY = settings(max_examples=examples(1000), deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -113,7 +114,7 @@ def test_check_and_fmt_answer_any_expression(text: str):
     assert parse(formatted) == tree  # the formatter keeps the tree at any depth it accepts
 
 
-@settings(max_examples=200, deadline=None,
+@settings(max_examples=examples(200, dev=8), deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(programs())
 def test_compile_and_trace_whatever_the_checker_accepts(text: str):
@@ -134,7 +135,7 @@ def test_compile_and_trace_whatever_the_checker_accepts(text: str):
     assert t.render().startswith("trace of deep for CartPole-v1")
 
 
-@settings(max_examples=30, deadline=None,
+@settings(max_examples=examples(30, dev=4), deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(programs())
 def test_the_cli_commands_exit_0_or_1(text: str):

@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from shire_dsl.cli import main
 from shire_dsl.lang import format_source, parse
 from tests.lang.strategies import programs
+from tests.profiles import examples
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "intuitions").glob("*.intuit"))
@@ -23,7 +24,7 @@ def test_shipped_files_are_canonical(path: Path):
     assert format_source(text) == text
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(400), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(programs())
 def test_format_round_trip(text: str):
     tree = parse(text)

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from shire_dsl.guide import compile_source
 from shire_dsl.lang.functions import FUNCTIONS, _wrap, fold
 from shire_dsl.lang.parser import parse
+from tests.profiles import examples
 
 
 def _expr(text: str):
@@ -29,7 +30,7 @@ def test_fold(text, value):
     assert fold(_expr(text)) == pytest.approx(value)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.floats(-1e6, 1e6, allow_nan=False))
 def test_wrap_stays_in_half_open_interval(x):
     assert -math.pi <= _wrap(x) < math.pi

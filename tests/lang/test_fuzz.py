@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from shire_dsl.lang import ShireError, check_source
 from tests.lang.strategies import programs
+from tests.profiles import examples
 
 ROOT = Path(__file__).resolve().parents[2]
 SEEDS = [p.read_text() for p in sorted((ROOT / "intuitions").glob("*.intuit"))]
@@ -55,7 +56,7 @@ def mutated(draw) -> str:
     return text
 
 
-FUZZ = settings(max_examples=2500, deadline=None,
+FUZZ = settings(max_examples=examples(2500), deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -65,19 +66,19 @@ def test_mutated_files_only_raise_shire_errors(text: str):
     _run(text)
 
 
-@settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(1000), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.sampled_from(TOKENS), max_size=40).map(" ".join))
 def test_token_soup_only_raises_shire_errors(text: str):
     _run(text)
 
 
-@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(500), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.text(max_size=200))
 def test_arbitrary_text_only_raises_shire_errors(text: str):
     _run(text)
 
 
-@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(500), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(programs())
 # found by CI: a repeated node name whose first declaration has a bad parent reached the
 # table-size check, which then looked up the parent's cardinality (KeyError)

@@ -121,6 +121,7 @@ def test_aux_enters_the_update_and_detached_aux_changes_nothing():
     assert attached.result["intuition_coef"] == 5.0
 
 
+@pytest.mark.slow
 def test_large_coefficient_drives_agreement_to_one():
     out = train(_short(total_steps=8192, intuition_coef=50.0, anneal_lr=False),
                 aux=CartPoleLeanAux())
@@ -140,6 +141,7 @@ def test_coefficient_comes_from_the_aux_object_unless_overridden():
     assert [r["intuition_coef"] for r in out.metrics] == [2.0] * 4
 
 
+@pytest.mark.slow
 def test_ppo_learns_cartpole():
     out = train(resolve_config("CartPole-v1", overrides=dict(total_steps=20_000,
                                                            final_eval_episodes=10)))

@@ -19,6 +19,7 @@ from shire_dsl.ppo.config import (
     parse_override,
     read_config_file,
 )
+from tests.profiles import examples
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -102,7 +103,7 @@ def test_unset_fields_round_trip_as_comments(tmp_path):
 
 
 @given(st.text(alphabet=st.characters(blacklist_categories=("Cs",)), min_size=1))
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 def test_any_string_round_trips(text):
     config = make_config({"env_id": text, "intuition": text})
     assert make_config(tomllib.loads(config_to_toml(config))) == config

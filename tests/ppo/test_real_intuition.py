@@ -98,6 +98,7 @@ def test_compiled_cartpole_intuition_pulls_on_the_actor_only():
     ppo.envs.close()
 
 
+@pytest.mark.slow
 def test_compiled_cartpole_intuition_with_a_large_coefficient_drives_agreement_to_one():
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=8192, intuition_coef=50.0, anneal_lr=False, final_eval_episodes=0))

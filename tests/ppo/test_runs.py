@@ -74,6 +74,7 @@ def test_metrics_rows_are_durable_before_the_checkpoint_that_claims_them(tmp_pat
                       "sync metrics.csv", "checkpoint 4 after row 4"]
 
 
+@pytest.mark.slow
 def test_solved_protocol_confirms_with_evaluation_and_stops(tmp_path):
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=40_000, solved_reward=60.0, stop_on_solve=True, solve_eval_episodes=20,
@@ -89,6 +90,7 @@ def test_solved_protocol_confirms_with_evaluation_and_stops(tmp_path):
         "steps_to_solve"]
 
 
+@pytest.mark.slow
 def test_failed_checks_are_spaced_and_unreachable_thresholds_never_check(monkeypatch):
     calls = []
 
@@ -136,6 +138,7 @@ def _comparable(rows):
     return [{k: same(v) for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
 
 
+@pytest.mark.slow
 def test_same_seed_same_metrics_csv(tmp_path):
     cfg = resolve_config("CartPole-v1", overrides=dict(total_steps=3072, final_eval_episodes=2,
                                                        seed=11))
@@ -163,6 +166,7 @@ def _rows_in(path: Path) -> int:
         return 0
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_loses_and_duplicates_no_rows(tmp_path):
     run = tmp_path / "run"
     base = [sys.executable, "-m", "shire_dsl", "train"]

@@ -40,6 +40,7 @@ def test_wrong_intuition_with_trust_learns_and_without_does_not():
     assert all(r["trust_mean"] is None for o in without for r in o.metrics)
 
 
+@pytest.mark.slow
 def test_trust_is_logged_checkpointed_and_survives_resume(tmp_path: Path):
     run = tmp_path / "run"
     args = ["train", "--env", "CartPole-v1", "--intuition", str(SWAPPED), "--steps", "4096",
@@ -71,6 +72,7 @@ def test_trust_is_logged_checkpointed_and_survives_resume(tmp_path: Path):
     assert again[:17] == rows  # what was written before stays as it was
 
 
+@pytest.mark.slow
 def test_until_reward_lets_go_once_the_last_ten_episodes_reach_it():
     """A threshold a random CartPole policy's last ten episodes cross early: the
     coefficient is on at first, then 0 for good."""

@@ -352,6 +352,7 @@ def test_until_reward_reads_the_same_window_as_shire_train():
         model.learn(32, callback=IntuitionCallback(schedule="until_reward:1:500"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra", [[], ["--normalize"]])
 def test_the_sb3_example_runs_end_to_end(tmp_path, extra):
     import subprocess

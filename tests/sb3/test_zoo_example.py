@@ -65,6 +65,7 @@ def test_shire_train_reads_the_same_file(env_id, capsys):
     assert f"{stem}.intuit" in out.split("intuition = ")[1].splitlines()[0]
 
 
+@pytest.mark.slow
 def test_the_zoo_runs_it_when_installed(tmp_path):
     pytest.importorskip("rl_zoo3")
     argv = [*COMMAND.split()[1:], "-n", "256", "--eval-freq", "-1", "-f", str(tmp_path), "--seed", "0"]
