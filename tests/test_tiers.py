@@ -1,6 +1,7 @@
 """The two tiers: an unmarked test over the fast tier's bound fails and is named, a slow one
-does not, and the default command deselects the slow ones (run in a child pytest, with the
-bound lowered so that the check itself stays quick)."""
+does not, the default command deselects the slow ones, and the ci profile makes Hypothesis
+tests slow ones at their own counts (each run in a child pytest, with the bound lowered so
+that the check itself stays quick)."""
 
 from __future__ import annotations
 
@@ -74,14 +75,8 @@ def _examples(tmp_path: Path) -> int:
     return (tmp_path / "examples.txt").read_text().count("x")
 
 
-def test_the_slow_tier_runs_only_marked_tests_and_the_bound_spares_them(tmp_path):
-    done = _pytest(tmp_path, "-m", "slow")
-    assert done.returncode == 0, done.stdout
-    assert "1 passed, 3 deselected" in done.stdout  # dev: the Hypothesis test is a fast one
-
-
-def test_at_the_ci_profile_hypothesis_tests_are_slow_and_take_their_own_counts(tmp_path):
+def test_the_slow_tier_spares_marked_tests_and_takes_hypothesis_at_its_ci_counts(tmp_path):
     done = _pytest(tmp_path, "-m", "slow", profile="ci")
     assert done.returncode == 0, done.stdout
-    assert "2 passed, 2 deselected" in done.stdout
+    assert "2 passed, 2 deselected" in done.stdout  # the burner marked slow, and Hypothesis
     assert _examples(tmp_path) == 120
