@@ -27,10 +27,19 @@ def _checkout_version() -> str:
     return str(project.get("version", "0+unknown")) if project.get("name") == "shire-dsl" else "0+unknown"
 
 
-__version__ = _version()
-
 if TYPE_CHECKING:  # pragma: no cover
     from shire_dsl.guide import IntuitionLoss
+
+    __version__: str
+
+
+def __getattr__(name: str) -> Any:
+    # The version is read on first use: importing importlib.metadata is a tenth of what
+    # `shire check` costs, and only --version, the language server and the kernels need it.
+    if name == "__version__":
+        globals()[name] = value = _version()
+        return value
+    raise AttributeError(f"module 'shire_dsl' has no attribute {name!r}")
 
 
 def load(path: Any, env_kwargs: dict[str, Any] | None = None) -> IntuitionLoss:
