@@ -65,9 +65,9 @@ from shire_dsl.lang.model import TRUST_KINDS
 # critic: a per-sample verdict, the per-row one refined by a learned head (guide/critic.py).
 # returns: the intuition judged as a policy by its return (guide/returns.py).
 # The list itself is the language's (lang/model.py).
-# What a loss clause without a trust option gets, chosen on the tuning seeds (CartPole:
-# right, partly wrong and all wrong files; benchmarks/results/trust_tuning/TUNING.md).
-DEFAULT_KIND = "gated"
+# What a loss clause without a trust option gets, chosen on CartPole's tuning seeds (right,
+# partly wrong and all wrong files; benchmarks/results/returns_tuning/TUNING.md).
+DEFAULT_KIND = "returns"
 
 # Pseudo-samples of unit variance in a row's residual variance (see Trust._compute).
 VARIANCE_PRIOR = 10.0
@@ -96,7 +96,7 @@ class TrustSettings:
     # a pull that has not improved the student's return by ``progress`` of |R_T - R_0| for
     # ``patience`` of the step budget (None: never).
     ablate: bool = False
-    patience: float | None = None
+    patience: float | None = 0.05
     progress: float = 0.05
 
     def __post_init__(self) -> None:
