@@ -16,8 +16,10 @@ The loss columns are pre-scaled so that one mean over ``[B, loss_columns]`` is t
 (a minibatch slices and divides nothing), and every loss is linear in its rows, so a
 per-sample weight (trust) multiplies a sample's loss columns once per rollout.
 
-Loss forms (``LossSpec.row_kind``), with t_j = 2 q_j - 1 per hinge column j (one column
-for a two-state node, one per state, weight w / S, for a node with S > 2 states) and the
+Loss forms (``LossSpec.row_kind``), with hinge columns j (one for a two-state node, one per
+state, weight w / S, for a node with S > 2 states), the target's lean t_j = (S q_j - 1) / (S - 1)
+(state j's q less the mean of the node's other states: 2 q_j - 1 for S = 2, and 0 where the
+node is uniform, so that a row with no opinion pulls on nothing for every S) and the
 policy's score z_j = 2 p_j - 1:
 
 - ``affine``: hinge on Discrete actions with MARGIN >= 1 >= |z|: no term clips, so the loss
@@ -47,6 +49,9 @@ from shire_dsl.lang import radix
 # log(p) is taken of p clamped to at least this (cross-entropy loss).
 LOG_FLOOR = 1e-8
 _LOG_LOG_FLOOR = math.log(LOG_FLOOR)
+# A hinge column's lean |t| at or below this many epsilons of the rows' dtype is rounding,
+# not opinion (a uniform row summed over configurations or soft memberships is a few off).
+LEAN_ULPS = 64
 
 
 _SQRT2 = math.sqrt(2.0)
@@ -71,15 +76,16 @@ class LossSpec:
         return math.prod(self.node_sizes)
 
     @property
-    def columns(self) -> tuple[tuple[int, int, float], ...]:
-        """Hinge columns (action node, state, weight): one for a two-state node, whose
-        one-vs-rest terms are equal (the paper's binary hinge), else one per state."""
+    def columns(self) -> tuple[tuple[int, int, float, int], ...]:
+        """Hinge columns (action node, state, weight, the node's states): one for a
+        two-state node, whose one-vs-rest terms are equal (the paper's binary hinge), else
+        one per state."""
         out = []
         for k, (size, w) in enumerate(zip(self.node_sizes, self.node_weights, strict=True)):
             if size == 2:
-                out.append((k, 1, w))
+                out.append((k, 1, w, 2))
             else:
-                out.extend((k, j, w / size) for j in range(size))
+                out.extend((k, j, w / size, size) for j in range(size))
         return tuple(out)
 
     @property
@@ -114,10 +120,15 @@ class LossConstants:
         self.table = table.to(**f)
         digits = torch.as_tensor(radix.digit_table(spec.node_sizes), device=device)  # [C, K]
         cols = spec.columns
-        node = torch.tensor([k for k, _, _ in cols], device=device, dtype=torch.long)
-        state = torch.tensor([j for _, j, _ in cols], device=device, dtype=torch.long)
+        node = torch.tensor([c[0] for c in cols], device=device, dtype=torch.long)
+        state = torch.tensor([c[1] for c in cols], device=device, dtype=torch.long)
         self.q_cols = (digits[:, node] == state).to(dtype)  # [N_CONFIGS, J]
-        self.col_weight = torch.tensor([w for _, _, w in cols], **f)
+        self.col_weight = torch.tensor([c[2] for c in cols], **f)
+        # t = q_j S / (S - 1) - 1 / (S - 1): for S = 2 the ops of 2 q - 1, bit for bit.
+        sizes = [c[3] for c in cols]
+        self.lean_scale = torch.tensor([s / (s - 1) for s in sizes], **f)
+        self.lean_shift = torch.tensor([1 / (s - 1) for s in sizes], **f)
+        self.lean_tol = LEAN_ULPS * torch.finfo(dtype).eps
         if spec.discrete_actions:
             self.config_to_action = preference.action_matrix(spec.action_configs, spec.n_configs, **f)
             self.action_to_config = self.config_to_action.T.contiguous()
@@ -139,7 +150,7 @@ class LossConstants:
         kind = self.spec.row_kind
         n = self.spec.loss_columns
         if kind in ("affine", "hinge"):
-            t = 2 * (q @ self.q_cols) - 1  # [B, J]
+            t = self.lean(q)  # [B, J]
             if kind == "affine":
                 c = self.spec.margin * (t.abs() * self.col_weight).sum(-1, keepdim=True)
                 return (c - (t * self.col_weight) @ self.score_cols.T) * n
@@ -148,6 +159,13 @@ class LossConstants:
         if kind == "ce_actions":
             return (self.renormalise(q) @ self.config_to_action) * -n
         return self.renormalise(q) * -n
+
+    def lean(self, q: torch.Tensor) -> torch.Tensor:
+        """t [B, J], the target's lean per hinge column (see the module doc). A state within
+        LEAN_ULPS rounding errors of uniform leans neither way: 1/S is inexact in floats, and a
+        node's marginal sums many configurations, so a uniform row's t is a few ulps off."""
+        t = (q @ self.q_cols) * self.lean_scale - self.lean_shift
+        return torch.where(t.abs() <= self.lean_tol, 0.0, t)
 
     def agreement_rows(self, q: torch.Tensor) -> torch.Tensor:
         """The agreement's targets for q [B, N_CONFIGS].

@@ -89,7 +89,7 @@ def _indicator(ir, k: int, dtype=torch.float64) -> torch.Tensor:
 
 
 def reference_loss(intuition, q: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-    """DESIGN.md's loss from q [B, C] and the policy's p [B, C], written the long way:
+    """docs/design.md's loss from q [B, C] and the policy's p [B, C], written the long way:
     the hinge one-vs-rest over every state of every action node (no two-state shortcut,
     no pre-scaled rows), the cross-entropy against q renormalised onto the reachable
     configurations. Differentiable in p."""
@@ -101,7 +101,8 @@ def reference_loss(intuition, q: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
         total = torch.zeros(len(q), dtype=p.dtype)
         for k, node in enumerate(ir.action_nodes):
             ind = _indicator(ir, k, p.dtype)
-            t = 2 * (q @ ind) - 1
+            qk = q @ ind
+            t = qk - (1 - qk) / (ind.shape[1] - 1)  # q_j less the mean of the other states
             z = 2 * (p @ ind) - 1
             per = t.abs() * torch.relu(loss.margin - torch.sign(t) * z)
             total = total + weights.get(node.name, 1.0) * per.mean(-1)

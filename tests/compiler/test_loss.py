@@ -35,14 +35,16 @@ def _indicator(ir, k: int) -> np.ndarray:
 
 
 def reference_hinge(it, q: np.ndarray, p: np.ndarray) -> float:
-    """DESIGN.md's hinge, one-vs-rest over every state of every action node (no shortcut)."""
+    """docs/design.md's hinge, one-vs-rest over every state of every action node (no
+    shortcut): each state's lean is its q less the mean q of the node's other states."""
     ir = it.ir
     loss = it.checked.loss
     weights = dict(loss.weights)
     total = np.zeros(len(q))
     for k, node in enumerate(ir.action_nodes):
         ind = _indicator(ir, k)
-        t = 2 * (q @ ind) - 1
+        qk = q @ ind
+        t = qk - (1 - qk) / (ind.shape[1] - 1)
         z = 2 * (p @ ind) - 1
         per = np.abs(t) * np.maximum(0, loss.margin - np.sign(t) * z)
         total += weights.get(node.name, 1.0) * per.mean(-1)
