@@ -98,3 +98,10 @@ def test_until_reward_over_n_episodes_is_the_window_and_formats_back():
     assert check_source(format_source(text)).loss == c.loss
     assert check_source(CARTPOLE.replace("until_reward 195", "linear 1000")).loss.schedule_window \
         is None
+
+
+def test_weights_under_cross_entropy_are_a_warning_since_they_are_ignored():
+    checked = check_source(CARTPOLE, "t.intuit")
+    assert [w.message for w in checked.warnings] == [
+        "cross_entropy ignores the weights: they apply only to the hinge loss"]
+    assert (checked.warnings[0].span.line, checked.warnings[0].span.column) == (13, 29)  # at the first weight

@@ -15,28 +15,7 @@ def run(ctx: Context, decl: ast.LossDecl | None, action_nodes: tuple[str, ...]) 
     coef = ctx.constant(decl.coef, "coef", nonnegative=True)
     if decl.margin is not None and decl.kind != "hinge":
         ctx.error("margin applies only to the hinge loss", decl.margin.span)
-    weights: dict[str, float] = {}
-    for w in decl.weights:
-        sym = ctx.symbols.get(w.node.name)
-        value = ctx.constant(w.value, f"weight of '{w.node.name}'", nonnegative=True)
-        if sym is None or sym.kind != "node":
-            if sym is None:
-                ctx.unknown(w.node.name, w.node.span, ("node",), "node", " in loss weight")
-            else:
-                ctx.error(f"loss weight for '{w.node.name}', which is "
-                          f"{kind_word(sym.kind)}", w.node.span,
-                          "weights apply to action nodes")
-            continue
-        if w.node.name not in action_nodes:
-            ctx.error(f"loss weight for '{w.node.name}', which is not an action node",
-                      w.node.span, "weights apply to the nodes the actions block maps onto"
-                      + (f": {', '.join(action_nodes)}" if action_nodes else ""))
-            continue
-        if w.node.name in weights:
-            ctx.error(f"weight for '{w.node.name}' is given twice", w.node.span)
-            continue
-        if value is not None:
-            weights[w.node.name] = value
+    weights = _weights(ctx, decl, action_nodes)
     schedule = decl.schedule or "constant"
     schedule_value = None
     if schedule == "constant" and decl.schedule_value is not None:
@@ -67,6 +46,38 @@ def run(ctx: Context, decl: ast.LossDecl | None, action_nodes: tuple[str, ...]) 
         trust_prior=trust.get("prior"),
         trust_rate=trust.get("rate"),
     )
+
+
+def _weights(ctx: Context, decl: ast.LossDecl, action_nodes: tuple[str, ...]
+             ) -> dict[str, float]:
+    """The per-node weights, each resolved against the action nodes."""
+    if decl.weights and decl.kind != "hinge":  # a warning: such files checked before
+        ctx.warning("cross_entropy ignores the weights: they apply only to the hinge loss",
+                    decl.weights[0].node.span, "cross_entropy compares q and p over joint "
+                    "configurations, not per node: drop the weights, or use hinge")
+    weights: dict[str, float] = {}
+    for w in decl.weights:
+        sym = ctx.symbols.get(w.node.name)
+        value = ctx.constant(w.value, f"weight of '{w.node.name}'", nonnegative=True)
+        if sym is None or sym.kind != "node":
+            if sym is None:
+                ctx.unknown(w.node.name, w.node.span, ("node",), "node", " in loss weight")
+            else:
+                ctx.error(f"loss weight for '{w.node.name}', which is "
+                          f"{kind_word(sym.kind)}", w.node.span,
+                          "weights apply to action nodes")
+            continue
+        if w.node.name not in action_nodes:
+            ctx.error(f"loss weight for '{w.node.name}', which is not an action node",
+                      w.node.span, "weights apply to the nodes the actions block maps onto"
+                      + (f": {', '.join(action_nodes)}" if action_nodes else ""))
+            continue
+        if w.node.name in weights:
+            ctx.error(f"weight for '{w.node.name}' is given twice", w.node.span)
+            continue
+        if value is not None:
+            weights[w.node.name] = value
+    return weights
 
 
 def _window(ctx: Context, decl: ast.LossDecl, schedule: str) -> int | None:
