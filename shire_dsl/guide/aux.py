@@ -62,6 +62,11 @@ class AuxiliaryLoss(Protocol):
     returns the rows to train on (each sample's loss columns scaled by its trust). PPO
     logs ``mean()`` and ``values()`` (per row, named by ``labels``) and checkpoints
     ``state_dict()`` / ``load_state_dict()``.
+
+    Optional ``loss_grad(rows, log_probs, probs, scale) -> (loss, d/d probs, d/d log_probs)``
+    of ``scale`` times the loss (one gradient None), for ``Discrete`` actions, without a
+    graph: PPO's closed-form head (``ppo/head.py``) adds it to its own gradient. Without it
+    PPO takes ``loss`` through autograd (the same numbers, to the last bit).
     """
 
     def prepare(self, raw_obs: torch.Tensor) -> torch.Tensor: ...

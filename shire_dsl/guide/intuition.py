@@ -57,6 +57,7 @@ class IntuitionLoss:
         self._constants: dict[tuple[torch.device, torch.dtype], LossConstants] = {}
         self._output_type = output_type(self.spec)
         self._loss = loss_function(self.spec, self.constants)
+        self._value_and_grad = None  # loss_grad's, made on first use
 
     # ------------------------------------------------------------ what it is
     @property
@@ -182,6 +183,18 @@ class IntuitionLoss:
         if type(output) is not self._output_type:
             output = self._output(output)
         return self._loss(rows, output)
+
+    def loss_grad(self, rows: torch.Tensor, log_probs: torch.Tensor, probs: torch.Tensor,
+                  scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """Discrete actions: the loss of ``rows`` under the normalised ``log_probs`` [B, n]
+        (``probs`` their exponentials), and the gradient of ``scale`` (a 0-dim tensor) times it
+        with respect to ``probs`` and to ``log_probs`` (one of them None), without a graph: for
+        a trainer that writes its own backward (our PPO's fused head)."""
+        if self._value_and_grad is None:
+            if not self.spec.discrete_actions:
+                raise TypeError(f"{self.env_id} has Box actions: loss_grad is for Discrete ones")
+            self._value_and_grad = loss_mod.discrete_value_and_grad(self.spec, self.constants)
+        return self._value_and_grad(rows, log_probs, probs, scale)
 
     def agreement(self, rows: torch.Tensor, output: PolicyOutput) -> torch.Tensor:
         """Share of confident rows where the policy's most likely action is one the

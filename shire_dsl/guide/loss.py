@@ -226,7 +226,7 @@ def loss_function(spec: LossSpec, constants: Constants, fused: bool = False) -> 
     saves at these sizes)."""
     if not (fused and spec.discrete_actions):
         return autograd_loss_function(spec, constants)
-    value_and_grad = _discrete_value_and_grad(spec, constants)
+    value_and_grad = discrete_value_and_grad(spec, constants)
     reference = autograd_loss_function(spec, constants)
 
     def fused_loss(rows, out):
@@ -244,7 +244,11 @@ class FusedDiscreteLoss(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, log_probs, rows, value_and_grad):
-        value, grad = value_and_grad(rows, log_probs.detach())
+        log_probs = log_probs.detach()
+        probs = log_probs.exp()
+        value, d_probs, grad = value_and_grad(rows, log_probs, probs,
+                                              torch.ones((), dtype=log_probs.dtype))
+        grad = d_probs * probs if grad is None else grad
         ctx.save_for_backward(grad)
         return value
 
@@ -254,42 +258,45 @@ class FusedDiscreteLoss(torch.autograd.Function):
         return grad * grad_output, None, None
 
 
-def _discrete_value_and_grad(spec: LossSpec, constants: Constants):
-    """(rows, log_probs) -> (loss, d loss / d log_probs) for a Discrete form; with
-    p = exp(log_probs), d/d log_probs = p * d/dp."""
+def discrete_value_and_grad(spec: LossSpec, constants: Constants):
+    """(rows, log_probs, probs, scale) -> (loss, d/d probs, d/d log_probs) of ``scale`` (a 0-dim
+    tensor) times a Discrete form's loss, without a graph; one of the two gradients is None
+    (hinge and cross-entropy over configurations read probs, cross-entropy over actions
+    log_probs). For a caller that writes its own backward (FusedDiscreteLoss, our PPO's fused
+    head), which multiplies d/d probs by probs (probs = exp(log_probs)). The operations are the
+    ones autograd runs for :func:`autograd_loss_function`, in its order and dtype, so that the
+    gradient is the same to the last bit (a bit's difference grows into another training)."""
     kind, n = spec.row_kind, spec.loss_columns
     if kind == "affine":  # mean(R p)
-        def affine(rows, logp):
-            p = logp.exp()
-            rp = rows[:, :n] * p
-            return rp.mean(), rp / rp.numel()
+        def affine(rows, logp, p, scale):
+            r = rows[:, :n]
+            return (r * p).mean(), r * (scale / r.numel()), None
         return affine
     if kind == "hinge":  # mean(relu(C - G z)), z = p @ S
         j = n // 2
 
-        def hinge(rows, logp):
-            p = logp.exp()
+        def hinge(rows, logp, p, scale):
             score = constants(rows.device, p.dtype).score_cols
             g = rows[:, j:n]
             h = rows[:, :j] - g * (p @ score)
-            dz = torch.where(h > 0, g, 0.0) / -h.numel()
-            return h.clamp_min(0.0).mean(), p * (dz @ score.T)
+            dz = torch.where(h > 0, (scale / h.numel()).neg(), 0.0).mul_(g)
+            return h.clamp_min(0.0).mean(), dz @ score.T, None
         return hinge
     if kind == "ce_actions":  # mean(R max(logp, log floor))
-        def ce_actions(rows, logp):
+        def ce_actions(rows, logp, p, scale):
             r = rows[:, :n]
             value = (r * logp.clamp_min(_LOG_LOG_FLOOR)).mean()
-            return value, torch.where(logp >= _LOG_LOG_FLOOR, r, 0.0) / r.numel()
+            return value, None, torch.where(logp >= _LOG_LOG_FLOOR, r * (scale / r.numel()), 0.0)
         return ce_actions
 
-    def ce_configs(rows, logp):  # mean(R log max(p A, floor))
-        p = logp.exp()
+    def ce_configs(rows, logp, p, scale):  # mean(R log max(p A, floor))
         to_config = constants(rows.device, p.dtype).action_to_config
         pc = p @ to_config
         r = rows[:, :n]
-        value = (r * torch.log(pc.clamp_min(LOG_FLOOR))).mean()
-        dpc = torch.where(pc >= LOG_FLOOR, r / pc.clamp_min(LOG_FLOOR), 0.0) / r.numel()
-        return value, p * (dpc @ to_config.T)
+        floored = pc.clamp_min(LOG_FLOOR)
+        value = (r * torch.log(floored)).mean()
+        dpc = torch.where(pc >= LOG_FLOOR, (r * (scale / r.numel())) / floored, 0.0)
+        return value, dpc @ to_config.T, None
     return ce_configs
 
 
@@ -365,4 +372,5 @@ def output_type(spec: LossSpec) -> type:
 
 
 __all__ = ["CONFIDENCE_MARGIN", "LOG_FLOOR", "FusedDiscreteLoss", "LossConstants", "LossSpec",
-           "agreement", "autograd_loss_function", "loss_function", "output_type"]
+           "agreement", "autograd_loss_function", "discrete_value_and_grad", "loss_function",
+           "output_type"]

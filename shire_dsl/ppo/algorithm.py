@@ -32,6 +32,7 @@ from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.step import IntuitionStep, Rollout
 from shire_dsl.ppo.config import PPOConfig
 from shire_dsl.ppo.envs import make_vec_env, space_info
+from shire_dsl.ppo.head import DiscreteHead, HeadInputs
 from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
 from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
 from shire_dsl.ppo.policy import ActorCritic
@@ -72,6 +73,7 @@ class PPO:
         self.rng = np.random.default_rng(c.seed)
         self.policy = ActorCritic(space, c.hidden_sizes, c.log_std_init)
         self.flat_param, self.flat_grad = self.policy.flatten_parameters()
+        self._fused = c.fused_update and space.discrete_actions  # the head is Categorical's
         self.optimizer = FlatAdam(self.flat_param, self.flat_grad, c.learning_rate, eps=c.adam_eps)
         self.obs_norm = ObsNormalizer(space.obs_shape, c.normalize_obs, c.obs_clip)
         self.reward_norm = RewardNormalizer(c.num_envs, c.gamma, c.normalize_reward, c.reward_clip)
@@ -255,20 +257,44 @@ class PPO:
                         entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
         """One gradient step; its loss terms and log-ratios (None: stopped at target KL)."""
         c, policy = self.config, self.policy
-        out = policy.actor_out(mb.obs)
+        out, value = policy.actor_out(mb.obs), policy.value(mb.obs)
+        # an auxiliary loss without a closed-form gradient takes the autograd path
+        fused = self._fused and (mb.rows is None or hasattr(self.intuition.aux, "loss_grad"))
+        loss = self._fused_loss if fused else self._autograd_loss
+        total, stacked, logratio = loss(mb, out, value, clip, coefs, entropy_grad)
+        if c.target_kl is not None:
+            with torch.no_grad():
+                approx_kl = ((logratio.exp() - 1.0) - logratio).mean().item()
+            if approx_kl > 1.5 * c.target_kl:
+                return None
+        self.flat_grad.zero_()
+        total.backward()
+        clip_grad_norm_(self.flat_grad, c.max_grad_norm)
+        self.optimizer.step()
+        return stacked, logratio
+
+    def _fused_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
+                    coefs: torch.Tensor, entropy_grad: bool):
+        """The loss of the policy's ``out`` and ``value`` as one
+        :class:`~shire_dsl.ppo.head.DiscreteHead` (closed-form gradient)."""
+        c = self.config
+        x = HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values, c.value_clip,
+                       clip, coefs, entropy_grad, mb.rows,
+                       None if mb.rows is None else self.intuition.aux.loss_grad,
+                       not c.intuition_detach)
+        return DiscreteHead.apply(out, value, x)
+
+    def _autograd_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
+                       coefs: torch.Tensor, entropy_grad: bool):
+        """The loss as plain autograd operations: (terms @ coefs, terms, log-ratios)."""
+        c, policy = self.config, self.policy
         new_logp, entropy, log_probs, probs = policy.log_prob_entropy(
             out, mb.actions, entropy_grad, want_probs=mb.rows is not None)
         logratio = new_logp - mb.old_logp
         ratio = logratio.exp()
-        if c.target_kl is not None:
-            with torch.no_grad():
-                approx_kl = ((ratio - 1.0) - logratio).mean().item()
-            if approx_kl > 1.5 * c.target_kl:
-                return None
         # the clipped surrogate, as a loss: max(-A r, -A clip(r, 1 - eps, 1 + eps))
         pg_loss = torch.max(mb.neg_adv * ratio,
                             mb.neg_adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean()
-        value = policy.value(mb.obs)
         if mb.old_values is not None:
             v_clipped = mb.old_values + (value - mb.old_values).clamp(-c.value_clip, c.value_clip)
             v_loss = torch.max((value - mb.returns).square(),
@@ -282,11 +308,7 @@ class PPO:
             with torch.set_grad_enabled(not c.intuition_detach):  # detach: same value, no gradient
                 terms.append(self.intuition.aux.loss(mb.rows, output))
         stacked = torch.stack(terms)
-        self.flat_grad.zero_()
-        (stacked @ coefs).backward()
-        clip_grad_norm_(self.flat_grad, c.max_grad_norm)
-        self.optimizer.step()
-        return stacked.detach(), logratio.detach()
+        return stacked @ coefs, stacked.detach(), logratio.detach()
 
     def _update_metrics(self, batch: dict[str, torch.Tensor], losses: list[torch.Tensor],
                         logratios: list[torch.Tensor], clip: float, lr: float) -> dict[str, float]:

@@ -69,6 +69,9 @@ class PPOConfig(BaseModel):
     max_grad_norm: float = Field(0.5, gt=0)
     target_kl: float | None = Field(None, gt=0, description="None: no early stop")
     norm_adv: bool = True
+    fused_update: bool = Field(
+        True, description="a Categorical policy's loss and gradient in closed form (ppo/head.py); "
+        "false: plain autograd, the same numbers to rounding")
 
     # Normalisation (the auxiliary loss always reads the raw observations)
     normalize_obs: bool = False
