@@ -101,7 +101,8 @@ def reference_loss(intuition, q: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
         total = torch.zeros(len(q), dtype=p.dtype)
         for k, node in enumerate(ir.action_nodes):
             ind = _indicator(ir, k, p.dtype)
-            t = 2 * (q @ ind) - 1
+            qk = q @ ind
+            t = qk - (1 - qk) / (ind.shape[1] - 1)  # q_j less the mean of the other states
             z = 2 * (p @ ind) - 1
             per = t.abs() * torch.relu(loss.margin - torch.sign(t) * z)
             total = total + weights.get(node.name, 1.0) * per.mean(-1)
