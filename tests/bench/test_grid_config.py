@@ -115,7 +115,8 @@ def test_the_recorded_grid_configs_are_what_the_grid_plans_today(tmp_path):
         # The intuition's own settings (coef, schedule, trust) come from its file, which may
         # have been tuned since; everything PPO runs with must be as recorded.
         for key, value in now.items():
-            if key.startswith("intuition"):
+            # fused_update came after these grids; it computes the same update (bit for bit)
+            if key.startswith("intuition") or key == "fused_update":
                 continue
             assert then.get(key) == value, (rec["key"], key)  # None: a commented-out line
     assert compared >= 15

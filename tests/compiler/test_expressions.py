@@ -7,11 +7,12 @@ import math
 
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from shire_dsl.compiler.reference import encode_sample
 from shire_dsl.guide import compile_source
+from shire_dsl.lang.errors import ShireError
 from shire_dsl.lang.functions import FUNCTIONS
 from tests.compiler.helpers import kernel_values
 from tests.profiles import examples
@@ -70,7 +71,11 @@ def test_random_expressions_match_the_reference(expr, cond, seed):
       node push {{left, right}} given s, t {{ default: 0.5, 0.5 }}
       actions discrete {{ 0: push=left  1: push=right }}
     }}"""
-    it = compile_source(text, "expr.intuit")
+    try:
+        it = compile_source(text, "expr.intuit")
+    except ShireError as exc:  # a generated constant that folds to inf or NaN is refused
+        assume("folds to" not in str(exc))
+        raise
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(32, 4, generator=g, dtype=torch.float64) * 2
     obs[:4] = torch.round(obs[:4])  # whole numbers: ties in select, equal comparisons

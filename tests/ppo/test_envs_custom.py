@@ -120,11 +120,13 @@ def test_a_custom_env_trains_from_the_cli_with_its_intuition_and_env_kwargs(tmp_
 
 
 def test_the_default_run_directory_of_a_module_id_is_one_portable_name(tmp_path, monkeypatch):
-    from shire_dsl.cli.train_cmds import _default_run_dir
+    from types import SimpleNamespace
+
+    from shire_dsl.ppo.plan import default_run_dir
 
     monkeypatch.chdir(tmp_path)
     for env_id in (ENV_ID, "ALE/Pong-v5"):
-        d = _default_run_dir(env_id, "line.intuit", 3)
+        d = default_run_dir(SimpleNamespace(env_id=env_id, intuition="line.intuit", seed=3))
         assert d.parent == Path("runs") and ":" not in d.name and "/" not in d.name
         assert d.name.startswith(env_id.replace(":", "_").replace("/", "_") + "-line-s3-")
 
