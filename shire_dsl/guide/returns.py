@@ -81,11 +81,15 @@ class ReturnsTrust:
         return self.probe.steps
 
     def _set_probe(self, result: Probe, budget: int) -> None:
+        self._keep(result)
+        patience = self.settings.patience
+        self.patience_steps = None if patience is None else patience * budget
+
+    def _keep(self, result: Probe) -> None:
+        """Take the probe's result: every row kept but those it dropped."""
         self.probe = result
         self.kept = np.ones(len(self.labels))
         self.kept[list(result.rows_dropped)] = 0.0
-        patience = self.settings.patience
-        self.patience_steps = None if patience is None else patience * budget
 
     # -- per rollout -------------------------------------------------------------------
     def gate(self, step: int, recent_return: float | None) -> float:
@@ -162,9 +166,7 @@ class ReturnsTrust:
         if state.get("kind") != "returns":
             raise ValueError(f"the checkpoint holds trust {state.get('kind')!r}, not 'returns'")
         if state["probe"] is not None:
-            self.probe = Probe.from_dict(state["probe"], self.labels)
-            self.kept = np.ones(len(self.labels))
-            self.kept[list(self.probe.rows_dropped)] = 0.0
+            self._keep(Probe.from_dict(state["probe"], self.labels))
         self.patience_steps = state["patience_steps"]
         self.state = GateState(float(state["factor"]), state["best"], int(state["best_step"]),
                                state["withdrawn"], list(state["halvings"]))
