@@ -67,7 +67,7 @@ from shire_dsl.lang.model import TRUST_KINDS
 # The list itself is the language's (lang/model.py).
 # What a loss clause without a trust option gets, chosen on CartPole's tuning seeds (right,
 # partly wrong and all wrong files; benchmarks/results/returns_tuning/TUNING.md).
-DEFAULT_KIND = "gated"
+DEFAULT_KIND = "returns"
 
 # Pseudo-samples of unit variance in a row's residual variance (see Trust._compute).
 VARIANCE_PRIOR = 10.0

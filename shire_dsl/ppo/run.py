@@ -196,6 +196,15 @@ class Run:
         if steps:
             p.global_step += steps
             self.progress.message(f"measured the intuition in {steps:,} env steps (counted)")
+            if not self._room():
+                self.progress.message(f"the {c.steps_run:,}-step budget holds no whole rollout "
+                                      f"after them: one rollout of {c.rollout_size:,} runs anyway")
+
+    def _room(self) -> bool:
+        """Whether the budget holds another whole rollout; the first always runs, so that a
+        budget the probe used up still trains (and checkpoints) once."""
+        c, p = self.config, self.ppo
+        return p.update_idx == 0 or p.global_step + c.rollout_size <= c.steps_run
 
     def run(self) -> TrainOutput:
         c, p = self.config, self.ppo
@@ -203,8 +212,7 @@ class Run:
         self._measure_intuition()
         session_start_step = p.global_step
         try:  # the budget counts every env step, the intuition's measurement included
-            while (p.update_idx < c.num_updates and not self.solve.stop
-                   and p.global_step + c.rollout_size <= c.steps_run):
+            while p.update_idx < c.num_updates and not self.solve.stop and self._room():
                 row = p.iterate()
                 row.update(wall_s=self._wall(), sps=(p.global_step - session_start_step)
                            / max(1e-9, time.perf_counter() - self._t0))
@@ -216,8 +224,7 @@ class Run:
                 if note:
                     self.progress.message(note)
                 self.progress.update(p.global_step, row["sps"], row["ep_return_mean"])
-                last = (p.update_idx >= c.num_updates or self.solve.stop
-                        or p.global_step + c.rollout_size > c.steps_run)
+                last = p.update_idx >= c.num_updates or self.solve.stop or not self._room()
                 if last or (c.checkpoint_every and p.update_idx % c.checkpoint_every == 0):
                     self._save_checkpoint()
             result = self._finish()

@@ -39,7 +39,7 @@ class IntuitionCallback(BaseCallback):
     :param trust: the trust (``shire_dsl.guide.trust``), updated once per rollout from its
         actions and advantages: None takes the intuition file's ``trust`` option (the
         compiler's default where it has none); a kind (``"off"``, ``"advantage"``,
-        ``"gated"``, ``"critic"``: docs/trust.md) chooses; a callable ``(rows, actions,
+        ``"gated"``, ``"critic"``, ``"returns"``: docs/trust.md) chooses; a callable ``(rows, actions,
         advantages) -> rows`` replaces it with one's own (rows, actions and advantages
         flattened in the buffer's sample order, on the policy's device). Subclasses may
         override :meth:`update_trust` instead. The trust's state is copied into the policy

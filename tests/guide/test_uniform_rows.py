@@ -95,8 +95,11 @@ def test_cross_entropy_pulls_a_uniform_row_towards_the_uniform_policy():
 
 
 def test_a_uniform_three_state_file_trains_exactly_as_vanilla():
+    # A constant pull (trust off): nothing but the hinge decides what a uniform row pulls on
+    # (the default trust would also spend steps measuring the file first).
     cfg = resolve_config("Acrobot-v1", overrides=dict(total_steps=1536, num_steps=512,
-                                                      batch_size=128, final_eval_episodes=0))
+                                                      batch_size=128, final_eval_episodes=0,
+                                                      intuition_trust="off"))
     vanilla = train(cfg)
     flat = train(cfg, aux=compile_source(_uniform(3), "flat.intuit"))
     for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "ep_return_mean"):

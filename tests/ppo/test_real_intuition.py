@@ -132,6 +132,9 @@ def test_cli_default_intuition_with_overrides_and_resume(tmp_path, capsys):
     run = tmp_path / "run"
     code = main(["train", "--env", "CartPole-v1", "--intuition", "default", "--steps", "1024",
                  "--intuition-coef", "2.5", "--intuition-schedule", "linear:2048",
+                 # gated: no probe steps before the first update, so the schedule's
+                 # coefficients fall on whole rollouts (trust returns: tests/guide/test_returns.py)
+                 "--set", "intuition_trust=gated",
                  "--set", "final_eval_episodes=0", "--out", str(run), "-q"])
     assert code == 0, capsys.readouterr().err
     result = json.loads((run / "result.json").read_text())

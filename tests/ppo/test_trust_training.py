@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -129,3 +130,22 @@ def test_the_new_kinds_resume_with_identical_trust(tmp_path: Path, kind: str):
     assert resumed["updates"] == 8
     with open(run / TRUST_FILE, newline="") as fh:
         assert list(csv.reader(fh))[:7] == rows
+
+
+def test_trust_returns_resumes_without_measuring_again(tmp_path: Path):
+    """The default trust's probe is measured once: --resume restores it and the gate from the
+    checkpoint, so the steps spent measuring are counted once and the gate goes on."""
+    run = tmp_path / "run"
+    assert main(["train", "--env", "CartPole-v1", "--intuition", "default", "--steps", "3072",
+                 "--seed", "4", "--out", str(run), "-q", "--set", "checkpoint_every=1",
+                 "--set", "final_eval_episodes=0"]) == 0
+    state = load_checkpoint(run / CHECKPOINT_FILE)["trust"]
+    assert state["kind"] == "returns" and state["probe"]["steps"] > 0
+    first = json.loads((run / "result.json").read_text())
+    cfg = (run / "config.toml").read_text()
+    (run / "config.toml").write_text(cfg.replace("total_steps = 3072", "total_steps = 4096"))
+    assert main(["train", "--resume", str(run), "-q"]) == 0
+    resumed = load_checkpoint(run / CHECKPOINT_FILE)["trust"]
+    assert resumed["probe"] == state["probe"]
+    after = json.loads((run / "result.json").read_text())
+    assert after["total_steps"] - first["total_steps"] == 1024  # four rollouts, no second probe

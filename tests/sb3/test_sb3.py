@@ -178,7 +178,7 @@ def test_under_vecnormalize_the_intuition_reads_the_raw_observations():
     got = []
     prepare = model.policy.prepare_rows
     model.policy.prepare_rows = lambda raw: (got.append(raw.clone()), prepare(raw))[1]
-    model.learn(n_steps * n_envs, callback=IntuitionCallback(agreement=False))
+    model.learn(n_steps * n_envs, callback=IntuitionCallback(trust="gated", agreement=False))
     raw = got[0]
     assert raw.shape == (n_envs * n_steps, 4)
     for i, env in enumerate(venv.envs):
@@ -203,7 +203,8 @@ def test_callback_logs_loss_and_agreement_and_decays_the_coefficient():
                 policy_kwargs=dict(intuition=CARTPOLE, intuition_coef=2.0), seed=0, device="cpu")
     records = _Records()
     model.set_logger(Logger(None, [records]))
-    model.learn(64 * 4, callback=IntuitionCallback(schedule="linear:512"), log_interval=1)
+    # gated: no probe before the first rollout, so the schedule is read at whole rollouts
+    model.learn(64 * 4, callback=IntuitionCallback(schedule="linear:512", trust="gated"), log_interval=1)
     rows = [r for r in records.rows if "train/intuition_loss" in r]
     assert len(rows) == 3  # the first rollout has no previous update to report
     assert all(r["train/intuition_loss"] > 0 for r in rows)
@@ -264,7 +265,7 @@ def test_save_and_load_keep_the_trust_s_evidence(tmp_path):
     model = PPO(IntuitionPolicy, _venv("CartPole-v1", 2), n_steps=64, batch_size=128, n_epochs=1,
                 policy_kwargs=dict(intuition=CARTPOLE), seed=0, device="cpu")
     assert model.policy.trust_state() is None  # nothing seen yet
-    callback = IntuitionCallback()
+    callback = IntuitionCallback(trust="gated")  # the per-row evidence is gated's state
     model.learn(256, callback=callback)  # two rollouts
     state = callback.trust.state_dict()
     assert state["updates"] == 2
@@ -273,7 +274,7 @@ def test_save_and_load_keep_the_trust_s_evidence(tmp_path):
     kept = loaded.policy.trust_state()
     assert kept["updates"] == 2
     assert torch.equal(kept["sums"], state["sums"]) and torch.equal(kept["seen"], state["seen"])
-    fresh = IntuitionCallback()
+    fresh = IntuitionCallback(trust="gated")
     loaded.learn(128, callback=fresh, reset_num_timesteps=False)  # one more rollout
     assert fresh.trust.state_dict()["updates"] == 3  # continued, not restarted from the prior
     assert not torch.equal(fresh.trust.state_dict()["seen"], state["seen"])
@@ -395,3 +396,23 @@ def test_the_trust_state_is_saved_whatever_its_shape(tmp_path):
     kept = PPO.load(tmp_path / "model.zip", device="cpu").policy.trust_state()
     assert kept["kind"] == "another" and kept["updates"] == 4
     assert torch.equal(kept["table"], state["table"])
+
+
+def test_save_and_load_keep_the_returns_trust_s_probe(tmp_path):
+    """trust returns (the default): the probe is measured once per run; a callback after
+    PPO.load continues from the saved probe and gate instead of measuring again."""
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1", 2), n_steps=64, batch_size=128, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), seed=0, device="cpu")
+    callback = IntuitionCallback()
+    model.learn(2000, callback=callback)  # the budget holds the probe's steps, then rollouts
+    probe = callback.trust.report()["probe"]
+    assert callback.trust.state_dict()["kind"] == "returns" and probe["steps"] > 0
+    trained = model.num_timesteps - probe["steps"]  # the probe's steps are counted
+    assert trained > 0 and trained % 128 == 0
+    model.save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", env=_venv("CartPole-v1", 2), device="cpu")
+    fresh = IntuitionCallback()
+    before = loaded.num_timesteps
+    loaded.learn(128, callback=fresh, reset_num_timesteps=False)
+    assert loaded.num_timesteps == before + 128  # no second probe
+    assert fresh.trust.report()["probe"] == probe
