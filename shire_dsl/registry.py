@@ -69,6 +69,10 @@ PAPER_ROWS: tuple[Row, ...] = (
         120e3, 90e3, 10.81, 6.83, 254, 5),
     Row("LunarLander (w anti-parallelism)", "LunarLander-v3", "lunarlander_antiparallel.intuit",
         120e3, 70e3, 10.81, 5.3, 257, 6),
+    # Ours, not the paper's: an intuition that lands (greedy about +260; the paper's nets
+    # score about -110), beside the paper's two. The paper's vanilla numbers are the env's.
+    Row("LunarLander (lander: ours)", "LunarLander-v3", "lunarlander_lander.intuit",
+        120e3, math.nan, 10.81, math.nan, math.nan, 6),
     Row("Swimmer", "Swimmer-v5", "swimmer.intuit", 3.37e6, 1.395e6, 804, 313.8, 232, 4),
     Row("Taxi", "Taxi-v4", "taxi.intuit", 1.19e6, 845e3, 104.34, 72, 235, 4),
 )

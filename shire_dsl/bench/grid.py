@@ -34,6 +34,7 @@ ROW_KEYS = {
     "mountaincar_swing": "MountainCar (swing back from rest)",
     "lunarlander": "LunarLander (w/o anti-parallelism)",
     "lunarlander_antiparallel": "LunarLander (w anti-parallelism)",
+    "lunarlander_lander": "LunarLander (lander: ours)",
     "swimmer": "Swimmer",
     "taxi": "Taxi",
     "control_cartpole": "CartPole (control: angular velocity, rows swapped)",
