@@ -22,7 +22,8 @@ from pathlib import Path
 
 from shire_dsl.bench.grid import GRID_OVERRIDES
 
-BUDGETS = {"CartPole-v1": 50_000, "MountainCar-v0": 510_000, "LunarLander-v3": 500_000}
+BUDGETS = {"CartPole-v1": 50_000, "MountainCar-v0": 510_000, "LunarLander-v3": 500_000,
+           "Taxi-v4": 2_380_000}  # Taxi: its preset's budget
 
 
 def command(env: str, seed: int, file: str | None, kind: str | None, run_dir: Path,

@@ -24,7 +24,8 @@ from shire_dsl.registry import DEFAULT_INTUITIONS, intuitions_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 CONTROLS = ROOT / "benchmarks" / "controls"
-RECORDED = ROOT / "benchmarks" / "results" / "grid_trust"
+# The last packed grid (trust gated/advantage, before returns became the default).
+RECORDED = ROOT / "benchmarks" / "results" / "grid_trust" / "gated"
 
 # What the grid may add to the plain command, and nothing else.
 DOCUMENTED_FLAGS = {"--env", "--seed", "--stop-on-solve", "--out", "-q", "--set", "--intuition",
