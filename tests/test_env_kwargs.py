@@ -132,3 +132,20 @@ def test_sb3_policy_takes_env_kwargs(tmp_path):
     assert PPO.load(tmp_path / "m.zip", device="cpu").policy.env_kwargs == {"map_name": "8x8"}
     with pytest.raises(ShireError, match="Discrete\\(16\\)"):
         PPO(IntuitionPolicy, venv, policy_kwargs=dict(intuition=str(FROZEN)), device="cpu")
+
+
+def test_one_parser_reads_json_and_key_value_everywhere(tmp_path, capsys):
+    from shire_dsl.cli import env_kwargs
+
+    assert env_kwargs.parse(["map_name=8x8", '{"is_slippery": false}']) == {
+        "map_name": "8x8", "is_slippery": False}
+    assert main(["check", str(FROZEN), "--env-kwargs", '{"map_name": "8x8"}']) == 0
+    out = tmp_path / "c.intuit"
+    assert main(["new", "--env", "CartPole-v1", "--env-kwargs", "sutton_barto_reward=true",
+                 "-o", str(out)]) == 0
+    assert "sutton_barto_reward" in out.read_text()
+    capsys.readouterr()
+    for bad in ('{"map-name": 1}', "[1]", "{1"):
+        assert main(["check", str(FROZEN), "--env-kwargs", bad]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("shire check: error: --env-kwargs") and "Traceback" not in err

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.vocab import add_out, add_quiet, note
 from shire_dsl.io.fsio import write_atomic
 
@@ -23,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="Gymnasium id, e.g. Acrobot-v1, or module:Env-vN")
     add_out(n, "FILE", "write here (default: stdout)", old=("--output",))
     add_quiet(n)
-    n.add_argument("--env-kwargs", metavar="JSON", help='gymnasium.make keywords, e.g. \'{"g": 9.0}\'')
+    env_kwargs.add_flag(n, "the skeleton records them (its `for` clause says `with ...`)")
     n.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     n.set_defaults(func=run_new)
 
@@ -54,22 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.set_defaults(func=run_fit)
 
 
-def _json_kwargs(text: str | None) -> dict:
-    if text is None:
-        return {}
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"--env-kwargs: not JSON ({exc.msg} at column {exc.colno})") from None
-    if not isinstance(value, dict):
-        raise UsageError("--env-kwargs: expected a JSON object such as '{\"g\": 9.0}'")
-    return value
-
-
 def run_new(args: argparse.Namespace) -> int:
     from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text
 
-    kwargs = _json_kwargs(args.env_kwargs)
+    kwargs = env_kwargs.parse(args.env_kwargs)
     try:
         text = skeleton_text(env_shape(args.env, kwargs), kwargs)
     except SkeletonError as exc:
