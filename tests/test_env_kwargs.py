@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import shire_dsl
@@ -149,3 +150,55 @@ def test_one_parser_reads_json_and_key_value_everywhere(tmp_path, capsys):
         assert main(["check", str(FROZEN), "--env-kwargs", bad]) == 2
         err = capsys.readouterr().err
         assert err.startswith("shire check: error: --env-kwargs") and "Traceback" not in err
+
+
+WITH = FROZEN.read_text().replace('for "FrozenLake-v1"',
+                                  'for "FrozenLake-v1" with map_name = "8x8", is_slippery = false')
+
+
+def test_an_intuition_declares_its_env_kwargs_and_every_command_reads_them(tmp_path, capsys):
+    from shire_dsl.lang import format_source
+    from shire_dsl.lsp import analysis
+
+    path = tmp_path / "f.intuit"
+    path.write_text(WITH)
+    checked = check_file(path)
+    assert checked.env.obs_n == 64 and checked.env_kwargs == {"map_name": "8x8", "is_slippery": False}
+    assert format_source(WITH) == WITH  # fmt keeps the clause as written
+    assert analysis.diagnostics(WITH, str(path)) == []  # the language server checks against 8x8
+    assert main(["check", str(path)]) == 0
+    assert main(["rollout", str(path), "--episodes", "2", "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["intuition_mean"] == 1.0  # 8x8, not slippery
+    assert main(["train", "--intuition", str(path), "--print-config"]) == 0
+    assert '[env_kwargs]\nmap_name = "8x8"\nis_slippery = false' in capsys.readouterr().out
+    assert main(["train", "--intuition", str(path), "--env-kwargs", "is_slippery=true",
+                 "--print-config"]) == 0
+    assert 'is_slippery = true' in capsys.readouterr().out  # the flag is laid over the file's
+    assert main(["check", str(path), "--env-kwargs", "map_name=4x4"]) == 1
+
+
+def test_new_with_env_kwargs_prints_a_next_command_that_works(tmp_path, capsys, monkeypatch):
+    import shlex
+
+    out = tmp_path / "n.intuit"
+    assert main(["new", "--env", "FrozenLake-v1", "--env-kwargs", '{"map_name": "8x8"}', "-o", str(out)]) == 0
+    assert 'for "FrozenLake-v1" with map_name = "8x8" {' in out.read_text()
+    listed = [out, tmp_path / "m.intuit"]
+    assert main(["new", "--env", "FrozenLake-v1", "--env-kwargs", '{"desc": ["SFF", "FHF", "FFG"]}',
+                 "-o", str(listed[1])]) == 0  # a list has no .intuit spelling: the flag goes along
+    for line in capsys.readouterr().err.splitlines():
+        commands = line.split("next: ", 1)[1].split(" && ")
+        for command in commands:
+            argv = shlex.split(command)
+            assert argv[0] == "shire" and main(argv[1:]) == 0, command
+
+
+def test_fit_reads_the_runs_env_kwargs_and_takes_the_flag(frozen_run, tmp_path, capsys):
+    out = tmp_path / "fitted.intuit"
+    assert main(["fit", str(FROZEN), "--run", str(frozen_run), "--episodes", "2", "-o", str(out)]) == 0
+    assert main(["check", str(out), *EIGHT]) == 0
+    rng = np.random.default_rng(0)
+    npz = tmp_path / "d.npz"
+    np.savez(npz, obs=rng.integers(0, 64, 50), actions=rng.integers(0, 4, 50))
+    assert main(["fit", str(FROZEN), "--npz", str(npz)]) == 2  # the 16-state map: decode fails
+    assert main(["fit", str(FROZEN), "--npz", str(npz), *EIGHT]) == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -50,11 +51,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--digits", type=int, default=4, metavar="D",
                    help="decimals of the written probabilities (default 4)")
     f.add_argument("--diff", action="store_true", help="print each row's old and new distribution")
+    env_kwargs.add_flag(f, "laid over the intuition's `with` keywords and, with --run, the "
+                           "run's recorded env_kwargs (the env the data is checked against)")
     f.set_defaults(func=run_fit)
 
 
 def run_new(args: argparse.Namespace) -> int:
-    from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text
+    from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text, with_clause
 
     kwargs = env_kwargs.parse(args.env_kwargs)
     try:
@@ -68,7 +71,9 @@ def run_new(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         raise UsageError(f"-o {out}: exists (pass --force to overwrite it)")
     write_atomic(out, text)
-    note(args, f"{out}: skeleton for {args.env}; next: shire check {out} && shire rollout {out}")
+    flag = "" if with_clause(kwargs) is not None else f" --env-kwargs '{json.dumps(kwargs)}'"
+    note(args, f"{out}: skeleton for {args.env}; next: shire check {out}{flag} && "
+               f"shire rollout {out}{flag}")
     return 0
 
 
@@ -84,7 +89,10 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError("--episodes must be >= 1")
     if not 1 <= args.digits <= 15:
         raise UsageError("--digits must be between 1 and 15")
-    intuition = _load(args.intuit)
+    kwargs = env_kwargs.parse(args.env_kwargs)
+    if args.run is not None:
+        kwargs = {**_run_env_kwargs(args.run), **kwargs}
+    intuition = _load(args.intuit, kwargs)
     try:
         pairs = _source(args, intuition, fit_data)
     except fit_data.DataError as exc:
@@ -106,14 +114,29 @@ def run_fit(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load(path: str):
+def _run_env_kwargs(run_dir: str) -> dict:
+    """The env_kwargs a run recorded in its config.toml ({} where it has none to read: the
+    data source reports a directory that is not a run)."""
+    from shire_dsl.io.runlog import CONFIG_FILE
+    from shire_dsl.ppo.config import ConfigError, load_saved_config
+
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        return {}
+    try:
+        return dict(load_saved_config(path).env_kwargs)
+    except ConfigError as exc:
+        raise UsageError(f"--run {run_dir}: {exc}") from None
+
+
+def _load(path: str, kwargs: dict):
     import shire_dsl
     from shire_dsl.lang import ShireError
 
     if not Path(path).is_file():
         raise UsageError(f"{path}: no such file")
     try:
-        return shire_dsl.load(path)
+        return shire_dsl.load(path, env_kwargs=kwargs)
     except ShireError as exc:
         raise UsageError(f"cannot load intuition {path}:\n{exc.render()}") from None
 
@@ -124,4 +147,5 @@ def _source(args: argparse.Namespace, intuition, fit_data):
     if args.dataset is not None:
         return fit_data.from_minari(args.dataset, intuition)
     return fit_data.from_run(args.run, intuition, args.episodes, args.seed,
-                             deterministic=not args.stochastic)
+                             deterministic=not args.stochastic,
+                             env_kwargs=env_kwargs.parse(args.env_kwargs))

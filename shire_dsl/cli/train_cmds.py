@@ -263,7 +263,12 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
         path = None
         if intuition:
             path = resolve_intuition_path(str(intuition), env_id)
-            env_id = env_id or _declared_env(path)
+            declared_id, declared = _declared_env(path)
+            env_id = env_id or declared_id
+            if declared and env_id == declared_id:  # the file's `with` keywords, under the rest
+                layered = next((layer["env_kwargs"] for layer in (overrides, file_values, preset)
+                                if layer and isinstance(layer.get("env_kwargs"), dict)), {})
+                overrides["env_kwargs"] = {**declared, **layered}
             overrides["intuition"] = str(path)
         if not env_id:
             raise UsageError("no environment: give --env ENV (or env_id in --config)")
@@ -288,14 +293,17 @@ def _merge_env_kwargs(*layers: dict[str, Any] | None) -> None:
         last["env_kwargs"] = {k: v for table in tables for k, v in table.items()}
 
 
-def _declared_env(path: Path) -> str:
-    """The env an .intuit file declares (parsed only: it is checked once the kwargs are known)."""
+def _declared_env(path: Path) -> tuple[str, dict[str, Any]]:
+    """The env an .intuit file declares and its ``with`` keywords (parsed only: it is
+    checked once the kwargs are known)."""
     from shire_dsl.lang import ShireError
     from shire_dsl.lang.limits import read_source
     from shire_dsl.lang.parser import parse
+    from shire_dsl.lang.passes.scope import declared_kwargs
 
     try:
-        return parse(read_source(path), str(path)).env_id
+        tree = parse(read_source(path), str(path))
+        return tree.env_id, declared_kwargs(tree)
     except ShireError as exc:
         raise UsageError(f"cannot load intuition {path}:\n{exc}") from None
 

@@ -80,10 +80,12 @@ def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
                       max_steps: int | None = None,
                       env_kwargs: dict[str, Any] | None = None) -> RolloutResult:
     """Mean return of acting greedily on ``intuition`` alone, and of a random policy, on
-    ``gymnasium.make(env_id, **env_kwargs)`` (check the intuition with the same kwargs)."""
+    the env it was checked against (its file's ``with`` keywords under the caller's),
+    ``env_kwargs`` laid over that."""
     import gymnasium as gym
 
-    env = gym.make(intuition.env_id, **dict(env_kwargs or {}))
+    kwargs = {**intuition.checked.env_kwargs, **dict(env_kwargs or {})}
+    env = gym.make(intuition.env_id, **kwargs)
     try:
         ours = [_episode(env, lambda o: _env_action(intuition, o, env.action_space), seed + i,
                          max_steps) for i in range(episodes)]

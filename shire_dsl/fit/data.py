@@ -163,8 +163,9 @@ def _minari():
     return minari
 
 
-def load_run_agent(run_dir: str | Path):
-    """The run's saved policy; ``DataError`` for a directory that is not a finished run."""
+def load_run_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None):
+    """The run's saved policy (``env_kwargs`` laid over the run's own); ``DataError`` for a
+    directory that is not a finished run."""
     from shire_dsl.io.runlog import CHECKPOINT_FILE, CONFIG_FILE
     from shire_dsl.ppo import ConfigError, load_agent
 
@@ -175,8 +176,8 @@ def load_run_agent(run_dir: str | Path):
         raise DataError(f"--run {run_dir}: no {CHECKPOINT_FILE} (the run has not saved a policy "
                         "yet); train it first, or resume it with shire train --resume")
     try:
-        return load_agent(run_dir)
-    except (ConfigError, FileNotFoundError, RuntimeError, KeyError) as exc:
+        return load_agent(run_dir, env_kwargs)
+    except (ConfigError, FileNotFoundError, RuntimeError, KeyError, ValueError) as exc:
         raise DataError(f"--run {run_dir}: cannot load its policy ({exc})") from None
 
 
@@ -219,10 +220,11 @@ def _act(agent, batch: np.ndarray, deterministic: bool) -> np.ndarray:
 
 
 def from_run(run_dir: str | Path, intuition, episodes: int, seed: int,
-             deterministic: bool = True) -> Pairs:
+             deterministic: bool = True, env_kwargs: dict[str, Any] | None = None) -> Pairs:
     """``episodes`` episodes of a trained run's policy (greedy unless ``deterministic`` is
-    False), on envs seeded ``seed``, ``seed + 1``, ..."""
-    agent = load_run_agent(run_dir)
+    False), on envs seeded ``seed``, ``seed + 1``, ... (made with the run's env_kwargs,
+    ``env_kwargs`` laid over them)."""
+    agent = load_run_agent(run_dir, env_kwargs)
     origin = f"run {run_dir}"
     if agent.config.env_id != intuition.env_id:
         raise DataError(f"{origin}: trained on {agent.config.env_id}, but the intuition is for "

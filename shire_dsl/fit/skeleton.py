@@ -132,13 +132,44 @@ def _net(shape: EnvShape) -> list[str]:
     return nodes + actions
 
 
+def _value_text(v: Any) -> str | None:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, int | float) and math.isfinite(v):
+        return repr(v)
+    return None
+
+
+def with_clause(env_kwargs: dict[str, Any] | None) -> str | None:
+    """`` with k = v, ...`` for the header, or None where a value has no .intuit spelling
+    (a list, a table, null, inf): then every command needs ``--env-kwargs``. Held to a parse
+    that gives back the same table."""
+    from shire_dsl.lang import ShireError, parse
+    from shire_dsl.lang.passes.scope import declared_kwargs
+
+    if not env_kwargs:
+        return ""
+    texts = {k: _value_text(v) for k, v in env_kwargs.items()}
+    if any(t is None for t in texts.values()):
+        return None
+    clause = " with " + ", ".join(f"{k} = {t}" for k, t in texts.items())
+    try:
+        tree = parse(f'intuition x for "E"{clause} {{ }}')
+    except ShireError:
+        return None
+    return clause if declared_kwargs(tree) == env_kwargs else None
+
+
 def skeleton_text(shape: EnvShape, env_kwargs: dict[str, Any] | None = None) -> str:
-    """The skeleton of ``shape``'s env as canonical (``shire fmt``-clean) ``.intuit`` text."""
+    """The skeleton of ``shape``'s env as canonical (``shire fmt``-clean) ``.intuit`` text;
+    its header's ``with`` clause records ``env_kwargs`` where the language can spell them."""
     observe, value, at = _observe(shape)
-    kwargs = ""
-    if env_kwargs:
-        pairs = " ".join(f"--env-kwargs {k}={json.dumps(v)}" for k, v in env_kwargs.items())
-        kwargs = f"\n# Made with env kwargs {json.dumps(env_kwargs)}: train with {pairs}."
+    kwargs, clause = "", with_clause(env_kwargs)
+    if clause is None:
+        flag = json.dumps(env_kwargs)
+        kwargs = f"\n# Made with env kwargs {flag}: give every command --env-kwargs '{flag}'."
     body = [
         f'description "TODO: what this intuition knows about {shape.env_id}, in one sentence."',
         "", *observe, "",
@@ -150,6 +181,6 @@ def skeleton_text(shape: EnvShape, env_kwargs: dict[str, Any] | None = None) -> 
         "loss hinge margin 0.8 coef 0.1",
     ]
     text = (f"# Skeleton for {shape.env_id}, written by `shire new`.{kwargs}\n"
-            f'intuition {_name(shape.env_id)} for "{shape.env_id}" {{\n'
+            f'intuition {_name(shape.env_id)} for "{shape.env_id}"{clause or ""} {{\n'
             + "".join(f"  {line}\n" if line else "\n" for line in body) + "}\n")
     return format_source(text, "<shire new>")

@@ -63,7 +63,8 @@ def fitted_text(intuition, fit: FitResult, digits: int = 4) -> str:
     """The intuition's formatted text with its CPT rows replaced by ``fit``'s."""
     file = intuition.checked.file
     text = format_source(intuition.source, file)
-    checked = check_source(text, file)
+    kwargs = intuition.checked.env_kwargs  # the env the intuition was checked against
+    checked = check_source(text, file, kwargs)
     tree, comments = parse_with_comments(text, file)
     lines = text.split("\n")
     own = {c.line for c in comments if not lines[c.line - 1][:c.column - 1].strip()}
@@ -89,7 +90,7 @@ def fitted_text(intuition, fit: FitResult, digits: int = 4) -> str:
     out = [new for i, line in enumerate(lines, start=1) for new in replace.get(i, [line])]
     result = "\n".join(out)
     try:
-        check_source(result, file)
+        check_source(result, file, kwargs)
     except ShireError as exc:  # a bug of ours, not the user's: say so plainly
         raise FitError(f"the fitted text does not check: {exc.diagnostics[0].message}") from None
     return result

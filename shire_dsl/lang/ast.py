@@ -253,6 +253,16 @@ Item = (
 
 
 @dataclass(frozen=True)
+class EnvKwarg:
+    """``map_name = "8x8"`` in the header's ``with`` clause: one gymnasium.make keyword."""
+
+    name: Ident
+    kind: str  # "string" | "number" | "name" (true, false; anything else is an error)
+    text: str  # as written (a string's text unquoted; a number's with its sign)
+    span: Span = _span()
+
+
+@dataclass(frozen=True)
 class IntuitionFile:
     name: Ident
     env_id: str
@@ -260,3 +270,4 @@ class IntuitionFile:
     span: Span = _span()
     env_span: Span = _span()
     end_span: Span = _span()  # the closing brace
+    env_kwargs: tuple[EnvKwarg, ...] = ()  # the ``with`` clause, in source order

@@ -74,6 +74,7 @@ def _run(ctx: Context) -> CheckedIntuition | None:
         source=ctx.source,
         tree=tree,
         warnings=tuple(d for d in ctx.diagnostics if d.severity == "warning"),
+        env_kwargs=dict(ctx.env_kwargs),
     )
 
 

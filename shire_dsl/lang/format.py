@@ -62,6 +62,14 @@ def _string(s: str) -> str:
         "\t", "\\t") + '"'
 
 
+def env_with_text(kwargs: tuple[ast.EnvKwarg, ...]) -> str:
+    """The header's `` with a = 1, b = "x"`` clause ('' when there is none)."""
+    if not kwargs:
+        return ""
+    return " with " + ", ".join(
+        f"{k.name.name} = {_string(k.text) if k.kind == 'string' else k.text}" for k in kwargs)
+
+
 @dataclass
 class _Line:
     src_line: int  # where it came from (0: synthetic)
@@ -72,7 +80,8 @@ class _Line:
 
 def _items(tree: ast.IntuitionFile, source: str) -> list[_Line]:
     lines: list[_Line] = [_Line(tree.span.line, 0,
-                                f"intuition {tree.name.name} for {_string(tree.env_id)} {{")]
+                                f"intuition {tree.name.name} for {_string(tree.env_id)}"
+                                f"{env_with_text(tree.env_kwargs)} {{")]
     src_lines = source.splitlines()
     prev: ast.Item | None = None
     for item in tree.items:

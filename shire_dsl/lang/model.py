@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from shire_dsl.lang import ast, radix
 from shire_dsl.lang.envs import EnvSpaces
@@ -132,6 +133,9 @@ class CheckedIntuition:
     source: str = field(default="", repr=False, compare=False)
     tree: ast.IntuitionFile | None = field(default=None, repr=False, compare=False)
     warnings: tuple[Diagnostic, ...] = field(default=(), compare=False)
+    # gymnasium.make's keywords for the env checked against: the file's `with` clause under
+    # the caller's; every command that makes the intuition's env makes it with these
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def state(self, name: str) -> AbstractState:
         return next(s for s in self.states if s.name == name)

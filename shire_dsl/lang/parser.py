@@ -79,9 +79,21 @@ def _number(tok: Token) -> ast.Number:
     return ast.Number(float(str(tok)), str(tok), _tok_span(tok))
 
 
+ESCAPES = {"n": "\n", "t": "\t", "\\": "\\", '"': '"'}  # what a backslash may precede in a string
+
+
 def _unquote(tok: Token) -> str:
+    """A STRING token's text; an escape other than ``ESCAPES`` is an error at its column
+    (it would be dropped silently otherwise, and fmt would rewrite the string)."""
     body = str(tok)[1:-1]
-    return re.sub(r"\\(.)", lambda m: {"n": "\n", "t": "\t"}.get(m.group(1), m.group(1)), body)
+    for m in re.finditer(r"\\(.)", body):
+        if m.group(1) not in ESCAPES:
+            column = tok.column + 1 + m.start()
+            valid = ", ".join("\\" + e for e in ESCAPES)
+            raise ShireError([Diagnostic(
+                f"unknown escape '\\{m.group(1)}' in a string", Span(tok.line, column, tok.line, column + 2),
+                f"the escapes are {valid}; write \\\\ for a backslash")])
+    return re.sub(r"\\(.)", lambda m: ESCAPES[m.group(1)], body)
 
 
 @v_args(meta=True)
@@ -92,11 +104,31 @@ class _ToAst(Transformer_NonRecursive):
         return children[0]
 
     def intuition(self, meta, children):
-        name, env, *items = children
+        name, env, kwargs, *items = children
         end = Span(meta.end_line, meta.end_column - 1, meta.end_line, meta.end_column)
         return ast.IntuitionFile(
-            _ident(name), _unquote(env), tuple(items), _meta_span(meta), _tok_span(env), end
+            _ident(name), _unquote(env), tuple(items), _meta_span(meta), _tok_span(env), end,
+            kwargs or (),
         )
+
+    def env_with(self, meta, children):
+        return tuple(children)
+
+    def env_kwarg(self, meta, children):
+        name, (kind, text) = children
+        return ast.EnvKwarg(_ident(name), kind, text, _meta_span(meta))
+
+    def kwarg_string(self, meta, children):
+        return "string", _unquote(children[0])
+
+    def kwarg_number(self, meta, children):
+        return "number", str(children[0])
+
+    def kwarg_negative(self, meta, children):
+        return "number", "-" + str(children[0])
+
+    def kwarg_name(self, meta, children):
+        return "name", str(children[0])
 
     def description(self, meta, children):
         return ast.Description(_unquote(children[0]), _meta_span(meta))

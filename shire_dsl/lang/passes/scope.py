@@ -9,7 +9,9 @@ options) are not resolved here: ``Context.constant`` reports them as not constan
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
+from typing import Any
 
 from shire_dsl.lang import ast
 from shire_dsl.lang.envs import UnknownEnv, env_spaces
@@ -126,8 +128,40 @@ def _name(ctx: Context, expr: ast.Name) -> None:
     ctx.resolved[id(expr)] = sym
 
 
+def kwarg_value(k: ast.EnvKwarg) -> Any:
+    """One ``with`` keyword's value: true/false are booleans, a number without a point or
+    exponent an int; None for a name that is no value (the checker reports it)."""
+    if k.kind == "string":
+        return k.text
+    if k.kind == "number":
+        return int(k.text) if re.fullmatch(r"-?[0-9]+", k.text) else float(k.text)
+    return {"true": True, "false": False}.get(k.text)
+
+
+def declared_kwargs(tree: ast.IntuitionFile) -> dict[str, Any]:
+    """The header's ``with`` clause as gymnasium.make keywords (unchecked: a parse is enough)."""
+    return {k.name.name: kwarg_value(k) for k in tree.env_kwargs}
+
+
+def _checked_kwargs(ctx: Context) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k in ctx.tree.env_kwargs:
+        key, value = k.name.name, kwarg_value(k)
+        if key in out:
+            ctx.error(f"env kwarg '{key}' is given twice", k.name.span, "give each keyword once")
+        elif value is None:
+            ctx.error(f"env kwarg '{key}': {k.text} is not a value", k.span,
+                      f'write a string ("{k.text}"), a number, true or false')
+        else:
+            out[key] = value
+    return out
+
+
 def _env(ctx: Context):
+    """The env's spaces, made with the file's ``with`` keywords under the given ones (the
+    caller's win per key); ``ctx.env_kwargs`` becomes that merged table."""
     tree = ctx.tree
+    ctx.env_kwargs = {**_checked_kwargs(ctx), **ctx.env_kwargs}
     try:
         return env_spaces(tree.env_id, ctx.env_kwargs)
     except UnknownEnv as exc:
