@@ -122,7 +122,8 @@ def export_sb3(agent: Agent, directory: str | Path) -> list[Path]:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     hidden = list(c.hidden_sizes)
-    venv = DummyVecEnv([lambda: gym.make(c.env_id, **c.env_kwargs)])
+    # as many envs as the run had: SB3 sizes its rollout buffer (and checks batch_size) by them
+    venv = DummyVecEnv([lambda: gym.make(c.env_id, **c.env_kwargs)] * c.num_envs)
     policy_kwargs: dict[str, Any] = dict(net_arch=dict(pi=hidden, vf=hidden), activation_fn=nn.Tanh)
     if not agent.space.discrete_actions:
         policy_kwargs["log_std_init"] = c.log_std_init

@@ -9,8 +9,9 @@ from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS
-from shire_dsl.cli.vocab import add_format, add_out, add_quiet
+from shire_dsl.cli.vocab import add_force, add_format, add_out, add_quiet, writable
 from shire_dsl.io import runlog
+from shire_dsl.io.fsio import write_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "and threshold that split it, as .intuit text (docs/explain.md)")
     add_out(e, "FILE", "with --suggest: write the intuition with the best convincing split "
                        "applied", old=("--suggest-out",))
+    add_force(e, "PNG or FILE")
     env_kwargs.add_flag(e, "laid over the run's own env_kwargs")
     e.set_defaults(func=run_explain)
 
@@ -115,6 +117,9 @@ def run_explain(args: argparse.Namespace) -> int:
     if len(set(envs.values())) > 1:
         raise UsageError("the runs trained different environments: "
                          + ", ".join(f"{d}: {e}" for d, e in envs.items()))
+    for flag, path in (("--plot", args.plot), ("-o", args.out)):  # before the long analysis
+        if path is not None:
+            writable(path, args.force, flag)
     override = None
     if args.intuition:
         override = resolve_intuition_path(args.intuition, next(iter(envs.values())))
@@ -153,7 +158,7 @@ def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
         if s.refined is None:
             print(f"no convincing split: {args.out} not written", file=out)
             return 0
-        Path(args.out).write_text(s.refined, encoding="utf-8")
+        write_atomic(Path(args.out), s.refined)
         if not args.quiet:
             print(f"wrote {args.out} (the split of row {s.best.label} applied)", file=out)
     return 0

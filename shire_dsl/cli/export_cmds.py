@@ -4,10 +4,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
+import logging
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
-from shire_dsl.cli.vocab import add_quiet, alias
+from shire_dsl.cli.vocab import add_force, add_quiet, alias, make_folder, writable
 from shire_dsl.io import runlog
 
 
@@ -30,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "model.zip, + vecnormalize.pkl if the run normalised observations; "
                         "needs stable-baselines3)")
     add_quiet(x)
+    add_force(x, "a PATH (or an SB3 DIR's model.zip)")
     for kind, what in (("onnx", "FILE.onnx"), ("pt2", "FILE.pt2"), ("torchscript", "FILE.pt"),
                        ("sb3", "DIR")):
         alias(x, f"--{kind}", f"-o {what}", kind, type=Path, metavar="PATH")
@@ -57,6 +63,8 @@ def run_export(args: argparse.Namespace) -> int:
     if not targets:
         raise UsageError("nothing to export: give -o FILE.onnx, -o FILE.pt2, -o FILE.pt and/or "
                          "-o DIR (an SB3 model)")
+    for kind, path in targets:  # before the policy is loaded: refuse in one line, or make the folder
+        _check_target(kind, path, args.force)
     from shire_dsl.export import (
         DeployedPolicy,
         export_onnx,
@@ -79,9 +87,42 @@ def run_export(args: argparse.Namespace) -> int:
                "onnx": lambda p: [export_onnx(policy, p)], "sb3": lambda p: export_sb3(agent, p)}
     try:
         for kind, path in targets:
-            for wrote in writers[kind](path):
+            with _silenced(args.quiet):
+                wrote = writers[kind](path)
+            for p in wrote:
                 if not args.quiet:
-                    print(f"wrote {wrote}")
+                    print(f"wrote {p}")
     except ModuleNotFoundError as exc:
         raise UsageError(str(exc)) from None
     return 0
+
+
+SB3_FILES = ("model.zip", "vecnormalize.pkl")
+
+
+def _check_target(kind: str, path: Path, force: bool) -> None:
+    if kind != "sb3":
+        writable(path, force)
+        return
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"-o {path}: is a file; an SB3 model is written into a folder")
+    taken = [path / n for n in SB3_FILES if (path / n).exists()]
+    if taken and not force:
+        raise UsageError(f"-o {path}: {taken[0]} exists (pass --force to overwrite it)")
+    make_folder(path, f"-o {path}")
+
+
+@contextlib.contextmanager
+def _silenced(quiet: bool) -> Iterator[None]:
+    """With -q, what the exporters say (torch.onnx's progress on stdout, its logged
+    warnings, SB3's and torch's Python warnings) is not shown; errors still raise."""
+    if not quiet:
+        yield
+        return
+    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+        warnings.simplefilter("ignore")
+        logging.disable(logging.WARNING)
+        try:
+            yield
+        finally:
+            logging.disable(logging.NOTSET)

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
-from shire_dsl.cli.vocab import add_out, add_quiet, note
+from shire_dsl.cli.vocab import add_force, add_out, add_quiet, backup, note, writable
 from shire_dsl.io.fsio import write_atomic
 
 
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_out(n, "FILE", "write here (default: stdout)", old=("--output",))
     add_quiet(n)
     env_kwargs.add_flag(n, "the skeleton records them (its `for` clause says `with ...`)")
-    n.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    add_force(n, "FILE")
     n.set_defaults(func=run_new)
 
     f = sub.add_parser(
@@ -40,7 +40,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--run", metavar="RUN", help="roll out this run directory's greedy policy")
     src.add_argument("--dataset", metavar="NAME", help="a local Minari dataset id")
     src.add_argument("--npz", metavar="FILE", help="an .npz with `obs` [N, ...] and `actions` [N, ...]")
-    add_out(f, "OUT", "write the fitted file here (default: stdout)", old=("--output",))
+    add_out(f, "OUT", "write the fitted file here (default: stdout); OUT may be INTUIT itself "
+                      "only with --force or --in-place, and a backup is kept", old=("--output",))
+    f.add_argument("--in-place", action="store_true",
+                   help="write the fitted file over INTUIT, keeping the old one as INTUIT.bak")
+    add_force(f)
     add_quiet(f)
     f.add_argument("--prior-strength", type=float, default=10.0, metavar="N",
                    help="pseudo-samples each written row is worth (default 10; 0: maximum likelihood)")
@@ -60,16 +64,14 @@ def run_new(args: argparse.Namespace) -> int:
     from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text, with_clause
 
     kwargs = env_kwargs.parse(args.env_kwargs)
+    out = None if args.out is None else writable(args.out, args.force)
     try:
         text = skeleton_text(env_shape(args.env, kwargs), kwargs)
     except SkeletonError as exc:
         raise UsageError(str(exc)) from None
-    if args.out is None:
+    if out is None:
         sys.stdout.write(text)
         return 0
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise UsageError(f"-o {out}: exists (pass --force to overwrite it)")
     write_atomic(out, text)
     flag = "" if with_clause(kwargs) is not None else f" --env-kwargs '{json.dumps(kwargs)}'"
     note(args, f"{out}: skeleton for {args.env}; next: shire check {out}{flag} && "
@@ -93,6 +95,7 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.run is not None:
         kwargs = {**_run_env_kwargs(args.run), **kwargs}
     intuition = _load(args.intuit, kwargs)
+    out = _fit_out(args)  # before the data: a rollout can take a while
     try:
         pairs = _source(args, intuition, fit_data)
     except fit_data.DataError as exc:
@@ -106,12 +109,30 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError(f"{pairs.origin}: {exc.diagnostics[0].message}") from None
     if args.diff:
         print(diff_text(intuition, fit), file=sys.stderr)
-    if args.out is None:
+    if out is None:
         sys.stdout.write(text)
-    else:
-        write_atomic(Path(args.out), text)
-        note(args, f"{args.out}: fitted from {pairs.origin} ({pairs.n} samples)")
+        return 0
+    kept = backup(out) if out.exists() and out.resolve() == Path(args.intuit).resolve() else None
+    write_atomic(out, text)
+    note(args, f"{out}: fitted from {pairs.origin} ({pairs.n} samples)"
+               + (f"; the old file is kept as {kept}" if kept else ""))
     return 0
+
+
+def _fit_out(args: argparse.Namespace) -> Path | None:
+    """Where fit writes, checked before the data is read: INTUIT itself only with --in-place
+    or --force (a backup is kept), another existing file only with --force."""
+    if args.in_place:
+        if args.out is not None and Path(args.out).resolve() != Path(args.intuit).resolve():
+            raise UsageError("--in-place writes INTUIT itself; drop -o/--out")
+        return writable(args.intuit, True, "--in-place")
+    if args.out is None:
+        return None
+    same = Path(args.out).exists() and Path(args.out).resolve() == Path(args.intuit).resolve()
+    if same and not args.force:
+        raise UsageError(f"-o {args.out} is INTUIT itself: pass --in-place (or --force) to "
+                         "replace it; the old file is kept as a .bak beside it")
+    return writable(args.out, args.force)
 
 
 def _run_env_kwargs(run_dir: str) -> dict:

@@ -12,7 +12,9 @@ Old spellings stay for one release as hidden aliases that warn on stderr.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 from typing import Any
 
 
@@ -74,3 +76,50 @@ def note(args: argparse.Namespace, text: str) -> None:
     """A note on stderr, unless -q."""
     if not getattr(args, "quiet", False):
         print(text, file=sys.stderr)
+
+
+def add_force(parser: argparse.ArgumentParser, what: str = "OUT") -> None:
+    parser.add_argument("--force", action="store_true", help=f"overwrite {what} if it exists")
+
+
+def make_folder(path: Path, flag: str) -> None:
+    """Create ``path`` (a folder) and its missing parents, or refuse in one line (exit 2)."""
+    from shire_dsl.cli import UsageError
+
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocker = next(p for p in (path, *path.parents) if p.exists() and not p.is_dir())
+        raise UsageError(f"{flag}: {blocker} is a file, not a folder") from None
+    except OSError as exc:
+        raise UsageError(f"{flag}: cannot create the folder {path} ({exc.strerror})") from None
+    if not os.access(path, os.W_OK):
+        raise UsageError(f"{flag}: cannot write in the folder {path}")
+
+
+def writable(path: str | Path, force: bool, flag: str = "-o") -> Path:
+    """Where a command will write the file ``path``, checked before any work: refused in one
+    line (exit 2) if it exists and ``force`` is not given, or if it is a folder; its missing
+    folders are created (as ``train --out`` and ``compile -o`` do)."""
+    from shire_dsl.cli import UsageError
+
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder; name a file")
+    if path.exists() and not force:
+        raise UsageError(f"{flag} {path}: exists (pass --force to overwrite it)")
+    make_folder(path.absolute().parent, f"{flag} {path}")
+    return path
+
+
+def backup(path: Path) -> Path:
+    """Copy ``path`` to the first free ``NAME.bak``, ``NAME.bak.2``, ... before it is
+    overwritten in place; returns the copy."""
+    from shire_dsl.io.fsio import write_atomic
+
+    copy, n = path.with_name(path.name + ".bak"), 1
+    while copy.exists():
+        n += 1
+        copy = path.with_name(f"{path.name}.bak.{n}")
+    write_atomic(copy, path.read_bytes())
+    return copy
