@@ -63,8 +63,8 @@ def test_help_shows_every_default():
     for name, flag in [("train", "--seed S (default:"), ("train", "--num-envs N parallel envs "
                        "(default:"), ("train", "(default: the env's preset)"),
                        ("rollout", "episodes per policy (default: 10)"),
-                       ("explain", "(default: 10000)"), ("eval", "(default: the run's "
-                       "final_eval_episodes")]:
+                       ("explain", "(default: the seed of the run's final evaluation"),
+                       ("eval", "(default: the run's final_eval_episodes")]:
         assert flag in text[name], (name, flag)
     assert "shire train --set KEY=VALUE" in text["bench"]  # bench --set next to train --set
     assert "shire bench --set ENV:KEY=VALUE" in text["train"]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS
-from shire_dsl.cli.vocab import add_force, add_format, add_out, add_quiet, writable
+from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_format, add_out, add_quiet, writable
 from shire_dsl.io import runlog
 from shire_dsl.io.fsio import write_atomic
 
@@ -22,7 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "print both mean returns.")
     r.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
     r.add_argument("--episodes", type=int, default=10, metavar="N", help="episodes per policy")
-    r.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode")
+    r.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the first episode (an intuition alone has no run to take one from)")
     r.add_argument("--max-steps", type=int, metavar="N",
                    help="cut episodes at N steps (default: the env's own limit)")
     add_format(r, "one JSON object per file")
@@ -38,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
     e.add_argument("--episodes", type=int, metavar="N", help="episodes to roll out (default 10; "
                    "20 with --suggest)")
-    e.add_argument("--seed", type=int, default=10_000, metavar="S", help="seed of the first episode")
+    e.add_argument("--seed", type=int, metavar="S",
+                   help=f"seed of the first episode {RUN_SEED_DEFAULT}")
     e.add_argument("--intuition", metavar="FILE|NAME",
                    help="score every run against this intuition: a path, a shipped name or "
                         "'default' (default: each run against the intuition it trained with; "

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
-from shire_dsl.cli.vocab import add_force, add_out, add_quiet, backup, note, writable
+from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_out, add_quiet, backup, note, writable
 from shire_dsl.io.fsio import write_atomic
 
 
@@ -50,7 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="pseudo-samples each written row is worth (default 10; 0: maximum likelihood)")
     f.add_argument("--episodes", type=int, default=20, metavar="N",
                    help="--run: episodes to roll out (default 20)")
-    f.add_argument("--seed", type=int, default=0, metavar="S", help="--run: seed of the first episode")
+    f.add_argument("--seed", type=int, metavar="S",
+                   help=f"--run: seed of the first episode {RUN_SEED_DEFAULT}")
     f.add_argument("--stochastic", action="store_true", help="--run: sample the policy's actions")
     f.add_argument("--digits", type=int, default=4, metavar="D",
                    help="decimals of the written probabilities (default 4)")

@@ -113,8 +113,8 @@ def _eval_parser(sub: argparse._SubParsersAction) -> None:
                    help="evaluation episodes (default: the run's final_eval_episodes, or 100 "
                         "if it had none)")
     e.add_argument("--seed", type=int, metavar="S",
-                   help="seed of the evaluation envs (default: the run's seed + 500,000, the "
-                        "seed of its final evaluation)")
+                   help="seed of the evaluation envs (default: the seed of the run's final "
+                        "evaluation, its seed + 500,000, where explain and fit --run start too)")
     e.add_argument("--stochastic", action="store_true", default=None,
                    help="sample actions instead of taking the most likely one (default: as "
                         "the run's eval_deterministic says)")
@@ -207,6 +207,10 @@ def run_train(args: argparse.Namespace) -> int:
     if args.print_config:
         sys.stdout.write(config_to_toml(config))
         return 0
+    if config.stop_on_solve and config.resolved_solved_reward is None:
+        raise UsageError(f"--stop-on-solve: {config.env_id} has no Solved State Reward (neither "
+                         "the paper nor its spec gives one), so nothing would stop the run; give "
+                         "--solved-reward R")
     run_dir = Path(args.out) if args.out else _default_run_dir(
         config.env_id, config.intuition, config.seed
     )
@@ -322,7 +326,7 @@ def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
     r = out.result
     print(f"run: {run_dir}")
     if r["solved_reward"] is None:
-        print("solved: no Solved State Reward for this env (set solved_reward)")
+        print("solved: not checked: this env has no Solved State Reward (give --solved-reward R)")
     elif r["solved"]:
         ev = r["solve_eval"]
         print(f"solved: yes, at {r['steps_to_solve']:,} steps ({r['seconds_to_solve']:.1f} s); "

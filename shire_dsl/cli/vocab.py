@@ -25,7 +25,9 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if "default" in text or default in (None, False, argparse.SUPPRESS) or default == []:
+        # by identity: 0 == False, and a default of 0 is worth showing
+        if "default" in text or default is None or default is False or default is argparse.SUPPRESS \
+                or default == []:
             return text
         if action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
             shown = " ".join(map(str, default)) if isinstance(default, list) else default
@@ -65,6 +67,11 @@ def add_format(parser: argparse.ArgumentParser, json_help: str) -> None:
     parser.add_argument("--format", choices=("text", "json"), default="text",
                         help=f"text: for people; json: {json_help}")
     alias(parser, "--json", "--format json", "format", nargs=0, const="json")
+
+
+# The default seed of every command that rolls out a run's policy (ppo.evaluate.default_rollout_seed).
+RUN_SEED_DEFAULT = ("(default: the seed of the run's final evaluation, its seed + 500,000, where "
+                    "shire eval starts)")
 
 
 def add_quiet(parser: argparse.ArgumentParser) -> None:

@@ -298,16 +298,18 @@ def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: i
     return returns, steps
 
 
-def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
+def explain_run(run_dir: str | Path, episodes: int = 10, seed: int | None = None,
                 intuition_path: str | Path | None = None, why: str | None = None,
                 env_kwargs: dict[str, Any] | None = None) -> Explanation:
     """Roll out a run's greedy policy and tabulate it by abstract-state combination, on the
-    env it trained on (``env_kwargs`` laid over the run's own).
+    env it trained on (``env_kwargs`` laid over the run's own), from ``seed`` (default: the
+    run's final evaluation's seed, ``ppo.evaluate.default_rollout_seed``).
 
     Without ``intuition_path`` the run is scored as :func:`scoring_intuitions` says."""
 
     import shire_dsl
     from shire_dsl.ppo import load_agent
+    from shire_dsl.ppo.evaluate import default_rollout_seed
 
     if intuition_path is None:
         intuition_path, why = scoring_intuitions([run_dir])[0]
@@ -320,6 +322,8 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
     if intuition.env_id != config.env_id:
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
     combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
+    if seed is None:
+        seed = default_rollout_seed(config.seed)
     returns, steps = _tabulate(agent, intuition, combos, episodes, seed)
     kind = None
     if why == OWN:  # trust is the run's own, in the rows of the intuition it trained with

@@ -582,17 +582,21 @@ class Suggestions:
                 "quiet": [r.as_dict() for r in self.quiet]}
 
 
-def suggest_run(run_dir: str | Path, episodes: int = 20, seed: int = 10_000,
+def suggest_run(run_dir: str | Path, episodes: int = 20, seed: int | None = None,
                 intuition_path: str | Path | None = None, bootstrap: int = BOOTSTRAP,
                 env_kwargs: dict[str, Any] | None = None) -> Suggestions:
     """Roll out the run's policy and find, row by row, where following the intuition helped
     and where it hurt (see the module docstring). The intuition: ``intuition_path``, else
-    the one ``report.scoring_intuitions`` picks (the run's own, or the shipped default)."""
+    the one ``report.scoring_intuitions`` picks (the run's own, or the shipped default).
+    ``seed``: of the first episode (default: the run's final evaluation's seed)."""
     import shire_dsl
     from shire_dsl.explain.report import OWN, evidence_names, final_trust, scoring_intuitions
     from shire_dsl.ppo import load_agent
+    from shire_dsl.ppo.evaluate import default_rollout_seed
 
     agent = load_agent(run_dir, env_kwargs)  # env_kwargs: laid over the run's own
+    if seed is None:
+        seed = default_rollout_seed(agent.config.seed)
     path, why = scoring_intuitions([run_dir], intuition_path)[0]
     intuition = shire_dsl.load(path, env_kwargs=agent.config.env_kwargs)
     if intuition.env_id != agent.config.env_id:

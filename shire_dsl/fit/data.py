@@ -116,6 +116,7 @@ def checked_pairs(obs: Any, actions: Any, intuition, origin: str,
 def from_npz(path: str | Path, intuition) -> Pairs:
     """An ``.npz`` holding ``obs`` and ``actions``."""
     path = Path(path)
+    _npz_magic(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in ("obs", "actions") if k not in z.files]
@@ -128,6 +129,26 @@ def from_npz(path: str | Path, intuition) -> Pairs:
             raise
         raise DataError(f"{path}: cannot read it as .npz ({exc})") from None
     return checked_pairs(obs, actions, intuition, str(path))
+
+
+_ZIP, _NPY = b"PK\x03\x04", b"\x93NUMPY"  # how an .npz (a zip archive) and an .npy begin
+
+
+def _npz_magic(path: Path) -> None:
+    """Refuse a file that is not an .npz by its first bytes, before numpy reads it as
+    something else (a pickle, by its error message)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(6)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read it ({exc.strerror})") from None
+    if head.startswith(_ZIP):
+        return
+    if head.startswith(_NPY):
+        raise DataError(f"{path}: an .npy file (one array), not an .npz; write both arrays with "
+                        "numpy.savez(FILE, obs=..., actions=...)")
+    raise DataError(f"{path}: not an .npz file; write one with numpy.savez(FILE, obs=..., "
+                    "actions=...)")
 
 
 def from_minari(name: str, intuition) -> Pairs:
@@ -219,12 +240,16 @@ def _act(agent, batch: np.ndarray, deterministic: bool) -> np.ndarray:
     return action if low is None else np.clip(action, low, high)
 
 
-def from_run(run_dir: str | Path, intuition, episodes: int, seed: int,
+def from_run(run_dir: str | Path, intuition, episodes: int, seed: int | None = None,
              deterministic: bool = True, env_kwargs: dict[str, Any] | None = None) -> Pairs:
     """``episodes`` episodes of a trained run's policy (greedy unless ``deterministic`` is
-    False), on envs seeded ``seed``, ``seed + 1``, ... (made with the run's env_kwargs,
-    ``env_kwargs`` laid over them)."""
+    False), on envs seeded ``seed``, ``seed + 1``, ... (default: from the run's
+    final evaluation's seed), made with the run's env_kwargs, ``env_kwargs`` laid over them."""
+    from shire_dsl.ppo.evaluate import default_rollout_seed
+
     agent = load_run_agent(run_dir, env_kwargs)
+    if seed is None:
+        seed = default_rollout_seed(agent.config.seed)
     origin = f"run {run_dir}"
     if agent.config.env_id != intuition.env_id:
         raise DataError(f"{origin}: trained on {agent.config.env_id}, but the intuition is for "

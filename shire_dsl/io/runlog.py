@@ -29,8 +29,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from shire_dsl.io.fsio import AppendFile, write_atomic
 
 METRICS_COLUMNS = (
@@ -84,13 +82,19 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
+# torch is imported where a checkpoint is read or written: the CLI imports this module for
+# its file names, and `shire --version` or `shire check` must not pay torch's seconds.
 def save_checkpoint(path: Path, state: dict) -> None:
+    import torch
+
     buf = io.BytesIO()
     torch.save(state, buf)
     write_atomic(path, buf.getvalue())
 
 
 def load_checkpoint(path: Path) -> dict:
+    import torch
+
     # weights_only: a checkpoint holds tensors and plain Python values, never code.
     return torch.load(path, map_location="cpu", weights_only=True)
 

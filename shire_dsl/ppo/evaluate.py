@@ -24,6 +24,13 @@ def eval_seed(seed: int, check_index: int) -> int:
     return seed + 1_000_000 * (check_index + 1)
 
 
+def default_rollout_seed(run_seed: int) -> int:
+    """Where a command that rolls out a run's policy starts when no --seed is given (eval,
+    eval --record, explain, explain --suggest, fit --run): the seed of the run's final
+    evaluation, one rule so that they all look at the episodes ``shire eval`` plays."""
+    return eval_seed(run_seed, FINAL_EVAL)
+
+
 @dataclass(frozen=True)
 class EvalResult:
     mean: float
