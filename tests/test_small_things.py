@@ -80,25 +80,25 @@ def run_dir(tmp_path_factory) -> Path:
     return out
 
 
-def test_fit_and_explain_default_to_the_run_s_final_evaluation_seed(run_dir, tmp_path, capsys, monkeypatch):
+def test_fit_and_explain_default_to_the_run_s_final_evaluation_seed(run_dir, capsys, monkeypatch):
     from shire_dsl.explain import report
-    from shire_dsl.fit import data
+    from shire_dsl.ppo import agent as agent_module
 
-    seen = {}
-    real_tabulate, real_episodes = report._tabulate, data.policy_episodes
+    seen = []
+    real_tabulate, real_evaluate = report._tabulate, agent_module.evaluate
 
     def tabulate(agent, intuition, combos, episodes, seed):
-        seen["explain"] = seed
+        seen.append(("explain", seed))
         return real_tabulate(agent, intuition, combos, episodes, seed)
 
-    def episodes(agent, n, seed, deterministic=True, env=None):
-        seen["fit"] = seed
-        return real_episodes(agent, n, seed, deterministic, env)
+    def evaluate(*args, **kwargs):
+        seen.append(("evaluate", args[4]))  # (policy, obs_norm, env_id, episodes, seed)
+        return real_evaluate(*args, **kwargs)
 
     monkeypatch.setattr(report, "_tabulate", tabulate)
-    monkeypatch.setattr(data, "policy_episodes", episodes)
+    monkeypatch.setattr(agent_module, "evaluate", evaluate)
     assert main(["explain", str(run_dir), "--episodes", "1", "--format", "json"]) == 0
     assert main(["fit", CARTPOLE, "--run", str(run_dir), "--episodes", "1"]) == 0
     assert main(["eval", str(run_dir), "--episodes", "1", "--format", "json"]) == 0
-    evaluated = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["seed"]
-    assert seen == {"explain": 500_003, "fit": 500_003} and evaluated == 500_003
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["seed"] == 500_003
+    assert seen == [("explain", 500_003), ("evaluate", 500_003), ("evaluate", 500_003)]

@@ -354,48 +354,44 @@ def run_eval(args: argparse.Namespace) -> int:
         agent = load_agent(run_dir, env_kwargs.parse(args.env_kwargs))
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         raise UsageError(str(exc)) from None
-    if args.record:
-        return _record(agent, run_dir, args)
     deterministic = None if args.stochastic is None else False
-    res = agent.evaluate(args.episodes, seed=args.seed, deterministic=deterministic)
-    greedy = agent.config.eval_deterministic if deterministic is None else deterministic
-    mode = "greedy" if greedy else "stochastic"
-    if args.format == "json":
-        import json
-
-        from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
-
-        seed = eval_seed(agent.config.seed, FINAL_EVAL) if args.seed is None else args.seed
-        print(json.dumps({"run_dir": str(run_dir), "env_id": agent.config.env_id, **res.as_dict(),
-                          "returns": list(res.returns), "mode": mode, "seed": seed,
-                          "policy_steps": agent.step}))
-        return 0
-    print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
-          f"over {res.episodes} episodes ({mode}, policy after {agent.step:,} steps)")
-    sys.stdout.flush()
+    if args.record:
+        res, dataset = _record(agent, args.record, args.episodes, args.seed, deterministic)
+    else:
+        res, dataset = agent.evaluate(args.episodes, seed=args.seed, deterministic=deterministic), None
+    _print_eval(args, agent, res, dataset)
     return 0
 
 
-def _record(agent, run_dir: Path, args: argparse.Namespace) -> int:
-    """``shire eval --record``: the episodes go through minari.DataCollector, one env."""
-    import numpy as np
-
+def _record(agent, name: str, episodes: int | None, seed: int | None, deterministic: bool | None):
+    """``shire eval --record``: the evaluation's own episodes, saved as a Minari dataset."""
     from shire_dsl.fit.data import DataError, record_minari
-    from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
 
-    c = agent.config
-    episodes = args.episodes or c.final_eval_episodes or 100  # as agent.evaluate resolves them
-    seed = eval_seed(c.seed, FINAL_EVAL) if args.seed is None else args.seed
-    deterministic = c.eval_deterministic if args.stochastic is None else not args.stochastic
     try:
-        dataset = record_minari(agent, args.record, episodes, seed, deterministic=deterministic)
+        return record_minari(agent, name, episodes, seed, deterministic)
     except DataError as exc:
         raise UsageError(str(exc)) from None
     except ValueError as exc:  # minari: a bad or taken dataset id
-        raise UsageError(f"--record {args.record}: {exc}") from None
-    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
-    mode = "greedy" if deterministic else "stochastic"
-    print(f"{run_dir}: {agent.config.env_id}: return {returns.mean():.2f} +/- {returns.std():.2f} "
-          f"over {len(returns)} episodes ({mode}, policy after {agent.step:,} steps); recorded "
-          f"as Minari dataset {args.record!r} ({dataset.total_steps:,} steps)")
-    return 0
+        raise UsageError(f"--record {name}: {exc}") from None
+
+
+def _print_eval(args: argparse.Namespace, agent, res, dataset) -> None:
+    from shire_dsl.ppo.evaluate import default_rollout_seed
+
+    c = agent.config
+    greedy = c.eval_deterministic if args.stochastic is None else not args.stochastic
+    mode = "greedy" if greedy else "stochastic"
+    seed = default_rollout_seed(c.seed) if args.seed is None else args.seed
+    if args.format == "json":
+        import json
+
+        extra = {} if dataset is None else {"recorded": args.record, "recorded_steps": dataset.total_steps}
+        print(json.dumps({"run_dir": str(args.run_dir), "env_id": c.env_id, **res.as_dict(),
+                          "returns": list(res.returns), "mode": mode, "seed": seed,
+                          "policy_steps": agent.step, **extra}))
+        return
+    recorded = "" if dataset is None else (f"; recorded as Minari dataset {args.record!r} "
+                                           f"({dataset.total_steps:,} steps)")
+    print(f"{args.run_dir}: {c.env_id}: return {res.mean:.2f} +/- {res.std:.2f} over {res.episodes} "
+          f"episodes ({mode}, policy after {agent.step:,} steps){recorded}")
+    sys.stdout.flush()

@@ -1,6 +1,6 @@
 """The (observation, action) pairs a fit reads, from three sources, checked once.
 
-- a trained run's policy, rolled out on seeded episodes (``from_run``);
+- a trained run's policy, on the episodes ``shire eval`` plays (``from_run``);
 - a local Minari dataset (``from_minari``), the Farama format for offline RL data, which
   ``shire eval --record`` also writes (``record_minari``);
 - an ``.npz`` with ``obs`` and ``actions`` arrays (``from_npz``).
@@ -202,81 +202,52 @@ def load_run_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None
         raise DataError(f"--run {run_dir}: cannot load its policy ({exc})") from None
 
 
-def policy_episodes(agent, episodes: int, seed: int, deterministic: bool = True,
-                    env=None) -> tuple[np.ndarray, np.ndarray]:
-    """Raw observations and actions of ``episodes`` episodes of ``agent`` (episode i seeded
-    ``seed + i``; sampled actions from torch seeded ``seed``); ``env`` (made from the run's
-    config if None) is left open."""
-    import gymnasium as gym
-    import torch
-
-    own = env is None
-    if own:
-        env = gym.make(agent.config.env_id, **(agent.config.env_kwargs or {}))
-    obs_out, act_out = [], []
-    try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            for i in range(episodes):
-                obs, _ = env.reset(seed=seed + i)
-                done = False
-                while not done:
-                    action = _act(agent, np.asarray(obs)[None], deterministic)
-                    obs_out.append(np.asarray(obs))
-                    act_out.append(action)
-                    obs, _, term, trunc, _ = env.step(action.item() if action.ndim == 0 else action)
-                    done = term or trunc
-    finally:
-        if own:
-            env.close()
-    return np.stack(obs_out), np.stack(act_out)
-
-
-def _act(agent, batch: np.ndarray, deterministic: bool) -> np.ndarray:
-    if deterministic:
-        return agent.act(batch)[0].numpy()
-    action = agent.distribution(batch).sample()[0].numpy()
-    low, high = agent.space.act_low, agent.space.act_high
-    return action if low is None else np.clip(action, low, high)
-
-
 def from_run(run_dir: str | Path, intuition, episodes: int, seed: int | None = None,
              deterministic: bool = True, env_kwargs: dict[str, Any] | None = None) -> Pairs:
     """``episodes`` episodes of a trained run's policy (greedy unless ``deterministic`` is
-    False), on envs seeded ``seed``, ``seed + 1``, ... (default: from the run's
-    final evaluation's seed), made with the run's env_kwargs, ``env_kwargs`` laid over them."""
-    from shire_dsl.ppo.evaluate import default_rollout_seed
-
+    False), the ones ``shire eval --seed SEED`` plays (default: the run's final
+    evaluation's), made with the run's env_kwargs, ``env_kwargs`` laid over them."""
     agent = load_run_agent(run_dir, env_kwargs)
-    if seed is None:
-        seed = default_rollout_seed(agent.config.seed)
     origin = f"run {run_dir}"
     if agent.config.env_id != intuition.env_id:
         raise DataError(f"{origin}: trained on {agent.config.env_id}, but the intuition is for "
                         f"{intuition.env_id}")
-    obs, actions = policy_episodes(agent, episodes, seed, deterministic)
+    # shire eval's own episodes (Agent.evaluate: its envs and seeds), so that fit --run sees
+    # what eval scores
+    recorded = agent.evaluate(episodes, seed=seed, deterministic=deterministic, record=True).recorded
+    obs = np.concatenate([ep.observations[:-1] for ep in recorded])
+    actions = np.concatenate([ep.actions for ep in recorded])
     return checked_pairs(obs, actions, intuition, origin, episodes=episodes)
 
 
-def record_minari(agent, name: str, episodes: int, seed: int, deterministic: bool = True) -> Any:
-    """Run ``episodes`` evaluation episodes of ``agent`` through ``minari.DataCollector`` and
-    save them as the local Minari dataset ``name`` (e.g. ``cartpole/ppo-v0``)."""
+def record_minari(agent, name: str, episodes: int | None = None, seed: int | None = None,
+                  deterministic: bool | None = None) -> tuple[Any, Any]:
+    """Evaluate ``agent`` as ``shire eval`` does (``Agent.evaluate``: the same envs, seeds and
+    episodes, so the same mean) and save those episodes as the local Minari dataset ``name``
+    (e.g. ``cartpole/ppo-v0``); returns the evaluation and the dataset."""
     import warnings
 
     import gymnasium as gym
+    from minari.data_collector.episode_buffer import EpisodeBuffer
 
     minari = _minari()
     _free_dataset_id(minari, name)
-    env = minari.DataCollector(gym.make(agent.config.env_id, **(agent.config.env_kwargs or {})))
+    result = agent.evaluate(episodes, seed=seed, deterministic=deterministic, record=True)
+    buffers = [EpisodeBuffer(id=k, observations=list(ep.observations), actions=list(ep.actions),
+                             rewards=list(ep.rewards), terminations=list(ep.terminations),
+                             truncations=list(ep.truncations), infos={})
+               for k, ep in enumerate(result.recorded)]
+    env = gym.make(agent.config.env_id, **(agent.config.env_kwargs or {}))
     try:
-        policy_episodes(agent, episodes, seed, deterministic, env=env)
         with warnings.catch_warnings():  # author, code permalink, ...: optional metadata
             warnings.simplefilter("ignore", UserWarning)
-            return env.create_dataset(dataset_id=name, algorithm_name="shire-dsl PPO",
-                                      description=f"shire eval --record: {episodes} episodes "
-                                                  f"of a PPO policy, seeds {seed}+")
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=name, buffer=buffers, env=env, algorithm_name="shire-dsl PPO",
+                description=f"shire eval --record: the {result.episodes} episodes of shire eval "
+                            "(the same envs and seeds) of a PPO policy")
     finally:
         env.close()
+    return result, dataset
 
 
 def _free_dataset_id(minari, name: str) -> None:

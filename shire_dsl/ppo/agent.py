@@ -54,17 +54,18 @@ class Agent:
         return self.policy.value(self._inputs(raw_obs))
 
     def evaluate(self, episodes: int | None = None, seed: int | None = None,
-                 deterministic: bool | None = None) -> EvalResult:
+                 deterministic: bool | None = None, record: bool = False) -> EvalResult:
         """Run evaluation episodes on freshly seeded envs. Left as None, each argument is
         the run's final evaluation's (``final_eval_episodes``, or 100 if the run had none;
         the seed ``eval_seed(seed, FINAL_EVAL)``; ``eval_deterministic``), so that the
-        evaluation of the final checkpoint repeats result.json's ``final_eval``."""
+        evaluation of the final checkpoint repeats result.json's ``final_eval``. ``record``:
+        keep the episodes too (``EvalResult.recorded``)."""
         c = self.config
         return evaluate(self.policy, self.obs_norm, c.env_id,
                         episodes or c.final_eval_episodes or 100,
                         eval_seed(c.seed, FINAL_EVAL) if seed is None else seed,
                         deterministic=c.eval_deterministic if deterministic is None else deterministic,
-                        env_kwargs=c.env_kwargs)
+                        env_kwargs=c.env_kwargs, record=record)
 
 
 def load_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None) -> Agent:

@@ -32,11 +32,46 @@ def default_rollout_seed(run_seed: int) -> int:
 
 
 @dataclass(frozen=True)
+class Episode:
+    """One recorded evaluation episode: observations [T + 1] (the last one ended it),
+    actions, rewards, terminations and truncations [T]."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminations: np.ndarray
+    truncations: np.ndarray
+
+
+class _Recorder:
+    """The steps of each env's episode in progress; an episode is kept once it ends, in
+    the order the returns are (env by env)."""
+
+    def __init__(self, n: int):
+        self.steps: list[list[tuple]] = [[] for _ in range(n)]
+        self.done: list[list[Episode]] = [[] for _ in range(n)]
+
+    def step(self, i: int, obs, act, reward, term, trunc) -> None:
+        self.steps[i].append((np.array(obs, copy=True), np.array(act, copy=True), float(reward),
+                              bool(term), bool(trunc)))
+
+    def end(self, i: int, final_obs) -> None:
+        obs, act, rew, term, trunc = zip(*self.steps[i], strict=True)
+        self.done[i].append(Episode(np.stack([*obs, np.asarray(final_obs)]), np.stack(act),
+                                    np.array(rew), np.array(term), np.array(trunc)))
+        self.steps[i] = []
+
+    def episodes(self) -> tuple[Episode, ...]:
+        return tuple(ep for env_episodes in self.done for ep in env_episodes)
+
+
+@dataclass(frozen=True)
 class EvalResult:
     mean: float
     std: float
     episodes: int
     returns: tuple[float, ...]
+    recorded: tuple[Episode, ...] = ()  # the episodes, with record=True
 
     def as_dict(self) -> dict:
         return {"mean": self.mean, "std": self.std, "episodes": self.episodes}
@@ -51,8 +86,10 @@ def evaluate(
     deterministic: bool = True,
     num_envs: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    record: bool = False,
 ) -> EvalResult:
-    """Return statistics of ``episodes`` full episodes of ``policy``.
+    """Return statistics of ``episodes`` full episodes of ``policy`` (and, with ``record``,
+    the episodes themselves: ``shire eval --record`` saves exactly what it evaluates).
 
     Episodes are spread evenly over the envs in advance (env i runs its own quota), so
     that short episodes are not over-represented, as SB3's ``evaluate_policy`` does.
@@ -65,6 +102,7 @@ def evaluate(
     actor = policy.numpy_actor()
     discrete_obs = policy.space.discrete_obs
     low, high = policy.space.act_low, policy.space.act_high
+    rec = _Recorder(n) if record else None
     try:
         obs, _ = envs.reset(seed=seed)
         done_count = np.zeros(n, np.int64)
@@ -78,15 +116,22 @@ def evaluate(
                 act = actor.sample(x, rng)
                 if low is not None:
                     act = np.clip(act, low, high)
-            obs, reward, term, trunc, _ = envs.step(act)
+            before = obs.copy() if rec else obs  # copy=False envs: step() overwrites obs
+            obs, reward, term, trunc, info = envs.step(act)
             ep_ret += reward
+            for i in range(n) if rec else ():
+                if done_count[i] < quota[i]:
+                    rec.step(i, before[i], act[i], reward[i], term[i], trunc[i])
             for i in np.flatnonzero(term | trunc):
                 if done_count[i] < quota[i]:
                     returns[i].append(float(ep_ret[i]))
                     done_count[i] += 1
+                    if rec:  # same-step autoreset: the ending observation is in the info
+                        rec.end(i, info["final_obs"][i])
                 ep_ret[i] = 0.0
     finally:
         envs.close()
     flat = tuple(r for env_returns in returns for r in env_returns)
     arr = np.asarray(flat)
-    return EvalResult(float(arr.mean()), float(arr.std()), len(flat), flat)
+    return EvalResult(float(arr.mean()), float(arr.std()), len(flat), flat,
+                      rec.episodes() if rec else ())

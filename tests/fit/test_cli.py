@@ -4,6 +4,7 @@ clear line, exit 2, no traceback."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import shutil
 from pathlib import Path
 
@@ -126,3 +127,26 @@ def test_bad_input_is_one_line_without_traceback(run_dir, tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err, (what, err)
         assert "Traceback" not in err and len(err.strip().splitlines()) == 1, (what, err)
+
+
+def test_eval_record_plays_the_episodes_eval_plays(run_dir, tmp_path, monkeypatch, capsys):
+    pytest.importorskip("minari")
+    import minari
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    for n in (12, 3):  # 12: more episodes than eval's 10 envs, so some env plays two
+        assert main(["eval", str(run_dir), "--episodes", str(n), "--seed", "7", "--format", "json"]) == 0
+        plain = json.loads(capsys.readouterr().out)
+        name = f"cartpole/same-{n}-v0"
+        assert main(["eval", str(run_dir), "--episodes", str(n), "--seed", "7", "--record", name,
+                     "--format", "json"]) == 0
+        recorded = json.loads(capsys.readouterr().out)  # --format json is honoured
+        assert recorded["mean"] == plain["mean"] and recorded["returns"] == plain["returns"]
+        assert recorded["recorded"] == name
+        episodes = list(minari.load_dataset(name).iterate_episodes())
+        assert [float(np.sum(ep.rewards)) for ep in episodes] == plain["returns"]
+        assert all(len(ep.observations) == len(ep.actions) + 1 for ep in episodes)
+    assert main(["eval", str(run_dir), "--episodes", "2", "--record", "cartpole/text-v0"]) == 0
+    text = capsys.readouterr().out
+    assert main(["eval", str(run_dir), "--episodes", "2"]) == 0
+    assert text.split(";")[0] == capsys.readouterr().out.strip()
