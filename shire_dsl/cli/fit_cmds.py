@@ -108,6 +108,7 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     except ShireError as exc:  # observations the kernel cannot encode (NaN, range)
         raise UsageError(f"{pairs.origin}: {exc.diagnostics[0].message}") from None
+    _data_notes(args, intuition, pairs)
     if args.diff:
         print(diff_text(intuition, fit), file=sys.stderr)
     if out is None:
@@ -118,6 +119,19 @@ def run_fit(args: argparse.Namespace) -> int:
     note(args, f"{out}: fitted from {pairs.origin} ({pairs.n} samples)"
                + (f"; the old file is kept as {kept}" if kept else ""))
     return 0
+
+
+def _data_notes(args: argparse.Namespace, intuition, pairs) -> None:
+    """What the user should know of the data: out-of-bounds and exactly-zero Box actions."""
+    from shire_dsl.fit.estimate import zero_actions
+
+    for text in pairs.warnings:
+        note(args, f"shire fit: warning: {text}")
+    zeros = zero_actions(intuition.ir, pairs.actions)
+    if zeros:
+        note(args, f"{pairs.origin}: {zeros} of {pairs.n} actions are exactly 0 in a bound "
+                   "dimension: neither sign, so each such dimension counts half negative, half "
+                   "positive")
 
 
 def _fit_out(args: argparse.Namespace) -> Path | None:

@@ -33,6 +33,7 @@ class Pairs:
     actions: np.ndarray
     origin: str  # where they came from, for messages and comments
     episodes: int | None = None
+    warnings: tuple[str, ...] = ()  # what the user should know of the data (fit prints them)
 
     @property
     def n(self) -> int:
@@ -110,7 +111,23 @@ def checked_pairs(obs: Any, actions: Any, intuition, origin: str,
     if obs.shape[0] != actions.shape[0]:
         raise DataError(f"{origin}: {obs.shape[0]} observations but {actions.shape[0]} actions; "
                         "give one action per observation")
-    return Pairs(_check_obs(obs, env, origin), _check_actions(actions, env, origin), origin, episodes)
+    actions = _check_actions(actions, env, origin)
+    return Pairs(_check_obs(obs, env, origin), actions, origin, episodes,
+                 _out_of_bounds(actions, env, origin))
+
+
+def _out_of_bounds(actions: np.ndarray, env, origin: str) -> tuple[str, ...]:
+    """A warning with the count of Box actions outside the env's bounds (an env clips them,
+    and their sign is read as it is)."""
+    if env.action_kind != "box" or not env.action_low:
+        return ()
+    low, high = np.asarray(env.action_low), np.asarray(env.action_high)
+    outside = int(((actions < low) | (actions > high)).any(axis=1).sum())
+    if not outside:
+        return ()
+    bounds = ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(low, high, strict=True))
+    return (f"{origin}: {outside} of {len(actions)} actions lie outside {env.env_id}'s bounds "
+            f"{bounds}; the env would clip them, and fit reads their signs as they are",)
 
 
 def from_npz(path: str | Path, intuition) -> Pairs:

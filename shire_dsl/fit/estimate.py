@@ -69,14 +69,28 @@ def _pgmpy():
     return BayesianEstimator
 
 
-def action_configs(ir: IntuitionIR, actions: np.ndarray) -> np.ndarray:
-    """The action-node configuration index [N] of each env action, by the IR's action map."""
+def action_weights(ir: IntuitionIR, actions: np.ndarray) -> np.ndarray:
+    """Each env action's weight [N, n_configs] over the action-node configurations, by the
+    IR's action map: one 1 for a Discrete action; for a Box action the product over bound
+    dimensions of its sign (state 0 negative), where a dimension of exactly 0 is neither
+    sign and counts half to each (as the policy side reads a zero mean: Phi(0) = 1/2)."""
+    n = actions.shape[0]
     if not ir.is_box_action:
-        return np.asarray(ir.action_configs, dtype=np.int64)[actions]
-    out = np.zeros(actions.shape[0], dtype=np.int64)
-    for dim, stride in zip(ir.box_dims, ir.config_strides, strict=True):
-        out += (actions[:, dim] > 0).astype(np.int64) * stride  # state 0 is negative
+        out = np.zeros((n, ir.n_configs))
+        out[np.arange(n), np.asarray(ir.action_configs, dtype=np.int64)[actions]] = 1.0
+        return out
+    out = np.ones((n, 1))
+    for dim in ir.box_dims:  # most significant first, as the configurations count
+        positive = np.where(actions[:, dim] > 0, 1.0, np.where(actions[:, dim] < 0, 0.0, 0.5))
+        out = (out[:, :, None] * np.stack([1.0 - positive, positive], axis=1)[:, None, :]).reshape(n, -1)
     return out
+
+
+def zero_actions(ir: IntuitionIR, actions: np.ndarray) -> int:
+    """How many Box actions are exactly 0 in a bound dimension (split evenly, see above)."""
+    if not ir.is_box_action:
+        return 0
+    return int((actions[:, list(ir.box_dims)] == 0).any(axis=1).sum())
 
 
 def pooled_counts(intuition, pairs: Pairs) -> np.ndarray:
@@ -85,14 +99,12 @@ def pooled_counts(intuition, pairs: Pairs) -> np.ndarray:
 
     ir = intuition.ir
     e = intuition.encode(torch.as_tensor(pairs.obs), torch.float64).numpy()
-    c = action_configs(ir, pairs.actions)
-    counts = np.zeros((ir.n_evidence, ir.n_configs), dtype=np.float64)
+    w = action_weights(ir, pairs.actions)
     if e.ndim == 1:
-        np.add.at(counts, (e, c), 1.0)
-    else:
-        for k in np.unique(c):
-            counts[:, k] = e[c == k].sum(axis=0)
-    return counts
+        counts = np.zeros((ir.n_evidence, ir.n_configs), dtype=np.float64)
+        np.add.at(counts, e, w)
+        return counts
+    return e.T @ w
 
 
 def _observed_frame(ir: IntuitionIR, counts: np.ndarray):
@@ -225,5 +237,5 @@ def row_moves(fit: FitResult) -> dict[str, float]:
     return {n.name: float(0.5 * np.abs(n.table - n.prior).sum(axis=1).max()) for n in fit.nodes}
 
 
-__all__ = ["FitError", "FitResult", "NodeFit", "action_configs", "fit_intuition", "pooled_counts",
-           "row_moves"]
+__all__ = ["FitError", "FitResult", "NodeFit", "action_weights", "fit_intuition", "pooled_counts",
+           "row_moves", "zero_actions"]

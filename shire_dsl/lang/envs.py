@@ -23,6 +23,8 @@ class EnvSpaces:
     obs_n: int  # discrete: n; box: number of components
     action_kind: str  # "discrete" | "box"
     action_n: int  # discrete: n; box: number of dimensions
+    action_low: tuple[float, ...] = ()  # box: the bounds of each dimension
+    action_high: tuple[float, ...] = ()
 
     def describe_obs(self) -> str:
         if self.obs_kind == "discrete":
@@ -107,4 +109,6 @@ def _spaces(env_id: str, env_kwargs: dict[str, Any]) -> EnvSpaces:
         action_kind, action_n = "box", int(act.shape[0])
     else:
         raise UnknownEnv(env_id, [], f"action space {act} is not a Discrete or 1-D Box")
-    return EnvSpaces(env_id, obs_kind, obs_shape, obs_n, action_kind, action_n)
+    low = tuple(map(float, act.low)) if action_kind == "box" else ()
+    high = tuple(map(float, act.high)) if action_kind == "box" else ()
+    return EnvSpaces(env_id, obs_kind, obs_shape, obs_n, action_kind, action_n, low, high)

@@ -201,3 +201,57 @@ intuition p for "Pendulum-v1" {
     actions = np.array([[-1.5], [0.7], [1.2], [2.0]])
     fit = fit_intuition(intuition, checked_pairs(obs, actions, intuition, "t"), 0.0)
     np.testing.assert_allclose(fit.node("torque").table, [[0.5, 0.5], [0.0, 1.0]])
+
+
+SWIMMER = """
+intuition s for "Swimmer-v5" {
+  observe a = obs[0]
+  state side {neg, pos} = threshold(a, 0.0)
+  node first {negative, positive} given side { neg: 0.5, 0.5  pos: 0.5, 0.5 }
+  node second {negative, positive} given side { neg: 0.5, 0.5  pos: 0.5, 0.5 }
+  actions box {
+    0: first
+    1: second
+  }
+}
+"""
+
+
+def test_a_box_action_of_exactly_zero_is_neither_sign_and_counts_half_to_each():
+    from shire_dsl.fit.estimate import action_weights, zero_actions
+
+    pytest.importorskip("mujoco")
+    intuition = compile_source(SWIMMER)
+    ir = intuition.ir
+    actions = np.array([[0.0, 0.5], [-0.3, 0.0], [0.0, 0.0], [0.2, -0.1]])
+    # configurations (first, second), first most significant: nn, np, pn, pp
+    np.testing.assert_allclose(action_weights(ir, actions), [
+        [0, 0.5, 0, 0.5], [0.5, 0.5, 0, 0], [0.25, 0.25, 0.25, 0.25], [0, 0, 1, 0]])
+    assert zero_actions(ir, actions) == 3
+    obs = np.zeros((4, 8))
+    obs[:, 0] = -1.0
+    fit = fit_intuition(intuition, checked_pairs(obs, actions, intuition, "t"), 0.0)
+    np.testing.assert_allclose(fit.node("first").table[0], [0.5, 0.5])  # 0.5 + 0.5 + 0 + 1 of 4
+    np.testing.assert_allclose(fit.node("second").table[0], [0.5, 0.5])  # 0 + 0.5 + 0.5 + 1 of 4
+
+
+def test_all_zero_box_actions_give_uniform_rows_and_out_of_bounds_ones_a_count(tmp_path, capsys):
+    from shire_dsl.cli import main
+
+    path = tmp_path / "p.intuit"
+    assert main(["new", "--env", "Pendulum-v1", "-o", str(path), "-q"]) == 0
+    obs = np.random.default_rng(0).normal(0, 1, (100, 3))
+    zeros, outside = tmp_path / "z.npz", tmp_path / "o.npz"
+    np.savez(zeros, obs=obs, actions=np.zeros((100, 1)))
+    actions = np.full((100, 1), -1.0)
+    actions[:7] = 5.0
+    np.savez(outside, obs=obs, actions=actions)
+    assert main(["fit", str(path), "--npz", str(zeros)]) == 0
+    out, err = capsys.readouterr()
+    assert "0.5, 0.5  # fit: " in out and "0.995" not in out
+    assert "100 of 100 actions are exactly 0 in a bound dimension: neither sign" in err
+    assert main(["fit", str(path), "--npz", str(outside)]) == 0
+    err = capsys.readouterr().err
+    assert "7 of 100 actions lie outside Pendulum-v1's bounds [-2, 2]" in err
+    assert main(["fit", str(path), "--npz", str(outside), "-q"]) == 0
+    assert capsys.readouterr().err == ""
