@@ -24,10 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_lsp(args: argparse.Namespace) -> int:
     try:
         from shire_dsl.lsp.server import build_server
+        from shire_dsl.lsp.transport import start_io
     except ModuleNotFoundError as exc:
         raise UsageError(f"the language server needs {exc.name}: pip install 'shire-dsl[lsp]'") from None
     server = build_server()
     protocol_out = sys.stdout.buffer
     sys.stdout = sys.stderr  # a stray print must not corrupt the protocol stream
-    server.start_io(sys.stdin.buffer, protocol_out)
+    start_io(server, sys.stdin.buffer, protocol_out)  # pygls's loop, made robust: lsp/transport.py
     return 0

@@ -81,6 +81,15 @@ def hover_at(text: str, position: lsp.Position) -> lsp.Hover | None:
                         end=_position(lines, s.end_line, s.end_column)))
 
 
+def _opened(ls: LanguageServer, uri: str) -> Any:
+    """The document the client opened at ``uri``, or None: a request about one it never
+    opened gets a null result (pygls would read the path from disk, and fail on a missing
+    one with a traceback)."""
+    from urllib.parse import unquote
+
+    return ls.workspace.text_documents.get(unquote(uri))
+
+
 def build_server() -> LanguageServer:
     """The server with its features registered (``.start_io()`` runs it on stdin/stdout)."""
     server = LanguageServer("shire-lsp", __version__)
@@ -104,12 +113,12 @@ def build_server() -> LanguageServer:
 
     @server.feature(lsp.TEXT_DOCUMENT_FORMATTING)
     def formatting(ls: LanguageServer, params: lsp.DocumentFormattingParams) -> list[lsp.TextEdit] | None:
-        doc = ls.workspace.get_text_document(params.text_document.uri)
-        return formatting_edits(doc.source, doc.path or doc.uri)
+        doc = _opened(ls, params.text_document.uri)
+        return None if doc is None else formatting_edits(doc.source, doc.path or doc.uri)
 
     @server.feature(lsp.TEXT_DOCUMENT_HOVER)
     def hover(ls: LanguageServer, params: lsp.HoverParams) -> lsp.Hover | None:
-        doc = ls.workspace.get_text_document(params.text_document.uri)
-        return hover_at(doc.source, params.position)
+        doc = _opened(ls, params.text_document.uri)
+        return None if doc is None else hover_at(doc.source, params.position)
 
     return server
