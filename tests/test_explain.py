@@ -253,8 +253,39 @@ def test_explain_agreement_counts_tied_top_actions_as_the_kernel_does():
     obs = torch.tensor([[-0.5, -0.01], [-0.5, -0.01], [-0.5, 0.01]])
     probs = torch.tensor([[0.2, 0.7, 0.1], [0.1, 0.1, 0.8], [0.1, 0.1, 0.8]])
     dist = torch.distributions.Categorical(probs=probs)
-    _, _, agree, confident = _distributions(intuition, obs, dist)
+    _, _, greedy, agree, confident = _distributions(intuition, obs, dist)
+    assert greedy.tolist() == [[0, 1, 0], [0, 0, 1], [0, 0, 1]]
     assert agree.tolist() == [True, False, True]  # coast ties with left in the first row
     assert confident.tolist() == [True, True, True]
     rows = intuition.prepare(obs, torch.float64)
     assert float(intuition.agreement(rows, dist)) == pytest.approx(2 / 3)
+
+
+def test_a_box_policy_shows_what_the_greedy_rollout_did_beside_its_probabilities(tmp_path, capsys):
+    """A Box policy whose means are all negative while sigma is wide: P(dim0 > 0) = Phi(mu/sigma)
+    stays near 1/2, but the greedy rollout acts negative every step, and explain says both."""
+    import torch
+
+    from shire_dsl.io import runlog
+
+    run = tmp_path / "pendulum"
+    path = tmp_path / "p.intuit"
+    assert main(["new", "--env", "Pendulum-v1", "-o", str(path), "-q"]) == 0
+    assert main(["train", "--env", "Pendulum-v1", "--intuition", str(path), "--steps", "256", "-q",
+                 "--num-envs", "1", "--set", "num_steps=256", "--set", "batch_size=64",
+                 "--set", "n_epochs=1", "--set", "final_eval_episodes=0", "--set", "log_std_init=1.0",
+                 "--out", str(run)]) == 0
+    ckpt = runlog.load_checkpoint(run / runlog.CHECKPOINT_FILE)
+    last = max(k for k in ckpt["policy"] if k.startswith("actor.") and k.endswith(".bias"))
+    ckpt["policy"][last.replace("bias", "weight")] *= 0.0
+    ckpt["policy"][last] = torch.full_like(ckpt["policy"][last], -0.2)  # every mean -0.2, sigma e
+    runlog.save_checkpoint(run / runlog.CHECKPOINT_FILE, ckpt)
+    capsys.readouterr()
+    assert main(["explain", str(run), "--episodes", "1", "--format", "json"]) == 0
+    (ex,) = json.loads(capsys.readouterr().out)
+    for combo in (c for c in ex["combos"] if c["visits"]):
+        assert 0.45 < combo["policy"][0] < 0.5  # Phi(-0.2 / e)
+        assert combo["greedy"] == [0.0]  # the greedy policy acted negative at every step
+    assert main(["explain", str(run), "--episodes", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "greedy" in text and "what the greedy rollout did" in text

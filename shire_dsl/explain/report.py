@@ -111,7 +111,8 @@ class ComboStats:
     names: tuple[str, ...]
     visits: int = 0
     intuition: np.ndarray | None = None  # mean intuitive distribution over env actions / P(+)
-    policy: np.ndarray | None = None  # mean policy distribution, same layout
+    policy: np.ndarray | None = None  # mean policy distribution (what sampling would do), same layout
+    greedy: np.ndarray | None = None  # what the greedy rollout did: share of each action / of dim > 0
     agree: int = 0  # greedy policy action == the intuition's preferred one
     confident: int = 0
     trust: float | None = None  # the run's final trust in this row (trust.csv), if it had one
@@ -147,6 +148,7 @@ class Explanation:
                  "share": c.visits / self.steps if self.steps else 0.0,
                  "intuition": None if c.intuition is None else [round(float(v), 6) for v in c.intuition],
                  "policy": None if c.policy is None else [round(float(v), 6) for v in c.policy],
+                 "greedy": None if c.greedy is None else [round(float(v), 6) for v in c.greedy],
                  "agreement": c.agree / c.confident if c.confident else None,
                  "trust": c.trust}
                 for c in self.combos
@@ -181,26 +183,30 @@ def _bound_bits(ir) -> tuple[torch.Tensor, list[int]]:
     return preference.positive_bits(ir.config_sizes)[:, order], [dims[k] for k in order]
 
 
-def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.ndarray,
-                                                                 np.ndarray, np.ndarray]:
+def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, ...]:
     """Per sample: the intuition's and the policy's distribution (over env actions for
-    Discrete, P(positive) per bound dimension for Box), and agreement / confidence flags
-    with the same definitions as the kernel's ``agreement``."""
+    Discrete, P(positive) per bound dimension for Box), the greedy action in the same
+    layout (one-hot; for Box 1 where the mean is positive, 1/2 where it is exactly 0, as
+    fit counts it), and agreement / confidence flags with the same definitions as the
+    kernel's ``agreement``."""
     q = intuition.intuition(obs).double()
     if isinstance(dist, torch.distributions.Categorical):
         ir = intuition.ir
         qa = preference.action_probs(q, preference.action_matrix(ir.action_configs, ir.n_configs))
         pa = dist.probs.double()
         conf = preference.confident(qa)
+        greedy = torch.nn.functional.one_hot(pa.argmax(-1), pa.shape[-1]).double()
         agree = preference.top(qa).gather(-1, pa.argmax(-1, keepdim=True)).squeeze(-1)
-        return qa.numpy(), pa.numpy(), agree.numpy(), conf.numpy()
+        return qa.numpy(), pa.numpy(), greedy.numpy(), agree.numpy(), conf.numpy()
     bits, dims = _bound_bits(intuition.ir)
     p = intuition.policy_probs(dist).double()
     qpos, ppos = q @ bits, p @ bits
+    mean = dist.loc[:, dims].double()
+    greedy = (torch.sign(mean) + 1) / 2
     want = preference.signs(preference.leaning(q, bits))
     conf = (want != 0).all(-1)
-    agree = (torch.sign(dist.loc[:, dims].double()) == want).all(-1)
-    return qpos.numpy(), ppos.numpy(), agree.numpy(), conf.numpy()
+    agree = (torch.sign(mean) == want).all(-1)
+    return qpos.numpy(), ppos.numpy(), greedy.numpy(), agree.numpy(), conf.numpy()
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -280,12 +286,13 @@ def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: i
                 evidence = intuition.encode(x)
                 if evidence.dim() > 1:  # soft memberships: count the most likely combination
                     evidence = evidence.argmax(-1)
-                qd, pd, agree, conf = _distributions(intuition, x, dist)
+                qd, pd, gd, agree, conf = _distributions(intuition, x, dist)
             for i, e in enumerate(evidence.cpu().numpy()):
                 c = combos[int(e)]
                 c.visits += 1
                 c.intuition = qd[i] if c.intuition is None else c.intuition + qd[i]
                 c.policy = pd[i] if c.policy is None else c.policy + pd[i]
+                c.greedy = gd[i] if c.greedy is None else c.greedy + gd[i]
                 c.confident += int(conf[i])
                 c.agree += int(agree[i] and conf[i])
             steps += len(seen)
@@ -295,6 +302,7 @@ def _tabulate(agent, intuition, combos: list[ComboStats], episodes: int, seed: i
         if c.visits:
             c.intuition = c.intuition / c.visits
             c.policy = c.policy / c.visits
+            c.greedy = c.greedy / c.visits
     return returns, steps
 
 
@@ -384,12 +392,15 @@ def render(explanations: list[Explanation]) -> str:
                      f"scored against {ex.intuition_file}: {ex.scored_against}"
                      + (f"; trust {ex.trust_kind} ({TRUST_KIND_NOTES.get(ex.trust_kind, '')})"
                         if ex.trust_kind else ""))
-    lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
+    lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}; "
+                 "policy: its probabilities (what sampling would do); greedy: what the greedy "
+                 "rollout did (the share of its steps)")
     state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
     head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"
     for i, ex in enumerate(explanations):
         tag = f"[{i + 1}] " if len(explanations) > 1 else ""
-        head += f"  {tag + 'visits':>12}  {tag + 'policy':<{6 * len(first.labels)}}"
+        head += (f"  {tag + 'visits':>12}  {tag + 'policy':<{6 * len(first.labels)}}"
+                 f"  {tag + 'greedy':<{6 * len(first.labels)}}")
         if _has_trust(ex):
             head += f"  {tag + 'trust':>9}"
     lines.append(head)
@@ -401,7 +412,8 @@ def render(explanations: list[Explanation]) -> str:
         line = f"{', '.join(combo.names):<{state_w}}  {_fmt_dist(intu):<{6 * len(first.labels)}}"
         for ex, c in zip(explanations, cols, strict=True):
             share = f"{c.visits} ({c.visits / ex.steps:.0%})" if ex.steps else "0"
-            line += f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
+            line += (f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
+                     f"  {_fmt_dist(c.greedy):<{6 * len(first.labels)}}")
             if _has_trust(ex):
                 line += f"  {'–' if c.trust is None else f'{c.trust:.2f}':>9}"
                 if c.trust is not None and c.trust < OVERRULED:
