@@ -225,3 +225,14 @@ def test_gae_of_an_episode_matches_the_recursion():
     d = [r[0] + g * v[1] - v[0], r[1] + g * v[2] - v[1], r[2] + g * 3.0 - v[2]]  # truncated: V = 3
     want = [d[0] + g * lam * (d[1] + g * lam * d[2]), d[1] + g * lam * d[2], d[2]]
     assert np.allclose(_gae(r, v, 3.0, g, lam), want)
+
+
+def test_suggest_json_is_a_list_of_one_object_per_run_as_explain_json_is(half_left_run, capsys):
+    import json
+
+    assert main(["explain", str(half_left_run), "--episodes", "1", "--format", "json"]) == 0
+    explained = json.loads(capsys.readouterr().out)
+    assert main(["explain", str(half_left_run), "--suggest", "--episodes", "2", "--format", "json"]) == 0
+    suggested = json.loads(capsys.readouterr().out)
+    assert isinstance(explained, list) and isinstance(suggested, list)
+    assert len(suggested) == len(explained) == 1 and isinstance(suggested[0], dict)

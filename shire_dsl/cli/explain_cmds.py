@@ -154,7 +154,8 @@ def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     as_json = args.format == "json"
-    print(json.dumps(s.as_dict(), indent=2) if as_json else render(s))
+    # a list of one object per run, as explain --format json prints
+    print(json.dumps([s.as_dict()], indent=2) if as_json else render(s))
     if args.out:
         out = sys.stderr if as_json else sys.stdout
         if s.refined is None:
