@@ -85,17 +85,17 @@ def test_fit_and_explain_default_to_the_run_s_final_evaluation_seed(run_dir, cap
     from shire_dsl.ppo import agent as agent_module
 
     seen = []
-    real_tabulate, real_evaluate = report._tabulate, agent_module.evaluate
+    real_greedy, real_evaluate = report.greedy_episodes, agent_module.evaluate
 
-    def tabulate(agent, intuition, combos, episodes, seed):
+    def greedy(agent, episodes, seed):
         seen.append(("explain", seed))
-        return real_tabulate(agent, intuition, combos, episodes, seed)
+        return real_greedy(agent, episodes, seed)
 
     def evaluate(*args, **kwargs):
         seen.append(("evaluate", args[4]))  # (policy, obs_norm, env_id, episodes, seed)
         return real_evaluate(*args, **kwargs)
 
-    monkeypatch.setattr(report, "_tabulate", tabulate)
+    monkeypatch.setattr(report, "greedy_episodes", greedy)
     monkeypatch.setattr(agent_module, "evaluate", evaluate)
     assert main(["explain", str(run_dir), "--episodes", "1", "--format", "json"]) == 0
     assert main(["fit", CARTPOLE, "--run", str(run_dir), "--episodes", "1"]) == 0

@@ -10,7 +10,7 @@ from pathlib import Path
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS
 from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_format, add_out, add_quiet, writable
-from shire_dsl.io import runlog
+from shire_dsl.io import rundir
 from shire_dsl.io.fsio import write_atomic
 
 
@@ -94,14 +94,14 @@ def _run_env(run_dir: str) -> str:
     from shire_dsl.ppo.config import ConfigError, load_saved_config
 
     try:
-        return load_saved_config(Path(run_dir) / runlog.CONFIG_FILE).env_id
+        return load_saved_config(Path(run_dir) / rundir.CONFIG_FILE).env_id
     except ConfigError as exc:
         raise UsageError(f"{run_dir}: {exc}") from None
 
 
 def run_explain(args: argparse.Namespace) -> int:
     from shire_dsl.cli.train_cmds import resolve_intuition_path
-    from shire_dsl.explain import explain_run, plot, render, scoring_intuitions
+    from shire_dsl.explain import explain_run, plot, render_explanations, scoring_intuitions
 
     _positive("--episodes", args.episodes)
     if args.out and not args.suggest:
@@ -111,9 +111,9 @@ def run_explain(args: argparse.Namespace) -> int:
     if len(args.run_dirs) > 2:
         raise UsageError("explain takes one or two run directories")
     for d in args.run_dirs:
-        if not (Path(d) / runlog.CONFIG_FILE).is_file():
+        if not (Path(d) / rundir.CONFIG_FILE).is_file():
             raise UsageError(f"{d}: not a run directory (no config.toml)")
-        if not (Path(d) / runlog.CHECKPOINT_FILE).is_file():
+        if not (Path(d) / rundir.CHECKPOINT_FILE).is_file():
             raise UsageError(f"{d}: the run has no checkpoint yet")
     envs = {d: _run_env(d) for d in args.run_dirs}
     if len(set(envs.values())) > 1:
@@ -130,14 +130,14 @@ def run_explain(args: argparse.Namespace) -> int:
     try:
         chosen = scoring_intuitions(args.run_dirs, override)
         kwargs = env_kwargs.parse(args.env_kwargs)
-        explanations = [explain_run(d, args.episodes or 10, args.seed, path, why, kwargs)
-                        for d, (path, why) in zip(args.run_dirs, chosen, strict=True)]
+        explanations = [explain_run(d, args.episodes or 10, args.seed, scoring=s, env_kwargs=kwargs)
+                        for d, s in zip(args.run_dirs, chosen, strict=True)]
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.format == "json":
         print(json.dumps([ex.as_dict() for ex in explanations], indent=2))
     else:
-        print(render(explanations))
+        print(render_explanations(explanations))
     if args.plot:
         wrote = plot(explanations, Path(args.plot))
         if not args.quiet:
@@ -146,7 +146,8 @@ def run_explain(args: argparse.Namespace) -> int:
 
 
 def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
-    from shire_dsl.explain.suggest import render, suggest_run
+    from shire_dsl.explain.render import render_suggestions
+    from shire_dsl.explain.suggest import suggest_run
 
     try:
         s = suggest_run(args.run_dirs[0], args.episodes or 20, args.seed, override,
@@ -155,7 +156,7 @@ def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
         raise UsageError(str(exc)) from None
     as_json = args.format == "json"
     # a list of one object per run, as explain --format json prints
-    print(json.dumps([s.as_dict()], indent=2) if as_json else render(s))
+    print(json.dumps([s.as_dict()], indent=2) if as_json else render_suggestions(s))
     if args.out:
         out = sys.stderr if as_json else sys.stdout
         if s.refined is None:

@@ -153,7 +153,7 @@ def _fit_out(args: argparse.Namespace) -> Path | None:
 def _run_env_kwargs(run_dir: str) -> dict:
     """The env_kwargs a run recorded in its config.toml ({} where it has none to read: the
     data source reports a directory that is not a run)."""
-    from shire_dsl.io.runlog import CONFIG_FILE
+    from shire_dsl.io.rundir import CONFIG_FILE
     from shire_dsl.ppo.config import ConfigError, load_saved_config
 
     path = Path(run_dir) / CONFIG_FILE

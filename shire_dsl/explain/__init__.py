@@ -1,30 +1,56 @@
-"""Inspection: describe an intuition, trace one observation, diagnose a net, and explain a
-trained run against the intuition it trained with. Re-exports only."""
+"""Inspection: describe an intuition, trace one observation, diagnose a net, explain a trained
+run against the intuition it trained with (``suggest``: where that intuition should split a
+row).
 
-from shire_dsl.explain.report import (
-    ComboStats,
-    Explanation,
-    RolloutResult,
-    action_labels,
-    evidence_names,
-    explain_run,
-    final_trust,
-    plot,
-    render,
-    rollout_intuition,
-    scoring_intuitions,
-)
+Re-exports only. Names load on first use (PEP 562), so that ``shire check`` and ``shire
+inspect`` reach ``describe`` and ``diagnose`` (numpy only) without importing torch.
+"""
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_WHERE = {
+    "DISTRUSTED": "provenance", "Provenance": "provenance", "Scoring": "provenance",
+    "scoring_intuitions": "provenance",
+    "plot": "render", "render_explanations": "render", "render_suggestions": "render",
+    "ComboStats": "report", "Explanation": "report", "action_labels": "report",
+    "evidence_names": "report", "explain_run": "report",
+    "RolloutResult": "rollout", "rollout_intuition": "rollout",
+}
 __all__ = [
+    "DISTRUSTED",
     "ComboStats",
     "Explanation",
+    "Provenance",
     "RolloutResult",
+    "Scoring",
     "action_labels",
     "evidence_names",
     "explain_run",
-    "final_trust",
     "plot",
-    "render",
+    "render_explanations",
+    "render_suggestions",
     "rollout_intuition",
     "scoring_intuitions",
 ]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from shire_dsl.explain.provenance import DISTRUSTED, Provenance, Scoring, scoring_intuitions
+    from shire_dsl.explain.render import plot, render_explanations, render_suggestions
+    from shire_dsl.explain.report import (
+        ComboStats,
+        Explanation,
+        action_labels,
+        evidence_names,
+        explain_run,
+    )
+    from shire_dsl.explain.rollout import RolloutResult, rollout_intuition
+
+
+def __getattr__(name: str) -> Any:
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module 'shire_dsl.explain' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"shire_dsl.explain.{where}"), name)

@@ -232,8 +232,8 @@ def from_run(run_dir: str | Path, intuition, episodes: int, seed: int | None = N
     # shire eval's own episodes (Agent.evaluate: its envs and seeds), so that fit --run sees
     # what eval scores
     recorded = agent.evaluate(episodes, seed=seed, deterministic=deterministic, record=True).recorded
-    obs = np.concatenate([ep.observations[:-1] for ep in recorded])
-    actions = np.concatenate([ep.actions for ep in recorded])
+    obs = np.stack([o for ep in recorded for o in ep.obs])
+    actions = np.stack([a for ep in recorded for a in ep.actions])
     return checked_pairs(obs, actions, intuition, origin, episodes=episodes)
 
 
@@ -250,10 +250,7 @@ def record_minari(agent, name: str, episodes: int | None = None, seed: int | Non
     minari = _minari()
     _free_dataset_id(minari, name)
     result = agent.evaluate(episodes, seed=seed, deterministic=deterministic, record=True)
-    buffers = [EpisodeBuffer(id=k, observations=list(ep.observations), actions=list(ep.actions),
-                             rewards=list(ep.rewards), terminations=list(ep.terminations),
-                             truncations=list(ep.truncations), infos={})
-               for k, ep in enumerate(result.recorded)]
+    buffers = [_buffer(EpisodeBuffer, k, ep) for k, ep in enumerate(result.recorded)]
     env = gym.make(agent.config.env_id, **(agent.config.env_kwargs or {}))
     try:
         with warnings.catch_warnings():  # author, code permalink, ...: optional metadata
@@ -265,6 +262,15 @@ def record_minari(agent, name: str, episodes: int | None = None, seed: int | Non
     finally:
         env.close()
     return result, dataset
+
+
+def _buffer(episode_buffer, k: int, ep) -> Any:
+    """Episode ``k`` as Minari holds it: every observation, the last one included, and a
+    termination or truncation flag per step (only the last step ends it)."""
+    ended = [False] * (len(ep.actions) - 1)
+    return episode_buffer(id=k, observations=[*ep.obs, ep.final_obs], actions=list(ep.actions),
+                          rewards=list(ep.rewards), terminations=[*ended, ep.terminated],
+                          truncations=[*ended, not ep.terminated], infos={})
 
 
 def _free_dataset_id(minari, name: str) -> None:

@@ -32,6 +32,8 @@ from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.step import IntuitionStep, Rollout
 from shire_dsl.ppo.config import PPOConfig
 from shire_dsl.ppo.envs import make_vec_env, space_info
+from shire_dsl.ppo.gae import gae
+from shire_dsl.ppo.head import DiscreteHead, HeadInputs
 from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
 from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
 from shire_dsl.ppo.policy import ActorCritic
@@ -72,6 +74,7 @@ class PPO:
         self.rng = np.random.default_rng(c.seed)
         self.policy = ActorCritic(space, c.hidden_sizes, c.log_std_init)
         self.flat_param, self.flat_grad = self.policy.flatten_parameters()
+        self._fused = c.fused_update and space.discrete_actions  # the head is Categorical's
         self.optimizer = FlatAdam(self.flat_param, self.flat_grad, c.learning_rate, eps=c.adam_eps)
         self.obs_norm = ObsNormalizer(space.obs_shape, c.normalize_obs, c.obs_clip)
         self.reward_norm = RewardNormalizer(c.num_envs, c.gamma, c.normalize_reward, c.reward_clip)
@@ -101,6 +104,45 @@ class PPO:
     def return_mean(self, window: int = RETURN_WINDOW) -> float | None:
         """Mean return of the last ``window`` finished training episodes (None: none yet)."""
         return float(np.mean(list(self.ep_returns)[-window:])) if self.ep_returns else None
+
+    def state_dict(self) -> dict:
+        """What the algorithm needs to continue where it stopped: counters, networks,
+        optimiser, normalisers, RNGs, the recent episodes, and the intuition step's state
+        (SB3's ``_get_torch_save_params``). The envs are not saved: a resumed run starts
+        fresh episodes (``reset_envs``)."""
+        step = self.intuition.state_dict() if self.intuition is not None else {}
+        return {
+            "update": self.update_idx,
+            "global_step": self.global_step,
+            "policy": self.policy.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "obs_norm": self.obs_norm.state_dict(),
+            "reward_norm": self.reward_norm.state_dict(),
+            "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
+            "episodes": {"count": self.episode_count, "returns": list(self.ep_returns),
+                         "lengths": list(self.ep_lengths)},
+            "schedule_latched_off": step.get("schedule_latched_off", False),
+            "trust": step.get("trust"),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from ``state`` (:meth:`state_dict`'s)."""
+        self.update_idx = int(state["update"])
+        self.global_step = int(state["global_step"])
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.obs_norm.load_state_dict(state["obs_norm"])
+        self.reward_norm.load_state_dict(state["reward_norm"])
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])
+        self.episode_count = int(state["episodes"]["count"])
+        self.ep_returns.clear()
+        self.ep_returns.extend(float(x) for x in state["episodes"]["returns"])
+        self.ep_lengths.clear()
+        self.ep_lengths.extend(int(x) for x in state["episodes"]["lengths"])
+        if self.intuition is not None:
+            self.intuition.load_state_dict({"schedule_latched_off": state["schedule_latched_off"],
+                                            "trust": state["trust"]})
 
     # -- 1. rollout ----------------------------------------------------------------------
     def collect_rollout(self) -> list[tuple[int, int, np.ndarray]]:
@@ -157,17 +199,8 @@ class PPO:
             final = self.policy.value(self._normalized(np.stack([o for _, _, o in truncations])))
             for (t, i, _), v in zip(truncations, final.numpy(), strict=True):
                 rewards[t, i] += c.gamma * v
-        # GAE, a reverse loop over time (vectorised over envs).
-        adv = np.zeros((T, N), np.float32)
-        gae = np.zeros(N, np.float32)
-        not_done = 1.0 - self.dones
-        gamma, lam = np.float32(c.gamma), np.float32(c.gamma * c.gae_lambda)
         next_value = self.policy.value(self._normalized(self.next_obs)).numpy()
-        for t in range(T - 1, -1, -1):
-            delta = rewards[t] + gamma * next_value * not_done[t] - values[t]
-            gae = delta + lam * not_done[t] * gae
-            adv[t] = gae
-            next_value = values[t]
+        adv = gae(rewards, values, self.dones, next_value, c.gamma, c.gae_lambda)  # float32
         return {
             "obs": b_obs, "actions": b_act,
             "actor_out": out,  # the rollout policy's output (trust and agreement read it)
@@ -255,20 +288,44 @@ class PPO:
                         entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
         """One gradient step; its loss terms and log-ratios (None: stopped at target KL)."""
         c, policy = self.config, self.policy
-        out = policy.actor_out(mb.obs)
+        out, value = policy.actor_out(mb.obs), policy.value(mb.obs)
+        # an auxiliary loss without a closed-form gradient takes the autograd path
+        fused = self._fused and (mb.rows is None or hasattr(self.intuition.aux, "loss_grad"))
+        loss = self._fused_loss if fused else self._autograd_loss
+        total, stacked, logratio = loss(mb, out, value, clip, coefs, entropy_grad)
+        if c.target_kl is not None:
+            with torch.no_grad():
+                approx_kl = ((logratio.exp() - 1.0) - logratio).mean().item()
+            if approx_kl > 1.5 * c.target_kl:
+                return None
+        self.flat_grad.zero_()
+        total.backward()
+        clip_grad_norm_(self.flat_grad, c.max_grad_norm)
+        self.optimizer.step()
+        return stacked, logratio
+
+    def _fused_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
+                    coefs: torch.Tensor, entropy_grad: bool):
+        """The loss of the policy's ``out`` and ``value`` as one
+        :class:`~shire_dsl.ppo.head.DiscreteHead` (closed-form gradient)."""
+        c = self.config
+        x = HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values, c.value_clip,
+                       clip, coefs, entropy_grad, mb.rows,
+                       None if mb.rows is None else self.intuition.aux.loss_grad,
+                       not c.intuition_detach)
+        return DiscreteHead.apply(out, value, x)
+
+    def _autograd_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
+                       coefs: torch.Tensor, entropy_grad: bool):
+        """The loss as plain autograd operations: (terms @ coefs, terms, log-ratios)."""
+        c, policy = self.config, self.policy
         new_logp, entropy, log_probs, probs = policy.log_prob_entropy(
             out, mb.actions, entropy_grad, want_probs=mb.rows is not None)
         logratio = new_logp - mb.old_logp
         ratio = logratio.exp()
-        if c.target_kl is not None:
-            with torch.no_grad():
-                approx_kl = ((ratio - 1.0) - logratio).mean().item()
-            if approx_kl > 1.5 * c.target_kl:
-                return None
         # the clipped surrogate, as a loss: max(-A r, -A clip(r, 1 - eps, 1 + eps))
         pg_loss = torch.max(mb.neg_adv * ratio,
                             mb.neg_adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean()
-        value = policy.value(mb.obs)
         if mb.old_values is not None:
             v_clipped = mb.old_values + (value - mb.old_values).clamp(-c.value_clip, c.value_clip)
             v_loss = torch.max((value - mb.returns).square(),
@@ -282,11 +339,7 @@ class PPO:
             with torch.set_grad_enabled(not c.intuition_detach):  # detach: same value, no gradient
                 terms.append(self.intuition.aux.loss(mb.rows, output))
         stacked = torch.stack(terms)
-        self.flat_grad.zero_()
-        (stacked @ coefs).backward()
-        clip_grad_norm_(self.flat_grad, c.max_grad_norm)
-        self.optimizer.step()
-        return stacked.detach(), logratio.detach()
+        return stacked @ coefs, stacked.detach(), logratio.detach()
 
     def _update_metrics(self, batch: dict[str, torch.Tensor], losses: list[torch.Tensor],
                         logratios: list[torch.Tensor], clip: float, lr: float) -> dict[str, float]:

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from shire_dsl.guide.episode import Episode
 from shire_dsl.ppo.envs import make_vec_env
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
@@ -31,34 +32,22 @@ def default_rollout_seed(run_seed: int) -> int:
     return eval_seed(run_seed, FINAL_EVAL)
 
 
-@dataclass(frozen=True)
-class Episode:
-    """One recorded evaluation episode: observations [T + 1] (the last one ended it),
-    actions, rewards, terminations and truncations [T]."""
-
-    observations: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    terminations: np.ndarray
-    truncations: np.ndarray
-
-
 class _Recorder:
-    """The steps of each env's episode in progress; an episode is kept once it ends, in
-    the order the returns are (env by env)."""
+    """The steps of each env's episode in progress; an episode is kept once it ends (as
+    ``guide.episode.Episode``, the record every rollout makes), in the order the returns are
+    (env by env)."""
 
     def __init__(self, n: int):
         self.steps: list[list[tuple]] = [[] for _ in range(n)]
         self.done: list[list[Episode]] = [[] for _ in range(n)]
 
-    def step(self, i: int, obs, act, reward, term, trunc) -> None:
-        self.steps[i].append((np.array(obs, copy=True), np.array(act, copy=True), float(reward),
-                              bool(term), bool(trunc)))
+    def step(self, i: int, obs, act, reward) -> None:
+        self.steps[i].append((np.array(obs, copy=True), np.array(act, copy=True), float(reward)))
 
-    def end(self, i: int, final_obs) -> None:
-        obs, act, rew, term, trunc = zip(*self.steps[i], strict=True)
-        self.done[i].append(Episode(np.stack([*obs, np.asarray(final_obs)]), np.stack(act),
-                                    np.array(rew), np.array(term), np.array(trunc)))
+    def end(self, i: int, terminated: bool, final_obs) -> None:
+        obs, act, rew = zip(*self.steps[i], strict=True)
+        self.done[i].append(Episode(list(obs), list(act), list(rew), bool(terminated),
+                                    np.array(final_obs, copy=True)))
         self.steps[i] = []
 
     def episodes(self) -> tuple[Episode, ...]:
@@ -121,13 +110,13 @@ def evaluate(
             ep_ret += reward
             for i in range(n) if rec else ():
                 if done_count[i] < quota[i]:
-                    rec.step(i, before[i], act[i], reward[i], term[i], trunc[i])
+                    rec.step(i, before[i], act[i], reward[i])
             for i in np.flatnonzero(term | trunc):
                 if done_count[i] < quota[i]:
                     returns[i].append(float(ep_ret[i]))
                     done_count[i] += 1
                     if rec:  # same-step autoreset: the ending observation is in the info
-                        rec.end(i, info["final_obs"][i])
+                        rec.end(i, term[i], info["final_obs"][i])
                 ep_ret[i] = 0.0
     finally:
         envs.close()

@@ -7,13 +7,15 @@ import math
 
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from shire_dsl.compiler.reference import encode_sample
 from shire_dsl.guide import compile_source
+from shire_dsl.lang.errors import ShireError
 from shire_dsl.lang.functions import FUNCTIONS
 from tests.compiler.helpers import kernel_values
+from tests.profiles import examples
 
 NAMES = ["a", "b", "c", "d"]
 NUMERIC = {name: f for name, f in FUNCTIONS.items() if name not in ("where", "select")}
@@ -53,7 +55,7 @@ def condition(depth: int):
     )
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(80), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(numeric(3), condition(2), st.integers(0, 2**31 - 1))
 def test_random_expressions_match_the_reference(expr, cond, seed):
     text = f"""intuition expr for "CartPole-v1" {{
@@ -69,7 +71,11 @@ def test_random_expressions_match_the_reference(expr, cond, seed):
       node push {{left, right}} given s, t {{ default: 0.5, 0.5 }}
       actions discrete {{ 0: push=left  1: push=right }}
     }}"""
-    it = compile_source(text, "expr.intuit")
+    try:
+        it = compile_source(text, "expr.intuit")
+    except ShireError as exc:  # a generated constant that folds to inf or NaN is refused
+        assume("folds to" not in str(exc))
+        raise
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(32, 4, generator=g, dtype=torch.float64) * 2
     obs[:4] = torch.round(obs[:4])  # whole numbers: ties in select, equal comparisons
@@ -103,7 +109,7 @@ def test_random_expressions_match_the_reference(expr, cond, seed):
         assert got.tolist() == want
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(condition(2), condition(1), st.integers(0, 2**31 - 1))
 def test_random_soft_cases_match_the_reference(first, second, seed):
     text = f"""intuition soft for "CartPole-v1" {{

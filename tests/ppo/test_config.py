@@ -19,6 +19,7 @@ from shire_dsl.ppo.config import (
     parse_override,
     read_config_file,
 )
+from tests.profiles import examples
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -70,6 +71,9 @@ EVERY_FIELD: dict[str, object] = {
     "intuition_schedule": "until_reward:-195.5", "intuition_detach": True,
     "intuition_trust": "advantage", "intuition_trust_prior": 0.25, "intuition_trust_rate": 2.5,
     "intuition_trust_memory": 5000.0,
+    "intuition_trust_ablate": True,
+    "intuition_trust_patience": 0.2,
+    "fused_update": False,
     "solved_reward": -110.0, "solve_window": 10, "solve_eval_episodes": 3,
     "solve_recheck_episodes": 4, "stop_on_solve": True, "eval_deterministic": False,
     "final_eval_episodes": 0, "checkpoint_every": 0, "tensorboard": True,
@@ -102,7 +106,7 @@ def test_unset_fields_round_trip_as_comments(tmp_path):
 
 
 @given(st.text(alphabet=st.characters(blacklist_categories=("Cs",)), min_size=1))
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 def test_any_string_round_trips(text):
     config = make_config({"env_id": text, "intuition": text})
     assert make_config(tomllib.loads(config_to_toml(config))) == config

@@ -4,7 +4,7 @@ trust) resolved against the action nodes."""
 from __future__ import annotations
 
 from shire_dsl.lang import ast
-from shire_dsl.lang.model import UNTIL_REWARD_WINDOW, LossSpec
+from shire_dsl.lang.model import TRUST_KINDS, UNTIL_REWARD_WINDOW, LossSpec
 from shire_dsl.lang.passes.context import Context, fmt, kind_word
 
 
@@ -15,28 +15,7 @@ def run(ctx: Context, decl: ast.LossDecl | None, action_nodes: tuple[str, ...]) 
     coef = ctx.constant(decl.coef, "coef", nonnegative=True)
     if decl.margin is not None and decl.kind != "hinge":
         ctx.error("margin applies only to the hinge loss", decl.margin.span)
-    weights: dict[str, float] = {}
-    for w in decl.weights:
-        sym = ctx.symbols.get(w.node.name)
-        value = ctx.constant(w.value, f"weight of '{w.node.name}'", nonnegative=True)
-        if sym is None or sym.kind != "node":
-            if sym is None:
-                ctx.unknown(w.node.name, w.node.span, ("node",), "node", " in loss weight")
-            else:
-                ctx.error(f"loss weight for '{w.node.name}', which is "
-                          f"{kind_word(sym.kind)}", w.node.span,
-                          "weights apply to action nodes")
-            continue
-        if w.node.name not in action_nodes:
-            ctx.error(f"loss weight for '{w.node.name}', which is not an action node",
-                      w.node.span, "weights apply to the nodes the actions block maps onto"
-                      + (f": {', '.join(action_nodes)}" if action_nodes else ""))
-            continue
-        if w.node.name in weights:
-            ctx.error(f"weight for '{w.node.name}' is given twice", w.node.span)
-            continue
-        if value is not None:
-            weights[w.node.name] = value
+    weights = _weights(ctx, decl, action_nodes)
     schedule = decl.schedule or "constant"
     schedule_value = None
     if schedule == "constant" and decl.schedule_value is not None:
@@ -69,6 +48,38 @@ def run(ctx: Context, decl: ast.LossDecl | None, action_nodes: tuple[str, ...]) 
     )
 
 
+def _weights(ctx: Context, decl: ast.LossDecl, action_nodes: tuple[str, ...]
+             ) -> dict[str, float]:
+    """The per-node weights, each resolved against the action nodes."""
+    if decl.weights and decl.kind != "hinge":  # a warning: such files checked before
+        ctx.warning("cross_entropy ignores the weights: they apply only to the hinge loss",
+                    decl.weights[0].node.span, "cross_entropy compares q and p over joint "
+                    "configurations, not per node: drop the weights, or use hinge")
+    weights: dict[str, float] = {}
+    for w in decl.weights:
+        sym = ctx.symbols.get(w.node.name)
+        value = ctx.constant(w.value, f"weight of '{w.node.name}'", nonnegative=True)
+        if sym is None or sym.kind != "node":
+            if sym is None:
+                ctx.unknown(w.node.name, w.node.span, ("node",), "node", " in loss weight")
+            else:
+                ctx.error(f"loss weight for '{w.node.name}', which is "
+                          f"{kind_word(sym.kind)}", w.node.span,
+                          "weights apply to action nodes")
+            continue
+        if w.node.name not in action_nodes:
+            ctx.error(f"loss weight for '{w.node.name}', which is not an action node",
+                      w.node.span, "weights apply to the nodes the actions block maps onto"
+                      + (f": {', '.join(action_nodes)}" if action_nodes else ""))
+            continue
+        if w.node.name in weights:
+            ctx.error(f"weight for '{w.node.name}' is given twice", w.node.span)
+            continue
+        if value is not None:
+            weights[w.node.name] = value
+    return weights
+
+
 def _window(ctx: Context, decl: ast.LossDecl, schedule: str) -> int | None:
     """``until_reward R over N episodes``: N (``UNTIL_REWARD_WINDOW`` if not written)."""
     if schedule != "until_reward":
@@ -94,7 +105,8 @@ def _trust(ctx: Context, decl: ast.LossDecl) -> dict[str, float | None]:
             continue
         if decl.trust == "off":
             ctx.error(f"trust off takes no {setting.key}", setting.span,
-                      "write 'trust advantage', 'trust gated' or 'trust critic' to learn one")
+                      "write " + " or ".join(f"'trust {k}'" for k in TRUST_KINDS[1:])
+                      + " to judge the intuition")
         if setting.key == "prior":
             value = ctx.constant(setting.value, "trust prior", nonnegative=True)
             if value is not None and value > 1:

@@ -12,9 +12,10 @@ import pytest
 import shire_dsl
 from shire_dsl import registry
 from shire_dsl.cli import main
-from shire_dsl.explain import ComboStats, Explanation, evidence_names, render, rollout_intuition
+from shire_dsl.explain import ComboStats, Explanation, evidence_names, rollout_intuition
+from shire_dsl.explain import render_explanations as render
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 INTUITIONS = ROOT / "intuitions"
 
 # file -> (episodes, check on (intuition returns, random returns))
@@ -29,6 +30,8 @@ ROLLOUTS = {
     "lunarlander.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 50),
     "lunarlander_refined.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 50),
     "lunarlander_antiparallel.intuit": (10, lambda r: r.intuition_mean > r.random_mean + 100),
+    # The landing net flies the lander down as a policy of its own (the SSR is 200).
+    "lunarlander_lander.intuit": (10, lambda r: r.intuition_mean > 200),
     "swimmer.intuit": (3, lambda r: r.intuition_mean > r.random_mean + 100),
     "taxi.intuit": (20, lambda r: r.intuition_mean > r.random_mean + 300),
 }
@@ -57,7 +60,8 @@ def test_rollout_bad_flags_exit_2(tmp_path):
     assert main(["rollout", str(tmp_path / "nope.intuit")]) == 2
 
 
-COMMON = ["--env", "CartPole-v1", "--steps", "6000", "--seed", "3", "-q",
+# explain reads whatever a run holds, so the runs it reads are short ones.
+COMMON = ["--env", "CartPole-v1", "--steps", "2048", "--seed", "3", "-q",
           "--set", "final_eval_episodes=0"]
 
 
@@ -75,7 +79,7 @@ def two_runs(tmp_path_factory) -> tuple[Path, Path]:
 def angle_run(tmp_path_factory) -> Path:
     """A SHIRE run on cartpole.intuit: not the shipped default (cartpole_angvel.intuit)."""
     run = tmp_path_factory.mktemp("runs") / "angle"
-    assert main(["train", *COMMON, "--steps", "3000", "--intuition", "cartpole",
+    assert main(["train", *COMMON, "--steps", "1024", "--intuition", "cartpole",
                  "--out", str(run)]) == 0
     return run
 
@@ -163,6 +167,19 @@ def test_render_trust_column_header_matches_its_rows(order):
     assert [r[col - 4:col] for r in rows] == ["0.90", "0.20"]
 
 
+def test_explain_and_suggest_distrust_the_same_rows():
+    """One threshold: the rows explain says the policy overruled are those --suggest calls
+    distrusted."""
+    from shire_dsl.explain import DISTRUSTED
+    from shire_dsl.explain.splits import RowSuggestion
+
+    trust = [DISTRUSTED - 0.01, DISTRUSTED, 0.9]
+    rows = render([_synthetic("a", trust)]).splitlines()[3:]  # after the run, intuition and header
+    overruled = ["overruled" in r for r in rows]
+    assert overruled == [RowSuggestion(k, ("s",), t, 0, 0.0).distrusted for k, t in enumerate(trust)]
+    assert overruled == [True, False, False]
+
+
 def test_render_names_the_trust_kind_of_a_per_sample_run():
     """trust.csv has one number per row for every kind; explain says what it means."""
     ex = _synthetic("a", [0.9, 0.2])
@@ -194,6 +211,7 @@ def test_explain_json_accounts_for_every_step(two_runs, capsys):
     assert 0.0 <= ex["agreement"] <= 1.0
 
 
+@pytest.mark.slow
 def test_a_strong_intuition_coefficient_makes_the_policy_follow_it(tmp_path, capsys):
     run = tmp_path / "follow"
     assert main(["train", "--env", "CartPole-v1", "--steps", "3000", "--seed", "0", "-q",
@@ -214,7 +232,7 @@ def test_final_trust_reads_a_packed_grid_run(tmp_path):
     """A committed grid keeps trust.csv gzipped; explain reads the same last row from it."""
     import gzip
 
-    from shire_dsl.explain.report import final_trust
+    from shire_dsl.io.runlog import final_trust
 
     text = "update,steps,t0,t1\n1,2048,0.5,0.5\n2,4096,0.25,0.875\n"
     plain, packed = tmp_path / "plain", tmp_path / "packed"
