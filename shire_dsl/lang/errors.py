@@ -23,6 +23,11 @@ class Span:
     def point(line: int, column: int) -> Span:
         return Span(line, column, line, column + 1)
 
+    @staticmethod
+    def of_token(tok) -> Span:
+        """Where a lark token lies (its line, column, end_line and end_column)."""
+        return Span(tok.line, tok.column, tok.end_line, tok.end_column)
+
 
 NOWHERE = Span(1, 1, 1, 1)
 

@@ -1,4 +1,5 @@
-"""Text to typed AST. Syntax errors become ``ShireError`` with a span and a readable message.
+"""Text to typed AST. Syntax errors become ``ShireError`` with a span and a readable message
+(worded by :mod:`.syntax`).
 
 Nothing here recurses on the input: lark's LALR parser keeps its own stack, the tree is
 turned into the AST by a non-recursive transformer, and the nesting depth of every
@@ -18,18 +19,12 @@ import sys
 from pathlib import Path
 
 from lark import Lark, Token, Transformer_NonRecursive, v_args
-from lark.exceptions import (
-    UnexpectedCharacters,
-    UnexpectedEOF,
-    UnexpectedInput,
-    UnexpectedToken,
-    VisitError,
-)
+from lark.exceptions import UnexpectedInput, VisitError
 
 from shire_dsl.lang import ast
 from shire_dsl.lang.errors import Diagnostic, ShireError, Span
 from shire_dsl.lang.limits import BOM, MAX_FILE_BYTES, MAX_NESTING, too_large
-from shire_dsl.lang.model import TRUST_KINDS
+from shire_dsl.lang.syntax import syntax_diagnostic
 
 # The comments of the parse in progress, handed over by the lexer (COMMENT is an ignored
 # terminal, and lark calls an ignored terminal's callback too); None: nobody is collecting.
@@ -90,7 +85,7 @@ class Comment:
 
 
 def _tok_span(tok: Token) -> Span:
-    return Span(tok.line, tok.column, tok.end_line, tok.end_column)
+    return Span.of_token(tok)
 
 
 def _meta_span(meta) -> Span:
@@ -333,83 +328,6 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Call(_ident(func), tuple(args), _meta_span(meta))
 
 
-_TERMINAL_WORDS = {
-    "NAME": "a name",
-    "NUMBER": "a number",
-    "STRING": 'a string such as "CartPole-v1"',
-    "LOSS_KIND": "'hinge' or 'cross_entropy'",
-    "SCHEDULE_KIND": "'constant', 'linear' or 'until_reward'",
-    "TRUST_KIND": ", ".join(f"'{k}'" for k in TRUST_KINDS[:-1]) + f" or '{TRUST_KINDS[-1]}'",
-    "COMP_OP": "a comparison",
-    "ADD_OP": "'+' or '-'",
-    "MUL_OP": "'*' or '/'",
-    "$END": "end of file",
-}
-
-
-def _describe_terminal(name: str) -> str:
-    if name in _TERMINAL_WORDS:
-        return _TERMINAL_WORDS[name]
-    for term in _lark().terminals:
-        if term.name == name and term.pattern.type == "str":
-            return f"'{term.pattern.value}'"
-    return name.lower()
-
-
-def _expected(expected) -> str:
-    words = sorted({_describe_terminal(t) for t in expected})
-    if len(words) > 8:
-        words = [*words[:8], "..."]
-    if len(words) == 1:
-        return words[0]
-    return ", ".join(words[:-1]) + " or " + words[-1]
-
-
-def _syntax_diagnostic(exc: UnexpectedInput, text: str) -> Diagnostic:
-    line = getattr(exc, "line", None) or 1
-    column = getattr(exc, "column", None) or 1
-    if isinstance(exc, UnexpectedToken):
-        tok = exc.token
-        if tok.type == "$END":
-            lines = text.splitlines() or [""]
-            line, column = len(lines), len(lines[-1]) + 1
-            got = "end of file"
-            span = Span.point(line, column)
-        else:
-            got = f"'{tok}'"
-            span = _tok_span(tok) if tok.line is not None else Span.point(line, column)
-        message = f"unexpected {got}; expected {_expected(exc.accepts or exc.expected)}"
-        hint = _syntax_hint(exc)
-        return Diagnostic(message, span, hint)
-    if isinstance(exc, UnexpectedCharacters):
-        char = text[exc.pos_in_stream] if exc.pos_in_stream < len(text) else "?"
-        hint = None
-        if char == '"':
-            hint = "strings are written in double quotes on one line"
-        elif char in "[]":
-            hint = "square brackets appear only in obs[i], decode(...) and bins(...) edge lists"
-        return Diagnostic(f"unexpected character {char!r}", Span.point(line, column), hint)
-    if isinstance(exc, UnexpectedEOF):
-        lines = text.splitlines() or [""]
-        return Diagnostic("unexpected end of file", Span.point(len(lines), len(lines[-1]) + 1),
-                          "is a closing '}' missing?")
-    return Diagnostic(str(exc), Span.point(line, column))
-
-
-def _syntax_hint(exc: UnexpectedToken) -> str | None:
-    expected = set(exc.accepts or exc.expected)
-    tok = exc.token
-    if tok.type == "$END" and "RBRACE" in expected:
-        return "is a closing '}' missing?"
-    if tok.type == "NAME" and "COLON" in expected:
-        return "a CPT row is written `(state, ...): p1, p2, ...`"
-    if (str(tok) == "=" and "COMP_OP" in expected) or (str(tok) == "=" and "RPAR" in expected):
-        return "use '==' to compare"
-    if tok.type == "NUMBER" and "NAME" in expected:
-        return "a name is expected here; names start with a letter or '_'"
-    return None
-
-
 # The nodes that nest a level: an operator or a call (a number or a name is a leaf).
 _LEVELS = (ast.Unary, ast.Binary, ast.Call)
 
@@ -476,7 +394,7 @@ def parse(text: str, file: str = "<input>") -> ast.IntuitionFile:
     try:
         tree = _lark().parse(text)
     except UnexpectedInput as exc:
-        raise ShireError([_syntax_diagnostic(exc, text).with_file(file, text)]) from None
+        raise ShireError([syntax_diagnostic(exc, text, _lark().terminals).with_file(file, text)]) from None
     try:
         result = _ToAst().transform(tree)
     except VisitError as exc:  # errors raised inside the transformer arrive wrapped

@@ -36,7 +36,7 @@ LANG = Path(__file__).resolve().parents[2] / "shire_dsl" / "lang"
 # Errors no file in bad/ can show, each tested where it can be: test_limits.py makes an
 # oversized, a non-UTF-8 and an unreadable file and an env that cannot be made.
 # lark's LALR parser reports a cut-off file as an unexpected end-of-file token, so the
-# parser's UnexpectedEOF branch is a fallback.
+# UnexpectedEOF branch of lang/syntax.py is a fallback.
 NOT_IN_BAD_FILES = {"file is", "not UTF-8 text", "cannot read file", "environment '",
                     "unexpected end of file"}
 
@@ -46,7 +46,8 @@ def error_templates() -> list[tuple[str, int, re.Pattern]]:
     the source: the first argument of each ``error``/``misspelt``/``Diagnostic`` call and
     the message of each size limit (``over``)."""
     out = []
-    for path in sorted([*LANG.glob("passes/*.py"), LANG / "parser.py", LANG / "limits.py"]):
+    for path in sorted([*LANG.glob("passes/*.py"), LANG / "parser.py", LANG / "syntax.py",
+                        LANG / "limits.py"]):
         for node in pyast.walk(pyast.parse(path.read_text())):
             if not isinstance(node, pyast.Call) or not node.args:
                 continue
