@@ -9,8 +9,9 @@ from pathlib import Path
 
 from shire_dsl.cli import UsageError, env_kwargs
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS
-from shire_dsl.cli.vocab import add_format, add_out, add_quiet
+from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_format, add_out, add_quiet, writable
 from shire_dsl.io import rundir
+from shire_dsl.io.fsio import write_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "print both mean returns.")
     r.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
     r.add_argument("--episodes", type=int, default=10, metavar="N", help="episodes per policy")
-    r.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode")
+    r.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the first episode (an intuition alone has no run to take one from)")
     r.add_argument("--max-steps", type=int, metavar="N",
                    help="cut episodes at N steps (default: the env's own limit)")
     add_format(r, "one JSON object per file")
@@ -37,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one or two run directories")
     e.add_argument("--episodes", type=int, metavar="N", help="episodes to roll out (default 10; "
                    "20 with --suggest)")
-    e.add_argument("--seed", type=int, default=10_000, metavar="S", help="seed of the first episode")
+    e.add_argument("--seed", type=int, metavar="S",
+                   help=f"seed of the first episode {RUN_SEED_DEFAULT}")
     e.add_argument("--intuition", metavar="FILE|NAME",
                    help="score every run against this intuition: a path, a shipped name or "
                         "'default' (default: each run against the intuition it trained with; "
@@ -50,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "and threshold that split it, as .intuit text (docs/explain.md)")
     add_out(e, "FILE", "with --suggest: write the intuition with the best convincing split "
                        "applied", old=("--suggest-out",))
+    add_force(e, "PNG or FILE")
     env_kwargs.add_flag(e, "laid over the run's own env_kwargs")
     e.set_defaults(func=run_explain)
 
@@ -115,6 +119,9 @@ def run_explain(args: argparse.Namespace) -> int:
     if len(set(envs.values())) > 1:
         raise UsageError("the runs trained different environments: "
                          + ", ".join(f"{d}: {e}" for d, e in envs.items()))
+    for flag, path in (("--plot", args.plot), ("-o", args.out)):  # before the long analysis
+        if path is not None:
+            writable(path, args.force, flag)
     override = None
     if args.intuition:
         override = resolve_intuition_path(args.intuition, next(iter(envs.values())))
@@ -148,13 +155,14 @@ def _run_suggest(args: argparse.Namespace, override: str | None) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     as_json = args.format == "json"
-    print(json.dumps(s.as_dict(), indent=2) if as_json else render_suggestions(s))
+    # a list of one object per run, as explain --format json prints
+    print(json.dumps([s.as_dict()], indent=2) if as_json else render_suggestions(s))
     if args.out:
         out = sys.stderr if as_json else sys.stdout
         if s.refined is None:
             print(f"no convincing split: {args.out} not written", file=out)
             return 0
-        Path(args.out).write_text(s.refined, encoding="utf-8")
+        write_atomic(Path(args.out), s.refined)
         if not args.quiet:
             print(f"wrote {args.out} (the split of row {s.best.label} applied)", file=out)
     return 0

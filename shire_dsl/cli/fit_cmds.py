@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
-from shire_dsl.cli.vocab import add_out, add_quiet, note
+from shire_dsl.cli import UsageError, env_kwargs
+from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_out, add_quiet, backup, note, writable
 from shire_dsl.io.fsio import write_atomic
 
 
@@ -23,8 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="Gymnasium id, e.g. Acrobot-v1, or module:Env-vN")
     add_out(n, "FILE", "write here (default: stdout)", old=("--output",))
     add_quiet(n)
-    n.add_argument("--env-kwargs", metavar="JSON", help='gymnasium.make keywords, e.g. \'{"g": 9.0}\'')
-    n.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    env_kwargs.add_flag(n, "the skeleton records them (its `for` clause says `with ...`)")
+    add_force(n, "FILE")
     n.set_defaults(func=run_new)
 
     f = sub.add_parser(
@@ -40,48 +40,43 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--run", metavar="RUN", help="roll out this run directory's greedy policy")
     src.add_argument("--dataset", metavar="NAME", help="a local Minari dataset id")
     src.add_argument("--npz", metavar="FILE", help="an .npz with `obs` [N, ...] and `actions` [N, ...]")
-    add_out(f, "OUT", "write the fitted file here (default: stdout)", old=("--output",))
+    add_out(f, "OUT", "write the fitted file here (default: stdout); OUT may be INTUIT itself "
+                      "only with --force or --in-place, and a backup is kept", old=("--output",))
+    f.add_argument("--in-place", action="store_true",
+                   help="write the fitted file over INTUIT, keeping the old one as INTUIT.bak")
+    add_force(f)
     add_quiet(f)
     f.add_argument("--prior-strength", type=float, default=10.0, metavar="N",
                    help="pseudo-samples each written row is worth (default 10; 0: maximum likelihood)")
     f.add_argument("--episodes", type=int, default=20, metavar="N",
                    help="--run: episodes to roll out (default 20)")
-    f.add_argument("--seed", type=int, default=0, metavar="S", help="--run: seed of the first episode")
+    f.add_argument("--seed", type=int, metavar="S",
+                   help=f"--run: seed of the first episode {RUN_SEED_DEFAULT}")
     f.add_argument("--stochastic", action="store_true", help="--run: sample the policy's actions")
     f.add_argument("--digits", type=int, default=4, metavar="D",
                    help="decimals of the written probabilities (default 4)")
     f.add_argument("--diff", action="store_true", help="print each row's old and new distribution")
+    env_kwargs.add_flag(f, "laid over the intuition's `with` keywords and, with --run, the "
+                           "run's recorded env_kwargs (the env the data is checked against)")
     f.set_defaults(func=run_fit)
 
 
-def _json_kwargs(text: str | None) -> dict:
-    if text is None:
-        return {}
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"--env-kwargs: not JSON ({exc.msg} at column {exc.colno})") from None
-    if not isinstance(value, dict):
-        raise UsageError("--env-kwargs: expected a JSON object such as '{\"g\": 9.0}'")
-    return value
-
-
 def run_new(args: argparse.Namespace) -> int:
-    from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text
+    from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text, with_clause
 
-    kwargs = _json_kwargs(args.env_kwargs)
+    kwargs = env_kwargs.parse(args.env_kwargs)
+    out = None if args.out is None else writable(args.out, args.force)
     try:
         text = skeleton_text(env_shape(args.env, kwargs), kwargs)
     except SkeletonError as exc:
         raise UsageError(str(exc)) from None
-    if args.out is None:
+    if out is None:
         sys.stdout.write(text)
         return 0
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise UsageError(f"-o {out}: exists (pass --force to overwrite it)")
     write_atomic(out, text)
-    note(args, f"{out}: skeleton for {args.env}; next: shire check {out} && shire rollout {out}")
+    flag = "" if with_clause(kwargs) is not None else f" --env-kwargs '{json.dumps(kwargs)}'"
+    note(args, f"{out}: skeleton for {args.env}; next: shire check {out}{flag} && "
+               f"shire rollout {out}{flag}")
     return 0
 
 
@@ -97,7 +92,11 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError("--episodes must be >= 1")
     if not 1 <= args.digits <= 15:
         raise UsageError("--digits must be between 1 and 15")
-    intuition = _load(args.intuit)
+    kwargs = env_kwargs.parse(args.env_kwargs)
+    if args.run is not None:
+        kwargs = {**_run_env_kwargs(args.run), **kwargs}
+    intuition = _load(args.intuit, kwargs)
+    out = _fit_out(args)  # before the data: a rollout can take a while
     try:
         pairs = _source(args, intuition, fit_data)
     except fit_data.DataError as exc:
@@ -109,24 +108,71 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     except ShireError as exc:  # observations the kernel cannot encode (NaN, range)
         raise UsageError(f"{pairs.origin}: {exc.diagnostics[0].message}") from None
+    _data_notes(args, intuition, pairs)
     if args.diff:
         print(diff_text(intuition, fit), file=sys.stderr)
-    if args.out is None:
+    if out is None:
         sys.stdout.write(text)
-    else:
-        write_atomic(Path(args.out), text)
-        note(args, f"{args.out}: fitted from {pairs.origin} ({pairs.n} samples)")
+        return 0
+    kept = backup(out) if out.exists() and out.resolve() == Path(args.intuit).resolve() else None
+    write_atomic(out, text)
+    note(args, f"{out}: fitted from {pairs.origin} ({pairs.n} samples)"
+               + (f"; the old file is kept as {kept}" if kept else ""))
     return 0
 
 
-def _load(path: str):
+def _data_notes(args: argparse.Namespace, intuition, pairs) -> None:
+    """What the user should know of the data: out-of-bounds and exactly-zero Box actions."""
+    from shire_dsl.fit.estimate import zero_actions
+
+    for text in pairs.warnings:
+        note(args, f"shire fit: warning: {text}")
+    zeros = zero_actions(intuition.ir, pairs.actions)
+    if zeros:
+        note(args, f"{pairs.origin}: {zeros} of {pairs.n} actions are exactly 0 in a bound "
+                   "dimension: neither sign, so each such dimension counts half negative, half "
+                   "positive")
+
+
+def _fit_out(args: argparse.Namespace) -> Path | None:
+    """Where fit writes, checked before the data is read: INTUIT itself only with --in-place
+    or --force (a backup is kept), another existing file only with --force."""
+    if args.in_place:
+        if args.out is not None and Path(args.out).resolve() != Path(args.intuit).resolve():
+            raise UsageError("--in-place writes INTUIT itself; drop -o/--out")
+        return writable(args.intuit, True, "--in-place")
+    if args.out is None:
+        return None
+    same = Path(args.out).exists() and Path(args.out).resolve() == Path(args.intuit).resolve()
+    if same and not args.force:
+        raise UsageError(f"-o {args.out} is INTUIT itself: pass --in-place (or --force) to "
+                         "replace it; the old file is kept as a .bak beside it")
+    return writable(args.out, args.force)
+
+
+def _run_env_kwargs(run_dir: str) -> dict:
+    """The env_kwargs a run recorded in its config.toml ({} where it has none to read: the
+    data source reports a directory that is not a run)."""
+    from shire_dsl.io.rundir import CONFIG_FILE
+    from shire_dsl.ppo.config import ConfigError, load_saved_config
+
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        return {}
+    try:
+        return dict(load_saved_config(path).env_kwargs)
+    except ConfigError as exc:
+        raise UsageError(f"--run {run_dir}: {exc}") from None
+
+
+def _load(path: str, kwargs: dict):
     import shire_dsl
     from shire_dsl.lang import ShireError
 
     if not Path(path).is_file():
         raise UsageError(f"{path}: no such file")
     try:
-        return shire_dsl.load(path)
+        return shire_dsl.load(path, env_kwargs=kwargs)
     except ShireError as exc:
         raise UsageError(f"cannot load intuition {path}:\n{exc.render()}") from None
 
@@ -137,4 +183,5 @@ def _source(args: argparse.Namespace, intuition, fit_data):
     if args.dataset is not None:
         return fit_data.from_minari(args.dataset, intuition)
     return fit_data.from_run(args.run, intuition, args.episodes, args.seed,
-                             deterministic=not args.stochastic)
+                             deterministic=not args.stochastic,
+                             env_kwargs=env_kwargs.parse(args.env_kwargs))

@@ -109,8 +109,8 @@ def _eval_parser(sub: argparse._SubParsersAction) -> None:
                    help="evaluation episodes (default: the run's final_eval_episodes, or 100 "
                         "if it had none)")
     e.add_argument("--seed", type=int, metavar="S",
-                   help="seed of the evaluation envs (default: the run's seed + 500,000, the "
-                        "seed of its final evaluation)")
+                   help="seed of the evaluation envs (default: the seed of the run's final "
+                        "evaluation, its seed + 500,000, where explain and fit --run start too)")
     e.add_argument("--stochastic", action="store_true", default=None,
                    help="sample actions instead of taking the most likely one (default: as "
                         "the run's eval_deterministic says)")
@@ -172,6 +172,10 @@ def run_train(args: argparse.Namespace) -> int:
     if args.print_config:
         sys.stdout.write(config_to_toml(config))
         return 0
+    if config.stop_on_solve and config.resolved_solved_reward is None:
+        raise UsageError(f"--stop-on-solve: {config.env_id} has no Solved State Reward (neither "
+                         "the paper nor its spec gives one), so nothing would stop the run; give "
+                         "--solved-reward R")
     run_dir = Path(args.out) if args.out else default_run_dir(config)
     if (run_dir / rundir.METRICS_FILE).exists():
         raise UsageError(f"--out {run_dir}: already holds a run (use --resume {run_dir})")
@@ -228,7 +232,7 @@ def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
     r = out.result
     print(f"run: {run_dir}")
     if r["solved_reward"] is None:
-        print("solved: no Solved State Reward for this env (set solved_reward)")
+        print("solved: not checked: this env has no Solved State Reward (give --solved-reward R)")
     elif r["solved"]:
         ev = r["solve_eval"]
         print(f"solved: yes, at {r['steps_to_solve']:,} steps ({r['seconds_to_solve']:.1f} s); "
@@ -259,35 +263,37 @@ def run_eval(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     plan = plan_eval(agent.config, args.episodes, args.seed, False if args.stochastic else None)
     if args.record:
-        return _record(agent, run_dir, args.record, plan)
-    res = agent.evaluate(plan.episodes, plan.seed, plan.deterministic)
-    if args.format == "json":
-        import json
-
-        print(json.dumps({"run_dir": str(run_dir), "env_id": agent.config.env_id, **res.as_dict(),
-                          "returns": list(res.returns), "mode": plan.mode, "seed": plan.seed,
-                          "policy_steps": agent.step}))
-        return 0
-    print(f"{run_dir}: {agent.config.env_id}: return {res.mean:.2f} +/- {res.std:.2f} "
-          f"over {res.episodes} episodes ({plan.mode}, policy after {agent.step:,} steps)")
-    sys.stdout.flush()
+        res, dataset = _record(agent, args.record, plan)
+    else:
+        res, dataset = agent.evaluate(plan.episodes, plan.seed, plan.deterministic), None
+    _print_eval(args, agent, res, dataset, plan)
     return 0
 
 
-def _record(agent, run_dir: Path, name: str, plan) -> int:
-    """``shire eval --record``: the episodes go through minari.DataCollector, one env."""
-    import numpy as np
-
+def _record(agent, name: str, plan):
+    """``shire eval --record``: the evaluation's own episodes, saved as a Minari dataset."""
     from shire_dsl.fit.data import DataError, record_minari
 
     try:
-        dataset = record_minari(agent, name, plan.episodes, plan.seed, deterministic=plan.deterministic)
+        return record_minari(agent, name, plan.episodes, plan.seed, plan.deterministic)
     except DataError as exc:
         raise UsageError(str(exc)) from None
     except ValueError as exc:  # minari: a bad or taken dataset id
         raise UsageError(f"--record {name}: {exc}") from None
-    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
-    print(f"{run_dir}: {agent.config.env_id}: return {returns.mean():.2f} +/- {returns.std():.2f} "
-          f"over {len(returns)} episodes ({plan.mode}, policy after {agent.step:,} steps); recorded "
-          f"as Minari dataset {name!r} ({dataset.total_steps:,} steps)")
-    return 0
+
+
+def _print_eval(args: argparse.Namespace, agent, res, dataset, plan) -> None:
+    c = agent.config
+    if args.format == "json":
+        import json
+
+        extra = {} if dataset is None else {"recorded": args.record, "recorded_steps": dataset.total_steps}
+        print(json.dumps({"run_dir": str(args.run_dir), "env_id": c.env_id, **res.as_dict(),
+                          "returns": list(res.returns), "mode": plan.mode, "seed": plan.seed,
+                          "policy_steps": agent.step, **extra}))
+        return
+    recorded = "" if dataset is None else (f"; recorded as Minari dataset {args.record!r} "
+                                           f"({dataset.total_steps:,} steps)")
+    print(f"{args.run_dir}: {c.env_id}: return {res.mean:.2f} +/- {res.std:.2f} over {res.episodes} "
+          f"episodes ({plan.mode}, policy after {agent.step:,} steps){recorded}")
+    sys.stdout.flush()

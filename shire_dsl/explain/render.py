@@ -61,12 +61,15 @@ def render_explanations(explanations: list[Explanation]) -> str:
                         if ex.trust_kind else ""))
         if ex.measured:
             lines.append(_measured_line(ex.measured))
-    lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}")
+    lines.append(f"intuition {first.intuition_file}; distributions over: {'  '.join(first.labels)}; "
+                 "policy: its probabilities (what sampling would do); greedy: what the greedy "
+                 "rollout did (the share of its steps)")
     state_w = max([len("abstract states")] + [len(", ".join(c.names)) for c in first.combos])
     head = f"{'abstract states':<{state_w}}  {'intuition':<{6 * len(first.labels)}}"
     for i, ex in enumerate(explanations):
         tag = f"[{i + 1}] " if len(explanations) > 1 else ""
-        head += f"  {tag + 'visits':>12}  {tag + 'policy':<{6 * len(first.labels)}}"
+        head += (f"  {tag + 'visits':>12}  {tag + 'policy':<{6 * len(first.labels)}}"
+                 f"  {tag + 'greedy':<{6 * len(first.labels)}}")
         if ex.has_trust:
             head += f"  {tag + 'trust':>9}"
     lines.append(head)
@@ -78,7 +81,8 @@ def render_explanations(explanations: list[Explanation]) -> str:
         line = f"{', '.join(combo.names):<{state_w}}  {_fmt_dist(intu):<{6 * len(first.labels)}}"
         for ex, c in zip(explanations, cols, strict=True):
             share = f"{c.visits} ({c.visits / ex.steps:.0%})" if ex.steps else "0"
-            line += f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
+            line += (f"  {share:>12}  {_fmt_dist(c.policy):<{6 * len(first.labels)}}"
+                     f"  {_fmt_dist(c.greedy):<{6 * len(first.labels)}}")
             if ex.has_trust:
                 line += f"  {'–' if c.trust is None else f'{c.trust:.2f}':>9}"
                 # returns: the column is the pull's factor, which says nothing about one row

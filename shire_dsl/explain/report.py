@@ -32,7 +32,8 @@ class ComboStats:
     names: tuple[str, ...]
     visits: int = 0
     intuition: np.ndarray | None = None  # mean intuitive distribution over env actions / P(+)
-    policy: np.ndarray | None = None  # mean policy distribution, same layout
+    policy: np.ndarray | None = None  # mean policy distribution (what sampling would do), same layout
+    greedy: np.ndarray | None = None  # what the greedy rollout did: share of each action / of dim > 0
     agree: int = 0  # greedy policy action == the intuition's preferred one
     confident: int = 0
     trust: float | None = None  # the run's final trust in this row (trust.csv), if it had one
@@ -76,6 +77,7 @@ class Explanation:
                  "share": c.visits / self.steps if self.steps else 0.0,
                  "intuition": None if c.intuition is None else [round(float(v), 6) for v in c.intuition],
                  "policy": None if c.policy is None else [round(float(v), 6) for v in c.policy],
+                 "greedy": None if c.greedy is None else [round(float(v), 6) for v in c.greedy],
                  "agreement": c.agree / c.confident if c.confident else None,
                  "trust": c.trust}
                 for c in self.combos
@@ -110,26 +112,30 @@ def _bound_bits(ir) -> tuple[torch.Tensor, list[int]]:
     return preference.positive_bits(ir.config_sizes)[:, order], [dims[k] for k in order]
 
 
-def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, np.ndarray,
-                                                                 np.ndarray, np.ndarray]:
+def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, ...]:
     """Per sample: the intuition's and the policy's distribution (over env actions for
-    Discrete, P(positive) per bound dimension for Box), and agreement / confidence flags
-    with the same definitions as the kernel's ``agreement``."""
+    Discrete, P(positive) per bound dimension for Box), the greedy action in the same
+    layout (one-hot; for Box 1 where the mean is positive, 1/2 where it is exactly 0, as
+    fit counts it), and agreement / confidence flags with the same definitions as the
+    kernel's ``agreement``."""
     q = intuition.intuition(obs).double()
     if isinstance(dist, torch.distributions.Categorical):
         ir = intuition.ir
         qa = preference.action_probs(q, preference.action_matrix(ir.action_configs, ir.n_configs))
         pa = dist.probs.double()
         conf = preference.confident(qa)
+        greedy = torch.nn.functional.one_hot(pa.argmax(-1), pa.shape[-1]).double()
         agree = preference.top(qa).gather(-1, pa.argmax(-1, keepdim=True)).squeeze(-1)
-        return qa.numpy(), pa.numpy(), agree.numpy(), conf.numpy()
+        return qa.numpy(), pa.numpy(), greedy.numpy(), agree.numpy(), conf.numpy()
     bits, dims = _bound_bits(intuition.ir)
     p = intuition.policy_probs(dist).double()
     qpos, ppos = q @ bits, p @ bits
+    mean = dist.loc[:, dims].double()
+    greedy = (torch.sign(mean) + 1) / 2
     want = preference.signs(preference.leaning(q, bits))
     conf = (want != 0).all(-1)
-    agree = (torch.sign(dist.loc[:, dims].double()) == want).all(-1)
-    return qpos.numpy(), ppos.numpy(), agree.numpy(), conf.numpy()
+    agree = (torch.sign(mean) == want).all(-1)
+    return qpos.numpy(), ppos.numpy(), greedy.numpy(), agree.numpy(), conf.numpy()
 
 
 def _tabulate(intuition, agent, episodes: list[Episode], combos: list[ComboStats]) -> None:
@@ -142,29 +148,33 @@ def _tabulate(intuition, agent, episodes: list[Episode], combos: list[ComboStats
             evidence = intuition.encode(x)
             if evidence.dim() > 1:  # soft memberships: count the most likely combination
                 evidence = evidence.argmax(-1)
-            qd, pd, agree, conf = _distributions(intuition, x, dist)
+            qd, pd, gd, agree, conf = _distributions(intuition, x, dist)
         for i, e in enumerate(evidence.cpu().numpy()):
             c = combos[int(e)]
             c.visits += 1
             c.intuition = qd[i] if c.intuition is None else c.intuition + qd[i]
             c.policy = pd[i] if c.policy is None else c.policy + pd[i]
+            c.greedy = gd[i] if c.greedy is None else c.greedy + gd[i]
             c.confident += int(conf[i])
             c.agree += int(agree[i] and conf[i])
     for c in combos:
         if c.visits:
             c.intuition = c.intuition / c.visits
             c.policy = c.policy / c.visits
+            c.greedy = c.greedy / c.visits
 
 
-def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
+def explain_run(run_dir: str | Path, episodes: int = 10, seed: int | None = None,
                 intuition_path: str | Path | None = None, scoring: Scoring | None = None,
                 env_kwargs: dict[str, Any] | None = None) -> Explanation:
     """Roll out a run's greedy policy and tabulate it by abstract-state combination, on the
-    env it trained on (``env_kwargs`` laid over the run's own). The intuition: ``scoring``'s
-    (:func:`scoring_intuitions`), else the one it picks for this run, ``intuition_path``
-    overriding."""
+    env it trained on (``env_kwargs`` laid over the run's own), from ``seed`` (default: the
+    run's final evaluation's seed, ``ppo.evaluate.default_rollout_seed``). The intuition:
+    ``scoring``'s (:func:`scoring_intuitions`), else the one it picks for this run,
+    ``intuition_path`` overriding."""
     import shire_dsl
     from shire_dsl.ppo import load_agent
+    from shire_dsl.ppo.evaluate import default_rollout_seed
 
     if scoring is None:
         scoring = scoring_intuitions([run_dir], intuition_path)[0]
@@ -175,6 +185,8 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int = 10_000,
     if intuition.env_id != config.env_id:
         raise ValueError(f"{path} is for {intuition.env_id}, but the run trained {config.env_id}")
     combos = [ComboStats(n) for n in evidence_names(intuition.checked)]
+    if seed is None:
+        seed = default_rollout_seed(config.seed)
     rolled = greedy_episodes(agent, episodes, seed)
     _tabulate(intuition, agent, rolled, combos)
     for c, t in zip(combos, own_trust(run_dir, scoring, len(combos)) or (), strict=False):

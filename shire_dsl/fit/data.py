@@ -1,6 +1,6 @@
 """The (observation, action) pairs a fit reads, from three sources, checked once.
 
-- a trained run's policy, rolled out on seeded episodes (``from_run``);
+- a trained run's policy, on the episodes ``shire eval`` plays (``from_run``);
 - a local Minari dataset (``from_minari``), the Farama format for offline RL data, which
   ``shire eval --record`` also writes (``record_minari``);
 - an ``.npz`` with ``obs`` and ``actions`` arrays (``from_npz``).
@@ -33,6 +33,7 @@ class Pairs:
     actions: np.ndarray
     origin: str  # where they came from, for messages and comments
     episodes: int | None = None
+    warnings: tuple[str, ...] = ()  # what the user should know of the data (fit prints them)
 
     @property
     def n(self) -> int:
@@ -110,12 +111,29 @@ def checked_pairs(obs: Any, actions: Any, intuition, origin: str,
     if obs.shape[0] != actions.shape[0]:
         raise DataError(f"{origin}: {obs.shape[0]} observations but {actions.shape[0]} actions; "
                         "give one action per observation")
-    return Pairs(_check_obs(obs, env, origin), _check_actions(actions, env, origin), origin, episodes)
+    actions = _check_actions(actions, env, origin)
+    return Pairs(_check_obs(obs, env, origin), actions, origin, episodes,
+                 _out_of_bounds(actions, env, origin))
+
+
+def _out_of_bounds(actions: np.ndarray, env, origin: str) -> tuple[str, ...]:
+    """A warning with the count of Box actions outside the env's bounds (an env clips them,
+    and their sign is read as it is)."""
+    if env.action_kind != "box" or not env.action_low:
+        return ()
+    low, high = np.asarray(env.action_low), np.asarray(env.action_high)
+    outside = int(((actions < low) | (actions > high)).any(axis=1).sum())
+    if not outside:
+        return ()
+    bounds = ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(low, high, strict=True))
+    return (f"{origin}: {outside} of {len(actions)} actions lie outside {env.env_id}'s bounds "
+            f"{bounds}; the env would clip them, and fit reads their signs as they are",)
 
 
 def from_npz(path: str | Path, intuition) -> Pairs:
     """An ``.npz`` holding ``obs`` and ``actions``."""
     path = Path(path)
+    _npz_magic(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in ("obs", "actions") if k not in z.files]
@@ -128,6 +146,26 @@ def from_npz(path: str | Path, intuition) -> Pairs:
             raise
         raise DataError(f"{path}: cannot read it as .npz ({exc})") from None
     return checked_pairs(obs, actions, intuition, str(path))
+
+
+_ZIP, _NPY = b"PK\x03\x04", b"\x93NUMPY"  # how an .npz (a zip archive) and an .npy begin
+
+
+def _npz_magic(path: Path) -> None:
+    """Refuse a file that is not an .npz by its first bytes, before numpy reads it as
+    something else (a pickle, by its error message)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(6)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read it ({exc.strerror})") from None
+    if head.startswith(_ZIP):
+        return
+    if head.startswith(_NPY):
+        raise DataError(f"{path}: an .npy file (one array), not an .npz; write both arrays with "
+                        "numpy.savez(FILE, obs=..., actions=...)")
+    raise DataError(f"{path}: not an .npz file; write one with numpy.savez(FILE, obs=..., "
+                    "actions=...)")
 
 
 def from_minari(name: str, intuition) -> Pairs:
@@ -163,8 +201,9 @@ def _minari():
     return minari
 
 
-def load_run_agent(run_dir: str | Path):
-    """The run's saved policy; ``DataError`` for a directory that is not a finished run."""
+def load_run_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None):
+    """The run's saved policy (``env_kwargs`` laid over the run's own); ``DataError`` for a
+    directory that is not a finished run."""
     from shire_dsl.io.runlog import CHECKPOINT_FILE, CONFIG_FILE
     from shire_dsl.ppo import ConfigError, load_agent
 
@@ -175,79 +214,63 @@ def load_run_agent(run_dir: str | Path):
         raise DataError(f"--run {run_dir}: no {CHECKPOINT_FILE} (the run has not saved a policy "
                         "yet); train it first, or resume it with shire train --resume")
     try:
-        return load_agent(run_dir)
-    except (ConfigError, FileNotFoundError, RuntimeError, KeyError) as exc:
+        return load_agent(run_dir, env_kwargs)
+    except (ConfigError, FileNotFoundError, RuntimeError, KeyError, ValueError) as exc:
         raise DataError(f"--run {run_dir}: cannot load its policy ({exc})") from None
 
 
-def policy_episodes(agent, episodes: int, seed: int, deterministic: bool = True,
-                    env=None) -> tuple[np.ndarray, np.ndarray]:
-    """Raw observations and actions of ``episodes`` episodes of ``agent`` (episode i seeded
-    ``seed + i``; sampled actions from torch seeded ``seed``); ``env`` (made from the run's
-    config if None) is left open."""
-    import gymnasium as gym
-    import torch
-
-    from shire_dsl.guide.episode import run_episode
-
-    own = env is None
-    if own:
-        env = gym.make(agent.config.env_id, **(agent.config.env_kwargs or {}))
-    obs_out, act_out = [], []
-    try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            for i in range(episodes):
-                ep = run_episode(env, lambda o: _act(agent, np.asarray(o)[None], deterministic),
-                                 seed + i, to_env=lambda a: a.item() if a.ndim == 0 else a)
-                obs_out += ep.obs
-                act_out += ep.actions
-    finally:
-        if own:
-            env.close()
-    return np.stack(obs_out), np.stack(act_out)
-
-
-def _act(agent, batch: np.ndarray, deterministic: bool) -> np.ndarray:
-    if deterministic:
-        return agent.act(batch)[0].numpy()
-    action = agent.distribution(batch).sample()[0].numpy()
-    low, high = agent.space.act_low, agent.space.act_high
-    return action if low is None else np.clip(action, low, high)
-
-
-def from_run(run_dir: str | Path, intuition, episodes: int, seed: int,
-             deterministic: bool = True) -> Pairs:
+def from_run(run_dir: str | Path, intuition, episodes: int, seed: int | None = None,
+             deterministic: bool = True, env_kwargs: dict[str, Any] | None = None) -> Pairs:
     """``episodes`` episodes of a trained run's policy (greedy unless ``deterministic`` is
-    False), on envs seeded ``seed``, ``seed + 1``, ..."""
-    agent = load_run_agent(run_dir)
+    False), the ones ``shire eval --seed SEED`` plays (default: the run's final
+    evaluation's), made with the run's env_kwargs, ``env_kwargs`` laid over them."""
+    agent = load_run_agent(run_dir, env_kwargs)
     origin = f"run {run_dir}"
     if agent.config.env_id != intuition.env_id:
         raise DataError(f"{origin}: trained on {agent.config.env_id}, but the intuition is for "
                         f"{intuition.env_id}")
-    obs, actions = policy_episodes(agent, episodes, seed, deterministic)
+    # shire eval's own episodes (Agent.evaluate: its envs and seeds), so that fit --run sees
+    # what eval scores
+    recorded = agent.evaluate(episodes, seed=seed, deterministic=deterministic, record=True).recorded
+    obs = np.stack([o for ep in recorded for o in ep.obs])
+    actions = np.stack([a for ep in recorded for a in ep.actions])
     return checked_pairs(obs, actions, intuition, origin, episodes=episodes)
 
 
-def record_minari(agent, name: str, episodes: int, seed: int, deterministic: bool = True) -> Any:
-    """Run ``episodes`` evaluation episodes of ``agent`` through ``minari.DataCollector`` and
-    save them as the local Minari dataset ``name`` (e.g. ``cartpole/ppo-v0``)."""
+def record_minari(agent, name: str, episodes: int | None = None, seed: int | None = None,
+                  deterministic: bool | None = None) -> tuple[Any, Any]:
+    """Evaluate ``agent`` as ``shire eval`` does (``Agent.evaluate``: the same envs, seeds and
+    episodes, so the same mean) and save those episodes as the local Minari dataset ``name``
+    (e.g. ``cartpole/ppo-v0``); returns the evaluation and the dataset."""
     import warnings
 
     import gymnasium as gym
+    from minari.data_collector.episode_buffer import EpisodeBuffer
 
     minari = _minari()
     _free_dataset_id(minari, name)
-    env = minari.DataCollector(gym.make(agent.config.env_id, **(agent.config.env_kwargs or {})))
+    result = agent.evaluate(episodes, seed=seed, deterministic=deterministic, record=True)
+    buffers = [_buffer(EpisodeBuffer, k, ep) for k, ep in enumerate(result.recorded)]
+    env = gym.make(agent.config.env_id, **(agent.config.env_kwargs or {}))
     try:
-        policy_episodes(agent, episodes, seed, deterministic, env=env)
         with warnings.catch_warnings():  # author, code permalink, ...: optional metadata
             warnings.simplefilter("ignore", UserWarning)
-            return env.create_dataset(dataset_id=name, algorithm_name="shire-dsl PPO",
-                                      description=f"shire eval --record: {episodes} episodes "
-                                                  f"of a PPO policy, seeds {seed}+")
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=name, buffer=buffers, env=env, algorithm_name="shire-dsl PPO",
+                description=f"shire eval --record: the {result.episodes} episodes of shire eval "
+                            "(the same envs and seeds) of a PPO policy")
     finally:
         env.close()
+    return result, dataset
+
+
+def _buffer(episode_buffer, k: int, ep) -> Any:
+    """Episode ``k`` as Minari holds it: every observation, the last one included, and a
+    termination or truncation flag per step (only the last step ends it)."""
+    ended = [False] * (len(ep.actions) - 1)
+    return episode_buffer(id=k, observations=[*ep.obs, ep.final_obs], actions=list(ep.actions),
+                          rewards=list(ep.rewards), terminations=[*ended, ep.terminated],
+                          truncations=[*ended, not ep.terminated], infos={})
 
 
 def _free_dataset_id(minari, name: str) -> None:

@@ -1,5 +1,6 @@
 """One episode of one env under any way of acting: the loop ``shire rollout``, ``shire explain``
-(its table and ``--suggest``) and ``shire fit --run`` share."""
+(its table and ``--suggest``) and trust returns' probe share. ``Episode`` is also what
+``ppo.evaluate`` records of its vector envs (``shire eval --record``, ``shire fit --run``)."""
 
 from __future__ import annotations
 

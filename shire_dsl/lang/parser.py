@@ -1,4 +1,5 @@
-"""Text to typed AST. Syntax errors become ``ShireError`` with a span and a readable message.
+"""Text to typed AST. Syntax errors become ``ShireError`` with a span and a readable message
+(worded by :mod:`.syntax`).
 
 Nothing here recurses on the input: lark's LALR parser keeps its own stack, the tree is
 turned into the AST by a non-recursive transformer, and the nesting depth of every
@@ -18,18 +19,12 @@ import sys
 from pathlib import Path
 
 from lark import Lark, Token, Transformer_NonRecursive, v_args
-from lark.exceptions import (
-    UnexpectedCharacters,
-    UnexpectedEOF,
-    UnexpectedInput,
-    UnexpectedToken,
-    VisitError,
-)
+from lark.exceptions import UnexpectedInput, VisitError
 
 from shire_dsl.lang import ast
 from shire_dsl.lang.errors import Diagnostic, ShireError, Span
 from shire_dsl.lang.limits import BOM, MAX_FILE_BYTES, MAX_NESTING, too_large
-from shire_dsl.lang.model import TRUST_KINDS
+from shire_dsl.lang.syntax import syntax_diagnostic
 
 # The comments of the parse in progress, handed over by the lexer (COMMENT is an ignored
 # terminal, and lark calls an ignored terminal's callback too); None: nobody is collecting.
@@ -90,7 +85,7 @@ class Comment:
 
 
 def _tok_span(tok: Token) -> Span:
-    return Span(tok.line, tok.column, tok.end_line, tok.end_column)
+    return Span.of_token(tok)
 
 
 def _meta_span(meta) -> Span:
@@ -107,9 +102,21 @@ def _number(tok: Token) -> ast.Number:
     return ast.Number(float(str(tok)), str(tok), _tok_span(tok))
 
 
+ESCAPES = {"n": "\n", "t": "\t", "\\": "\\", '"': '"'}  # what a backslash may precede in a string
+
+
 def _unquote(tok: Token) -> str:
+    """A STRING token's text; an escape other than ``ESCAPES`` is an error at its column
+    (it would be dropped silently otherwise, and fmt would rewrite the string)."""
     body = str(tok)[1:-1]
-    return re.sub(r"\\(.)", lambda m: {"n": "\n", "t": "\t"}.get(m.group(1), m.group(1)), body)
+    for m in re.finditer(r"\\(.)", body):
+        if m.group(1) not in ESCAPES:
+            column = tok.column + 1 + m.start()
+            valid = ", ".join("\\" + e for e in ESCAPES)
+            raise ShireError([Diagnostic(
+                f"unknown escape '\\{m.group(1)}' in a string", Span(tok.line, column, tok.line, column + 2),
+                f"the escapes are {valid}; write \\\\ for a backslash")])
+    return re.sub(r"\\(.)", lambda m: ESCAPES[m.group(1)], body)
 
 
 @v_args(meta=True)
@@ -120,11 +127,31 @@ class _ToAst(Transformer_NonRecursive):
         return children[0]
 
     def intuition(self, meta, children):
-        name, env, *items = children
+        name, env, kwargs, *items = children
         end = Span(meta.end_line, meta.end_column - 1, meta.end_line, meta.end_column)
         return ast.IntuitionFile(
-            _ident(name), _unquote(env), tuple(items), _meta_span(meta), _tok_span(env), end
+            _ident(name), _unquote(env), tuple(items), _meta_span(meta), _tok_span(env), end,
+            kwargs or (),
         )
+
+    def env_with(self, meta, children):
+        return tuple(children)
+
+    def env_kwarg(self, meta, children):
+        name, (kind, text) = children
+        return ast.EnvKwarg(_ident(name), kind, text, _meta_span(meta))
+
+    def kwarg_string(self, meta, children):
+        return "string", _unquote(children[0])
+
+    def kwarg_number(self, meta, children):
+        return "number", str(children[0])
+
+    def kwarg_negative(self, meta, children):
+        return "number", "-" + str(children[0])
+
+    def kwarg_name(self, meta, children):
+        return "name", str(children[0])
 
     def description(self, meta, children):
         return ast.Description(_unquote(children[0]), _meta_span(meta))
@@ -301,83 +328,6 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Call(_ident(func), tuple(args), _meta_span(meta))
 
 
-_TERMINAL_WORDS = {
-    "NAME": "a name",
-    "NUMBER": "a number",
-    "STRING": 'a string such as "CartPole-v1"',
-    "LOSS_KIND": "'hinge' or 'cross_entropy'",
-    "SCHEDULE_KIND": "'constant', 'linear' or 'until_reward'",
-    "TRUST_KIND": ", ".join(f"'{k}'" for k in TRUST_KINDS[:-1]) + f" or '{TRUST_KINDS[-1]}'",
-    "COMP_OP": "a comparison",
-    "ADD_OP": "'+' or '-'",
-    "MUL_OP": "'*' or '/'",
-    "$END": "end of file",
-}
-
-
-def _describe_terminal(name: str) -> str:
-    if name in _TERMINAL_WORDS:
-        return _TERMINAL_WORDS[name]
-    for term in _lark().terminals:
-        if term.name == name and term.pattern.type == "str":
-            return f"'{term.pattern.value}'"
-    return name.lower()
-
-
-def _expected(expected) -> str:
-    words = sorted({_describe_terminal(t) for t in expected})
-    if len(words) > 8:
-        words = [*words[:8], "..."]
-    if len(words) == 1:
-        return words[0]
-    return ", ".join(words[:-1]) + " or " + words[-1]
-
-
-def _syntax_diagnostic(exc: UnexpectedInput, text: str) -> Diagnostic:
-    line = getattr(exc, "line", None) or 1
-    column = getattr(exc, "column", None) or 1
-    if isinstance(exc, UnexpectedToken):
-        tok = exc.token
-        if tok.type == "$END":
-            lines = text.splitlines() or [""]
-            line, column = len(lines), len(lines[-1]) + 1
-            got = "end of file"
-            span = Span.point(line, column)
-        else:
-            got = f"'{tok}'"
-            span = _tok_span(tok) if tok.line is not None else Span.point(line, column)
-        message = f"unexpected {got}; expected {_expected(exc.accepts or exc.expected)}"
-        hint = _syntax_hint(exc)
-        return Diagnostic(message, span, hint)
-    if isinstance(exc, UnexpectedCharacters):
-        char = text[exc.pos_in_stream] if exc.pos_in_stream < len(text) else "?"
-        hint = None
-        if char == '"':
-            hint = "strings are written in double quotes on one line"
-        elif char in "[]":
-            hint = "square brackets appear only in obs[i], decode(...) and bins(...) edge lists"
-        return Diagnostic(f"unexpected character {char!r}", Span.point(line, column), hint)
-    if isinstance(exc, UnexpectedEOF):
-        lines = text.splitlines() or [""]
-        return Diagnostic("unexpected end of file", Span.point(len(lines), len(lines[-1]) + 1),
-                          "is a closing '}' missing?")
-    return Diagnostic(str(exc), Span.point(line, column))
-
-
-def _syntax_hint(exc: UnexpectedToken) -> str | None:
-    expected = set(exc.accepts or exc.expected)
-    tok = exc.token
-    if tok.type == "$END" and "RBRACE" in expected:
-        return "is a closing '}' missing?"
-    if tok.type == "NAME" and "COLON" in expected:
-        return "a CPT row is written `(state, ...): p1, p2, ...`"
-    if (str(tok) == "=" and "COMP_OP" in expected) or (str(tok) == "=" and "RPAR" in expected):
-        return "use '==' to compare"
-    if tok.type == "NUMBER" and "NAME" in expected:
-        return "a name is expected here; names start with a letter or '_'"
-    return None
-
-
 # The nodes that nest a level: an operator or a call (a number or a name is a leaf).
 _LEVELS = (ast.Unary, ast.Binary, ast.Call)
 
@@ -444,7 +394,7 @@ def parse(text: str, file: str = "<input>") -> ast.IntuitionFile:
     try:
         tree = _lark().parse(text)
     except UnexpectedInput as exc:
-        raise ShireError([_syntax_diagnostic(exc, text).with_file(file, text)]) from None
+        raise ShireError([syntax_diagnostic(exc, text, _lark().terminals).with_file(file, text)]) from None
     try:
         result = _ToAst().transform(tree)
     except VisitError as exc:  # errors raised inside the transformer arrive wrapped

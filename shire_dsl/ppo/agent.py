@@ -55,13 +55,14 @@ class Agent:
         return self.policy.value(self._inputs(raw_obs))
 
     def evaluate(self, episodes: int | None = None, seed: int | None = None,
-                 deterministic: bool | None = None) -> EvalResult:
+                 deterministic: bool | None = None, record: bool = False) -> EvalResult:
         """Run evaluation episodes on freshly seeded envs; each argument left as None is the
         run's final evaluation's (``plan.plan_eval``), so that evaluating the final
-        checkpoint repeats result.json's ``final_eval``."""
+        checkpoint repeats result.json's ``final_eval``. ``record``: keep the episodes too
+        (``EvalResult.recorded``)."""
         c, e = self.config, plan_eval(self.config, episodes, seed, deterministic)
         return evaluate(self.policy, self.obs_norm, c.env_id, e.episodes, e.seed,
-                        deterministic=e.deterministic, env_kwargs=c.env_kwargs)
+                        deterministic=e.deterministic, env_kwargs=c.env_kwargs, record=record)
 
 
 def load_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None) -> Agent:

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from shire_dsl.guide.episode import Episode
 from shire_dsl.ppo.envs import make_vec_env
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
@@ -24,12 +25,42 @@ def eval_seed(seed: int, check_index: int) -> int:
     return seed + 1_000_000 * (check_index + 1)
 
 
+def default_rollout_seed(run_seed: int) -> int:
+    """Where a command that rolls out a run's policy starts when no --seed is given (eval,
+    eval --record, explain, explain --suggest, fit --run): the seed of the run's final
+    evaluation, one rule so that they all look at the episodes ``shire eval`` plays."""
+    return eval_seed(run_seed, FINAL_EVAL)
+
+
+class _Recorder:
+    """The steps of each env's episode in progress; an episode is kept once it ends (as
+    ``guide.episode.Episode``, the record every rollout makes), in the order the returns are
+    (env by env)."""
+
+    def __init__(self, n: int):
+        self.steps: list[list[tuple]] = [[] for _ in range(n)]
+        self.done: list[list[Episode]] = [[] for _ in range(n)]
+
+    def step(self, i: int, obs, act, reward) -> None:
+        self.steps[i].append((np.array(obs, copy=True), np.array(act, copy=True), float(reward)))
+
+    def end(self, i: int, terminated: bool, final_obs) -> None:
+        obs, act, rew = zip(*self.steps[i], strict=True)
+        self.done[i].append(Episode(list(obs), list(act), list(rew), bool(terminated),
+                                    np.array(final_obs, copy=True)))
+        self.steps[i] = []
+
+    def episodes(self) -> tuple[Episode, ...]:
+        return tuple(ep for env_episodes in self.done for ep in env_episodes)
+
+
 @dataclass(frozen=True)
 class EvalResult:
     mean: float
     std: float
     episodes: int
     returns: tuple[float, ...]
+    recorded: tuple[Episode, ...] = ()  # the episodes, with record=True
 
     def as_dict(self) -> dict:
         return {"mean": self.mean, "std": self.std, "episodes": self.episodes}
@@ -44,8 +75,10 @@ def evaluate(
     deterministic: bool = True,
     num_envs: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    record: bool = False,
 ) -> EvalResult:
-    """Return statistics of ``episodes`` full episodes of ``policy``.
+    """Return statistics of ``episodes`` full episodes of ``policy`` (and, with ``record``,
+    the episodes themselves: ``shire eval --record`` saves exactly what it evaluates).
 
     Episodes are spread evenly over the envs in advance (env i runs its own quota), so
     that short episodes are not over-represented, as SB3's ``evaluate_policy`` does.
@@ -58,6 +91,7 @@ def evaluate(
     actor = policy.numpy_actor()
     discrete_obs = policy.space.discrete_obs
     low, high = policy.space.act_low, policy.space.act_high
+    rec = _Recorder(n) if record else None
     try:
         obs, _ = envs.reset(seed=seed)
         done_count = np.zeros(n, np.int64)
@@ -71,15 +105,22 @@ def evaluate(
                 act = actor.sample(x, rng)
                 if low is not None:
                     act = np.clip(act, low, high)
-            obs, reward, term, trunc, _ = envs.step(act)
+            before = obs.copy() if rec else obs  # copy=False envs: step() overwrites obs
+            obs, reward, term, trunc, info = envs.step(act)
             ep_ret += reward
+            for i in range(n) if rec else ():
+                if done_count[i] < quota[i]:
+                    rec.step(i, before[i], act[i], reward[i])
             for i in np.flatnonzero(term | trunc):
                 if done_count[i] < quota[i]:
                     returns[i].append(float(ep_ret[i]))
                     done_count[i] += 1
+                    if rec:  # same-step autoreset: the ending observation is in the info
+                        rec.end(i, term[i], info["final_obs"][i])
                 ep_ret[i] = 0.0
     finally:
         envs.close()
     flat = tuple(r for env_returns in returns for r in env_returns)
     arr = np.asarray(flat)
-    return EvalResult(float(arr.mean()), float(arr.std()), len(flat), flat)
+    return EvalResult(float(arr.mean()), float(arr.std()), len(flat), flat,
+                      rec.episodes() if rec else ())

@@ -7,7 +7,8 @@ The layers of a config, lowest first: built-in defaults, the env's preset (or th
 ``--hyperparams`` entry in its place), the config file, then ``--set`` and the named flags
 (``ppo.config.resolve_config``). Env kwargs add up across the layers. The intuition is the
 first of ``--intuition``, ``--set intuition=``, the file's and the entry's; where no env
-is given, the one it declares.
+is given, the one it declares. The env kwargs an intuition declares (``for "ENV" with
+KEY = VALUE``) lie under every layer's, for the env it declares.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from shire_dsl.ppo.config import (
     read_hyperparams,
     resolve_config,
 )
-from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed
+from shire_dsl.ppo.evaluate import default_rollout_seed
 
 
 class PlanError(ValueError):
@@ -78,7 +79,12 @@ def plan_train(request: TrainRequest) -> tuple[PPOConfig, Any]:
         path = None
         if intuition:
             path = resolve_intuition_path(str(intuition), env_id)
-            env_id = env_id or _declared_env(path)
+            declared_id, declared = _declared_env(path)
+            env_id = env_id or declared_id
+            if declared and env_id == declared_id:  # the file's `with` keywords, under the rest
+                layered = next((layer["env_kwargs"] for layer in (overrides, file_values, preset)
+                                if layer and isinstance(layer.get("env_kwargs"), dict)), {})
+                overrides["env_kwargs"] = {**declared, **layered}
             overrides["intuition"] = str(path)
         if not env_id:
             raise PlanError("no environment: give --env ENV (or env_id in --config)")
@@ -116,14 +122,17 @@ def merge_env_kwargs(*layers: dict[str, Any] | None) -> None:
         last["env_kwargs"] = {k: v for table in tables for k, v in table.items()}
 
 
-def _declared_env(path: Path) -> str:
-    """The env an .intuit file declares (parsed only: it is checked once the kwargs are known)."""
+def _declared_env(path: Path) -> tuple[str, dict[str, Any]]:
+    """The env an .intuit file declares and its ``with`` keywords (parsed only: it is
+    checked once the kwargs are known)."""
     from shire_dsl.lang import ShireError
     from shire_dsl.lang.limits import read_source
     from shire_dsl.lang.parser import parse
+    from shire_dsl.lang.passes.scope import declared_kwargs
 
     try:
-        return parse(read_source(path), str(path)).env_id
+        tree = parse(read_source(path), str(path))
+        return tree.env_id, declared_kwargs(tree)
     except ShireError as exc:
         raise PlanError(f"cannot load intuition {path}:\n{exc}") from None
 
@@ -172,8 +181,9 @@ def plan_eval(config: PPOConfig, episodes: int | None = None, seed: int | None =
               deterministic: bool | None = None) -> EvalPlan:
     """An evaluation of the run ``config`` saved. Left as None, each setting is the run's
     final evaluation's (``final_eval_episodes``, or 100 if the run had none; the seed
-    ``eval_seed(seed, FINAL_EVAL)``; ``eval_deterministic``), so that evaluating the final
-    checkpoint repeats result.json's ``final_eval``."""
+    ``default_rollout_seed(seed)``, where explain and fit --run start too;
+    ``eval_deterministic``), so that evaluating the final checkpoint repeats result.json's
+    ``final_eval``."""
     return EvalPlan(episodes or config.final_eval_episodes or 100,
-                    eval_seed(config.seed, FINAL_EVAL) if seed is None else seed,
+                    default_rollout_seed(config.seed) if seed is None else seed,
                     config.eval_deterministic if deterministic is None else deterministic)

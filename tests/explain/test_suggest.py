@@ -220,3 +220,14 @@ def test_labels_and_values_for_box_actions_and_discrete_observations():
     assert np.all(np.abs(lab.x) <= 1)
     names = {name for name, kind, _ in values(taxi, obs) if kind == "observation"}
     assert names and all(len(v) == n for _, _, v in values(taxi, obs))
+
+
+def test_suggest_json_is_a_list_of_one_object_per_run_as_explain_json_is(half_left_run, capsys):
+    import json
+
+    assert main(["explain", str(half_left_run), "--episodes", "1", "--format", "json"]) == 0
+    explained = json.loads(capsys.readouterr().out)
+    assert main(["explain", str(half_left_run), "--suggest", "--episodes", "2", "--format", "json"]) == 0
+    suggested = json.loads(capsys.readouterr().out)
+    assert isinstance(explained, list) and isinstance(suggested, list)
+    assert len(suggested) == len(explained) == 1 and isinstance(suggested[0], dict)
