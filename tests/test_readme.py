@@ -35,7 +35,8 @@ def test_it_is_short_and_its_links_resolve():
 def test_the_two_commands_come_first():
     commands = [line.strip() for line in README.splitlines() if line.startswith("    python3 -m venv")]
     assert len(commands) == 2
-    assert commands[0].endswith("shire train --env CartPole-v1 --intuition default --stop-on-solve --seed 1")
+    # no seed: the default (0) solves, as the report seeds do (docs/results.md)
+    assert commands[0].endswith("shire train --env CartPole-v1 --intuition default --stop-on-solve")
     assert commands[1].endswith("python -m pytest")
     ci = (ROOT / ".ci" / "run").read_text()
     assert "python -m pytest" in ci and "pip install -q -e '.[dev]'" in ci
