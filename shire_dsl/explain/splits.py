@@ -17,7 +17,7 @@ from shire_dsl.compiler import reference, runtime
 from shire_dsl.explain.provenance import DISTRUSTED
 from shire_dsl.explain.render import share_of
 from shire_dsl.explain.rollout import Rollout
-from shire_dsl.guide.trust import IntuitionTrust, TrustSettings
+from shire_dsl.guide import preference
 
 # A side of a split holds at least this many samples, and this share of the row's.
 MIN_SIDE = 30
@@ -55,19 +55,19 @@ class Labelled:
 
 
 def label(intuition: Any, rollout: Rollout) -> Labelled:
-    """Each sample's row and follow contrast, by the guide's preferred-action rule (the
-    trust's own follow test, so there is one definition). Soft evidence: the sample's
-    most likely row."""
+    """Each sample's row and follow contrast, by the follow test trust judges by
+    (``preference.follows``, so there is one definition). Soft evidence: the sample's most
+    likely row."""
     obs = torch.as_tensor(rollout.obs)
     evidence = intuition.encode(obs, torch.float64)
     if evidence.is_floating_point():
         evidence = evidence.argmax(-1)
     rows = evidence.cpu().numpy().astype(np.int64)
-    judge = IntuitionTrust(intuition, TrustSettings()).trust
-    f, pi = judge._follow(rows, torch.as_tensor(rollout.actions), rollout.output, False)
+    pref = preference.of_intuition(intuition)
+    f, pi = preference.follows(pref, rows, torch.as_tensor(rollout.actions), rollout.output)
     a = rollout.advantages.astype(np.float64)
     a = (a - a.mean()) / (a.std(ddof=1) + 1e-8) if a.size > 1 else a * 0.0
-    opinion = judge.preference.opinion.cpu().numpy().astype(bool)
+    opinion = pref.opinion.cpu().numpy().astype(bool)
     return Labelled(rows, np.asarray(f, np.float64) - pi, a, opinion)
 
 

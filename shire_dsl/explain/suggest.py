@@ -16,7 +16,7 @@ How the samples are labelled, without the run's own trust:
    its final observation, as the trainer does), normalised to mean 0 and std 1.
 2. Sample i *follows* the intuition, f_i = 1, when its action is one the row prefers, and
    the policy followed with probability pi_i; both by the guide's one rule
-   (:mod:`shire_dsl.guide.trust`: ``Preference`` and the trust's follow test). The sample
+   (:func:`shire_dsl.guide.preference.follows`, the test trust judges by). The sample
    is labelled helped or hurt by the sign of y_i = (f_i - pi_i) A_i.
 3. On a side s of a split the advantage of following is the least-squares slope of A on
    x = f - pi, D_s = sum x A / sum x^2 (the trust's estimator, per side). A split is scored

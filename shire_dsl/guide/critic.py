@@ -49,8 +49,9 @@ import numpy as np
 import torch
 from scipy.special import ndtr
 
+from shire_dsl.guide.arrays import as_numpy
 from shire_dsl.guide.policy_output import PolicyOutput
-from shire_dsl.guide.trust import IntuitionTrust, TrustSettings, _np, gate
+from shire_dsl.guide.trust import IntuitionTrust, TrustSettings, gate
 
 HEADS = 4  # ensemble size: its spread is the per-sample uncertainty
 HIDDEN = 32
@@ -104,7 +105,7 @@ class CriticTrust(IntuitionTrust):
         return torch.from_numpy(self._rows)
 
     def mean(self) -> float:
-        op = self.trust._opinion > 0
+        op = self.trust.opinion > 0
         return float(self._rows[op].mean()) if op.any() else float("nan")
 
     # ------------------------------------------------------------ the step
@@ -126,12 +127,12 @@ class CriticTrust(IntuitionTrust):
     def _per_sample(self, evidence: torch.Tensor) -> tuple[np.ndarray, ...]:
         """Each sample's row quantities (membership-weighted for soft evidence)."""
         gap, se, has, w = self.trust.row_stats()
-        op, opened = self.trust._opinion, self.trust.opened
+        op, opened = self.trust.opinion, self.trust.opened
         if evidence.is_floating_point():
-            m = _np(evidence, np.float64)
+            m = as_numpy(evidence, np.float64)
             return (m @ gap, np.sqrt(m @ np.square(se * has)), m @ (w * has), m @ op,
                     m @ opened)
-        e = _np(evidence).reshape(-1).astype(np.int64, copy=False)
+        e = as_numpy(evidence).reshape(-1).astype(np.int64, copy=False)
         return gap[e], se[e] * has[e], w[e] * has[e], op[e], opened[e]
 
     def _train(self, z: torch.Tensor, x: np.ndarray, r: np.ndarray, keep: np.ndarray) -> None:
@@ -161,7 +162,7 @@ class CriticTrust(IntuitionTrust):
             weight = self.trust.sample_weights(evidence, rows.dtype)
             return self.intuition.scale_rows(rows, weight.to(rows.device))
         x, adv = self.trust.last_contrast
-        obs = _np(torch.as_tensor(raw_obs), np.float64).reshape(x.shape[0], -1)
+        obs = as_numpy(torch.as_tensor(raw_obs), np.float64).reshape(x.shape[0], -1)
         z = self._standardise(obs)
         if self.heads is None:
             self.heads = HeadEnsemble(z.shape[1], self._gen)
@@ -187,10 +188,10 @@ class CriticTrust(IntuitionTrust):
     def _summarise(self, evidence: torch.Tensor, t: np.ndarray) -> None:
         E = self._rows.shape[0]
         if evidence.is_floating_point():
-            m = _np(evidence, np.float64)
+            m = as_numpy(evidence, np.float64)
             mass, total = m.sum(0), t @ m
         else:
-            e = _np(evidence).reshape(-1).astype(np.int64, copy=False)
+            e = as_numpy(evidence).reshape(-1).astype(np.int64, copy=False)
             mass, total = np.bincount(e, minlength=E), np.bincount(e, t, E)
         self._rows = np.where(mass > 0, total / np.maximum(mass, 1e-300), self._rows)
 
@@ -216,11 +217,11 @@ class CriticTrust(IntuitionTrust):
             self._rows = self.trust.trust.numpy().copy()
             return
         self._gen.set_state(c["generator"])
-        self._rows = _np(torch.as_tensor(c["rows"]), np.float64).copy()
+        self._rows = as_numpy(torch.as_tensor(c["rows"]), np.float64).copy()
         if c["obs"] is not None:
             self._obs_n = float(c["obs"][0])
-            self._obs_mean = _np(torch.as_tensor(c["obs"][1]), np.float64).copy()
-            self._obs_m2 = _np(torch.as_tensor(c["obs"][2]), np.float64).copy()
+            self._obs_mean = as_numpy(torch.as_tensor(c["obs"][1]), np.float64).copy()
+            self._obs_m2 = as_numpy(torch.as_tensor(c["obs"][2]), np.float64).copy()
         if c["heads"] is not None:
             d = c["heads"]["w1"].shape[1]
             self.heads = HeadEnsemble(d, torch.Generator().manual_seed(0))

@@ -17,15 +17,24 @@ configuration, renormalised over the env actions (uniform where they hold no mas
 Box actions: each action node (two states, the second positive) gives the sign of one
 dimension. ``leaning`` is t = 2 P(positive) - 1 per node, and ``signs`` is +1/-1 where
 |t| > SIGN_TOL, else 0 (undecided; a free dimension is always 0).
+
+Per evidence row, ``of_intuition`` gives what the intuition prefers there (``Preference``), and
+``follows`` whether a sampled action follows it and how likely the policy was to follow it:
+the test that trust and ``shire explain --suggest`` both judge by.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
+import numpy as np
 import torch
+from scipy.special import ndtr
 
+from shire_dsl.guide.arrays import as_numpy
+from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 from shire_dsl.lang import radix
 
 # The agreement counts a Discrete row only where the intuition leans clearly: its top action
@@ -132,3 +141,49 @@ def box_preference(table: torch.Tensor, config_sizes: Sequence[int],
     out = torch.zeros(t.shape[0], n_dims, dtype=torch.int64)
     out[:, list(node_dims)] = t.to(torch.int64)
     return Preference(opinion=(out != 0).any(1), signs=out)
+
+
+def of_intuition(intuition: Any) -> Preference:
+    """What a compiled intuition (``spec`` and ``table``) prefers in each evidence row."""
+    spec = intuition.spec
+    if spec.discrete_actions:
+        return discrete_preference(intuition.table, spec.action_configs)
+    return box_preference(intuition.table, spec.node_sizes, spec.box_dims, spec.n_actions)
+
+
+def follows(pref: Preference, evidence: torch.Tensor | np.ndarray, actions: torch.Tensor,
+            policy: PolicyOutput) -> tuple[np.ndarray, np.ndarray]:
+    """f (1.0: the sampled action follows the row's preference) and pi(follow | s), float64.
+
+    ``evidence``: row indices [N] (integer) or memberships [N, E] (floating, soft states);
+    ``actions``: the sampled env actions [N] (Discrete) or [N, D] (Box); ``policy``: the
+    rollout policy's output on those samples. Hard evidence gives f and pi [N], for each
+    sample's own row; soft evidence gives them [N, E], for every row. Box: an action follows
+    when every leaning dimension has the row's sign.
+    """
+    ev = as_numpy(evidence)
+    soft = np.issubdtype(ev.dtype, np.floating)
+    if pref.discrete:
+        if not isinstance(policy, CategoricalOutput):
+            raise TypeError("trust on Discrete actions needs the policy's CategoricalOutput")
+        probs = as_numpy(policy.probs, np.float64)  # [N, n]
+        P = as_numpy(pref.preferred, np.float64)  # [E, n]
+        a = as_numpy(actions).reshape(-1).astype(np.int64, copy=False)
+        if soft:
+            return P.T[a], probs @ P.T  # [N, E] each
+        Pi = P[ev]  # [N, n]
+        return Pi[np.arange(a.shape[0]), a], np.einsum("ij,ij->i", probs, Pi)
+    if not isinstance(policy, GaussianOutput):
+        raise TypeError("trust on Box actions needs the policy's GaussianOutput")
+    z = as_numpy(policy.loc, np.float64) / as_numpy(policy.scale, np.float64)  # a [D] scale broadcasts
+    act_sign = np.sign(as_numpy(actions, np.float64))  # [N, D]
+    S = as_numpy(pref.signs, np.float64)  # [E, D]
+    if soft:
+        lean = S[None]  # [1, E, D]
+        match = (lean == 0) | (act_sign[:, None] == lean)  # [N, E, D]
+        prob = np.where(lean == 0, 1.0, ndtr(lean * z[:, None]))
+        return match.all(2).astype(np.float64), prob.prod(2)
+    lean = S[ev]  # [N, D]
+    match = (lean == 0) | (act_sign == lean)
+    prob = np.where(lean == 0, 1.0, ndtr(lean * z))
+    return match.all(1).astype(np.float64), prob.prod(1)

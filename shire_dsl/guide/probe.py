@@ -275,21 +275,11 @@ def _probe(env: Any, intuition: Any, seed: int, s: ProbeSettings,
 def _rows_to_ablate(intuition: Any, visits: np.ndarray, s: ProbeSettings) -> list[int]:
     """The rows with an opinion that held at least ``ablate_share`` of the teacher's steps,
     most visited first, at most ``max_ablations`` of them."""
-    opinion = _opinion(intuition)
+    opinion = preference.of_intuition(intuition).opinion.numpy()
     share = visits / max(visits.sum(), 1e-12)
     rows = [e for e in np.argsort(-share, kind="stable")
             if opinion[e] and share[e] >= s.ablate_share]
     return [int(e) for e in rows[:s.max_ablations]]
-
-
-def _opinion(intuition: Any) -> np.ndarray:
-    spec = intuition.spec
-    if spec.discrete_actions:
-        pref = preference.discrete_preference(intuition.table, spec.action_configs)
-    else:
-        pref = preference.box_preference(intuition.table, spec.node_sizes, spec.box_dims,
-                                         spec.n_actions)
-    return pref.opinion.numpy()
 
 
 def _decided(base: list[float], scale: float, s: ProbeSettings

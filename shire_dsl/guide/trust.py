@@ -56,8 +56,10 @@ import numpy as np
 import torch
 from scipy.special import ndtr
 
-from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
-from shire_dsl.guide.preference import Preference, box_preference, discrete_preference
+from shire_dsl.guide import preference
+from shire_dsl.guide.arrays import as_numpy
+from shire_dsl.guide.policy_output import PolicyOutput
+from shire_dsl.guide.preference import Preference
 from shire_dsl.lang.model import TRUST_KINDS
 
 # off: a constant pull. advantage: the per-row verdict above. gated: the same verdict, but a
@@ -116,16 +118,6 @@ class TrustSettings:
                              f"got {self.kind!r}")
 
 
-def _np(x: torch.Tensor | np.ndarray, dtype: Any = None) -> np.ndarray:
-    """A CPU numpy view (or copy, where it must move or convert) of a rollout tensor."""
-    if isinstance(x, torch.Tensor):
-        x = x.detach()
-        if x.device.type != "cpu":
-            x = x.cpu()
-        x = x.numpy()
-    return x if dtype is None else x.astype(dtype, copy=False)
-
-
 class Trust:
     """Running per-row evidence and the trust it gives (see the module docstring).
 
@@ -140,17 +132,13 @@ class Trust:
 
     SUMS = ("n", "sxx", "sxy", "syy")
 
-    def __init__(self, preference: Preference, settings: TrustSettings | None = None,
+    def __init__(self, pref: Preference, settings: TrustSettings | None = None,
                  labels: tuple[str, ...] | None = None):
-        self.preference = preference
+        self.preference = pref
         self.settings = settings or TrustSettings()
-        E = preference.n_evidence
+        E = pref.n_evidence
         self.labels = labels if labels is not None else tuple(str(e) for e in range(E))
-        self._opinion = _np(preference.opinion, np.float64)
-        if preference.discrete:
-            self._preferred = _np(preference.preferred, np.float64)  # [E, n]
-        else:
-            self._signs = _np(preference.signs, np.float64)  # [E, D]
+        self._opinion = as_numpy(pref.opinion, np.float64)
         self._sums = np.zeros((len(self.SUMS), E))
         self.last_contrast: tuple[np.ndarray, np.ndarray] | None = None
         self._seen = np.zeros(E)
@@ -160,35 +148,6 @@ class Trust:
         self._trust = torch.from_numpy(self._t)
 
     # ------------------------------------------------------------ evidence
-    def _follow(self, evidence: np.ndarray, actions: torch.Tensor, policy: PolicyOutput,
-                soft: bool) -> tuple[np.ndarray, np.ndarray]:
-        """f [N] or [N, E] (1: the sampled action follows the row) and pi(follow | s)."""
-        if self.preference.discrete:
-            if not isinstance(policy, CategoricalOutput):
-                raise TypeError("trust on Discrete actions needs the policy's CategoricalOutput")
-            probs = _np(policy.probs, np.float64)  # [N, n]
-            P = self._preferred  # [E, n]
-            a = _np(actions).reshape(-1).astype(np.int64, copy=False)
-            if soft:
-                return P.T[a], probs @ P.T  # [N, E] each
-            Pi = P[evidence]  # [N, n]
-            return Pi[np.arange(a.shape[0]), a], np.einsum("ij,ij->i", probs, Pi)
-        if not isinstance(policy, GaussianOutput):
-            raise TypeError("trust on Box actions needs the policy's GaussianOutput")
-        loc = _np(policy.loc, np.float64)
-        z = loc / _np(policy.scale, np.float64)  # broadcasts a [D] scale
-        act_sign = np.sign(_np(actions, np.float64))  # [N, D]
-        S = self._signs  # [E, D]
-        if soft:
-            lean = S[None]  # [1, E, D]
-            match = (lean == 0) | (act_sign[:, None] == lean)  # [N, E, D]
-            prob = np.where(lean == 0, 1.0, ndtr(lean * z[:, None]))
-            return match.all(2).astype(np.float64), prob.prod(2)
-        lean = S[evidence]  # [N, D]
-        match = (lean == 0) | (act_sign == lean)
-        prob = np.where(lean == 0, 1.0, ndtr(lean * z))
-        return match.all(1).astype(np.float64), prob.prod(1)
-
     def update(self, evidence: torch.Tensor, actions: torch.Tensor, advantages: torch.Tensor,
                policy: PolicyOutput) -> None:
         """Add one rollout's evidence.
@@ -200,13 +159,13 @@ class Trust:
         ``GaussianOutput``).
         """
         soft = evidence.is_floating_point()
-        adv = _np(advantages, np.float64).reshape(-1)
+        adv = as_numpy(advantages, np.float64).reshape(-1)
         self.last_contrast = None
         if adv.size < 2:
             return
         adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
-        ev = _np(evidence, np.float64) if soft else _np(evidence).reshape(-1).astype(np.int64)
-        f, pi = self._follow(ev, actions, policy, soft)
+        ev = as_numpy(evidence, np.float64) if soft else as_numpy(evidence).reshape(-1).astype(np.int64)
+        f, pi = preference.follows(self.preference, ev, actions, policy)
         x = f - pi
         # this rollout's per-sample contrast and advantage (read by the per-sample kinds)
         self.last_contrast = ((ev * x).sum(1) if soft else x, adv)
@@ -254,6 +213,12 @@ class Trust:
         return np.where(has, self.settings.rate * gap / se, 0.0)
 
     @property
+    def opinion(self) -> np.ndarray:
+        """Per row, 1.0 where the intuition has an opinion (prefers something, not everything),
+        else 0.0 [E] (float64: it weighs each sample's evidence)."""
+        return self._opinion
+
+    @property
     def opened(self) -> np.ndarray:
         """Per row, the widest significance gate reached so far (``gated``; it never closes)."""
         return self._opened
@@ -297,9 +262,9 @@ class Trust:
                        ) -> torch.Tensor:
         """Each sample's trust [N]: its row's, or the membership-weighted mean (soft)."""
         if evidence.is_floating_point():
-            w = _np(evidence, np.float64) @ self._t
+            w = as_numpy(evidence, np.float64) @ self._t
         else:
-            w = self._t[_np(evidence).reshape(-1).astype(np.int64, copy=False)]
+            w = self._t[as_numpy(evidence).reshape(-1).astype(np.int64, copy=False)]
         return torch.from_numpy(w).to(device=evidence.device, dtype=dtype)
 
     # ------------------------------------------------------------ checkpoints
@@ -332,13 +297,8 @@ class IntuitionTrust:
 
     def __init__(self, intuition: Any, settings: TrustSettings):
         self.intuition = intuition
-        spec = intuition.spec
-        if spec.discrete_actions:
-            pref = discrete_preference(intuition.table, spec.action_configs)
-        else:
-            pref = box_preference(intuition.table, spec.node_sizes, spec.box_dims, spec.n_actions)
         labels = tuple(intuition.ir.evidence_label(e) for e in range(intuition.ir.n_evidence))
-        self.trust = Trust(pref, settings, labels)
+        self.trust = Trust(preference.of_intuition(intuition), settings, labels)
 
     @property
     def settings(self) -> TrustSettings:

@@ -12,8 +12,8 @@ import torch
 from shire_dsl.cli import main
 from shire_dsl.explain.rewrite import refine_source
 from shire_dsl.explain.splits import Labelled, RowSuggestion, Side, analyse_row
+from shire_dsl.guide import preference
 from shire_dsl.guide.intuition import compile_source
-from shire_dsl.guide.trust import IntuitionTrust, TrustSettings
 from shire_dsl.lang import check_source
 from shire_dsl.lang.format import format_source
 
@@ -94,7 +94,7 @@ def _suggestion(names, value, threshold, helped_below=True) -> RowSuggestion:
 def _preferences(text: str, obs: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
     """For each observation: whether its row has an opinion, and the actions it prefers."""
     intuition = compile_source(text)
-    pref = IntuitionTrust(intuition, TrustSettings()).trust.preference
+    pref = preference.of_intuition(intuition)
     e = intuition.encode(torch.tensor(obs, dtype=torch.float64))
     return pref.opinion[e].numpy(), pref.preferred[e].numpy()
 

@@ -9,12 +9,8 @@ import pytest
 import torch
 
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
-from shire_dsl.guide.trust import (
-    Trust,
-    TrustSettings,
-    box_preference,
-    discrete_preference,
-)
+from shire_dsl.guide.preference import box_preference, discrete_preference, follows
+from shire_dsl.guide.trust import Trust, TrustSettings
 
 # Two evidence rows of a CartPole-like net: row 0 prefers action 0, row 1 action 1;
 # row 2 has no opinion (0.5 / 0.5).
@@ -48,6 +44,28 @@ def test_preference_tables():
     b = box_preference(table, (2, 2), (1, 0), 2)
     assert b.signs.tolist() == [[1, 1], [0, 0]]
     assert b.opinion.tolist() == [True, False]
+
+
+def test_follows_on_a_row_is_that_rows_column_of_the_soft_answer():
+    """Hard evidence asks the follow test of each sample's own row, soft evidence of every
+    row: on one-hot memberships they agree (Discrete and Box)."""
+    e, actions, _, output = _rollout(64, gaps=(0.0, 0.0, 0.0))
+    pref = discrete_preference(TABLE, (0, 1))
+    f, pi = follows(pref, e, actions, output)
+    f_all, pi_all = follows(pref, torch.nn.functional.one_hot(e, 3).double(), actions, output)
+    rows = (range(64), e.numpy())
+    assert f.tolist() == f_all[rows].tolist() and pi.tolist() == pi_all[rows].tolist()
+    assert set(f[e.numpy() == 2].tolist()) == {0.0}  # no preference: nothing follows it
+    table = torch.tensor([[0.2, 0.8], [0.8, 0.2]], dtype=torch.float64)
+    box = box_preference(table, (2,), (0,), 1)
+    act = torch.tensor([[0.5], [0.5], [-0.5]], dtype=torch.float64)
+    out = GaussianOutput(torch.tensor([[1.0], [1.0], [1.0]], dtype=torch.float64),
+                         torch.ones(1, dtype=torch.float64))
+    f, pi = follows(box, torch.tensor([0, 1, 1]), act, out)
+    assert f.tolist() == [1.0, 0.0, 1.0]  # row 0 wants positive, row 1 negative
+    assert pi == pytest.approx([0.8413447, 0.1586553, 0.1586553])  # Phi(+-loc / scale)
+    with pytest.raises(TypeError, match="CategoricalOutput"):
+        follows(pref, e, actions, out)
 
 
 def test_trust_falls_where_following_costs_and_rises_where_it_pays():
