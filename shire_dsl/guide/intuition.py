@@ -19,9 +19,11 @@ from shire_dsl.compiler.build import CompiledIntuition, compile_checked
 from shire_dsl.compiler.ir import IntuitionIR
 from shire_dsl.guide import loss as loss_mod
 from shire_dsl.guide import preference
+from shire_dsl.guide.kinds import make_trust, resolve_settings
 from shire_dsl.guide.loss import LossConstants, LossSpec, loss_function, output_type
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput, from_distribution
-from shire_dsl.guide.trust import IntuitionTrust, make_trust, resolve_settings
+from shire_dsl.guide.returns import ReturnsTrust
+from shire_dsl.guide.trust import IntuitionTrust
 from shire_dsl.lang import check_source
 from shire_dsl.lang.check import check_file
 from shire_dsl.lang.envs import kwargs_key
@@ -214,8 +216,8 @@ class IntuitionLoss:
     def new_trust(self, kind: str | None = None, prior: float | None = None,
                   rate: float | None = None, memory: float | None = None,
                   ablate: bool | None = None, patience: float | None = None
-                  ) -> IntuitionTrust | None:
-        """A fresh per-evidence-row trust for one training run (see ``compiler.trust``), or
+                  ) -> IntuitionTrust | ReturnsTrust | None:
+        """A fresh trust for one training run (the kinds: ``guide/kinds.py``), or
         None where the resolved kind is ``off``: the arguments first, then the file's
         ``trust`` loss option, then the default."""
         loss = self.checked.loss

@@ -62,15 +62,6 @@ from shire_dsl.guide.policy_output import PolicyOutput
 from shire_dsl.guide.preference import Preference
 from shire_dsl.lang.model import TRUST_KINDS
 
-# off: a constant pull. advantage: the per-row verdict above. gated: the same verdict, but a
-# row leaves its prior only as far as its evidence has been significant (``gate``, latched).
-# critic: a per-sample verdict, the per-row one refined by a learned head (guide/critic.py).
-# returns: the intuition judged as a policy by its return (guide/returns.py).
-# The list itself is the language's (lang/model.py).
-# What a loss clause without a trust option gets, chosen on CartPole's tuning seeds (right,
-# partly wrong and all wrong files; benchmarks/results/returns_tuning/TUNING.md).
-DEFAULT_KIND = "returns"
-
 # Pseudo-samples of unit variance in a row's residual variance (see Trust._compute).
 VARIANCE_PRIOR = 10.0
 # Information (sum x^2) at which a row's verdict and its prior weigh the same.
@@ -331,39 +322,3 @@ class IntuitionTrust:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.trust.load_state_dict(state)
 
-
-def make_trust(intuition: Any, settings: TrustSettings) -> IntuitionTrust:
-    """The run's trust object for ``settings.kind`` (every kind has IntuitionTrust's interface)."""
-    if settings.kind == "critic":
-        from shire_dsl.guide.critic import CriticTrust  # torch modules: only where used
-
-        return CriticTrust(intuition, settings)
-    if settings.kind == "returns":
-        from shire_dsl.guide.returns import ReturnsTrust
-
-        return ReturnsTrust(intuition, settings)
-    return IntuitionTrust(intuition, settings)
-
-
-def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
-                     file_kind: str | None = None, file_prior: float | None = None,
-                     file_rate: float | None = None, memory: float | None = None,
-                     ablate: bool | None = None, patience: float | None = None
-                     ) -> TrustSettings | None:
-    """The run's trust: explicit values first, then the .intuit file's, then the defaults
-    (DEFAULT_KIND). None when the resolved kind is ``off``."""
-    kind = kind or file_kind or DEFAULT_KIND
-    if kind not in TRUST_KINDS:
-        raise ValueError(f"unknown trust {kind!r}; expected one of {', '.join(TRUST_KINDS)}")
-    if kind == "off":
-        return None
-    base = TrustSettings()
-
-    def first(*values: float | None) -> float:
-        return float(next(v for v in values if v is not None))
-
-    return TrustSettings(kind=kind, prior=first(prior, file_prior, base.prior),
-                         rate=first(rate, file_rate, base.rate),
-                         memory=first(memory, base.memory),
-                         ablate=base.ablate if ablate is None else bool(ablate),
-                         patience=base.patience if patience is None else (patience or None))

@@ -11,9 +11,10 @@ import pytest
 
 import shire_dsl
 from shire_dsl.guide.episode import run_episode
+from shire_dsl.guide.kinds import make_trust
 from shire_dsl.guide.probe import ProbeSettings, Teacher, probe, probe_seed
 from shire_dsl.guide.returns import MIN_FACTOR, ReturnsTrust
-from shire_dsl.guide.trust import TrustSettings, make_trust
+from shire_dsl.guide.trust import TrustSettings
 from shire_dsl.io import runlog
 from shire_dsl.lang.model import TRUST_KINDS
 
