@@ -96,7 +96,7 @@ class CriticTrust(IntuitionTrust):
         self._obs_n = 0.0
         self._obs_mean: np.ndarray | None = None
         self._obs_m2: np.ndarray | None = None
-        self._rows = self.trust.trust.numpy().copy()  # per-row summary of the last verdicts
+        self._rows = self.row_trust.values().numpy().copy()  # per-row summary of the last verdicts
         self.last_weights: np.ndarray | None = None
 
     # ------------------------------------------------------------ what it says
@@ -105,7 +105,7 @@ class CriticTrust(IntuitionTrust):
         return torch.from_numpy(self._rows)
 
     def mean(self) -> float:
-        op = self.trust.opinion > 0
+        op = self.row_trust.opinion > 0
         return float(self._rows[op].mean()) if op.any() else float("nan")
 
     # ------------------------------------------------------------ the step
@@ -126,8 +126,8 @@ class CriticTrust(IntuitionTrust):
 
     def _per_sample(self, evidence: torch.Tensor) -> tuple[np.ndarray, ...]:
         """Each sample's row quantities (membership-weighted for soft evidence)."""
-        gap, se, has, w = self.trust.row_stats()
-        op, opened = self.trust.opinion, self.trust.opened
+        gap, se, has, w = self.row_trust.row_stats()
+        op, opened = self.row_trust.opinion, self.row_trust.opened
         if evidence.is_floating_point():
             m = as_numpy(evidence, np.float64)
             return (m @ gap, np.sqrt(m @ np.square(se * has)), m @ (w * has), m @ op,
@@ -157,11 +157,11 @@ class CriticTrust(IntuitionTrust):
              advantages: torch.Tensor, output: PolicyOutput) -> torch.Tensor:
         with torch.no_grad():
             evidence = self.intuition.encode(raw_obs, torch.float64)
-            self.trust.update(evidence, actions, advantages, output)
-        if self.trust.last_contrast is None:  # too few samples to learn from
-            weight = self.trust.sample_weights(evidence, rows.dtype)
+            self.row_trust.update(evidence, actions, advantages, output)
+        if self.row_trust.last_contrast is None:  # too few samples to learn from
+            weight = self.row_trust.sample_weights(evidence, rows.dtype)
             return self.intuition.scale_rows(rows, weight.to(rows.device))
-        x, adv = self.trust.last_contrast
+        x, adv = self.row_trust.last_contrast
         obs = as_numpy(torch.as_tensor(raw_obs), np.float64).reshape(x.shape[0], -1)
         z = self._standardise(obs)
         if self.heads is None:
@@ -199,7 +199,7 @@ class CriticTrust(IntuitionTrust):
     def state_dict(self) -> dict[str, Any]:
         """The per-row state plus ``critic``: tensors and plain values only (it loads with
         ``torch.load(weights_only=True)``, as SB3 loads a saved policy)."""
-        state = self.trust.state_dict()
+        state = self.row_trust.state_dict()
         t = torch.from_numpy
         state["critic"] = {
             "seed": self.seed, "generator": self._gen.get_state(), "rows": t(self._rows.copy()),
@@ -211,10 +211,10 @@ class CriticTrust(IntuitionTrust):
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.trust.load_state_dict(state)
+        self.row_trust.load_state_dict(state)
         c = state.get("critic")
         if c is None:  # an advantage/gated state: the heads start afresh from it
-            self._rows = self.trust.trust.numpy().copy()
+            self._rows = self.row_trust.values().numpy().copy()
             return
         self._gen.set_state(c["generator"])
         self._rows = as_numpy(torch.as_tensor(c["rows"]), np.float64).copy()

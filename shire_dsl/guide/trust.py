@@ -5,7 +5,7 @@ that multiplies that row's loss term. It is learned from the rollouts, once per 
 with no gradient: the per-abstract-state analogue of the Q-filter of DDPG from
 demonstrations (clone the teacher only where the critic agrees).
 
-The rule, per rollout (``Trust.update``):
+The rule, per rollout (``RowTrust.update``):
 
 1. Advantages A_i are normalised over the rollout (mean 0, standard deviation 1).
 2. In row e the intuition *prefers* a set of env actions P_e (Discrete: the actions whose
@@ -62,7 +62,7 @@ from shire_dsl.guide.policy_output import PolicyOutput
 from shire_dsl.guide.preference import Preference
 from shire_dsl.lang.model import TRUST_KINDS
 
-# Pseudo-samples of unit variance in a row's residual variance (see Trust._compute).
+# Pseudo-samples of unit variance in a row's residual variance (see RowTrust._compute).
 VARIANCE_PRIOR = 10.0
 # Information (sum x^2) at which a row's verdict and its prior weigh the same.
 INFORMATION_PRIOR = 10.0
@@ -109,7 +109,7 @@ class TrustSettings:
                              f"got {self.kind!r}")
 
 
-class Trust:
+class RowTrust:
     """Running per-row evidence and the trust it gives (see the module docstring).
 
     ``update`` once per rollout; ``sample_weights(evidence)`` gives each sample's trust
@@ -118,7 +118,7 @@ class Trust:
     The bookkeeping runs in numpy on the CPU: it is a few dozen operations on arrays of a
     rollout's length, once per rollout, where each torch call would cost several times its
     arithmetic (and an accelerator would only add transfers). Inputs may be torch tensors
-    on any device; what comes back (``trust``, ``gap``, ``sample_weights``) is torch.
+    on any device; what comes back (``values()``, ``gap``, ``sample_weights``) is torch.
     """
 
     SUMS = ("n", "sxx", "sxy", "syy")
@@ -136,7 +136,7 @@ class Trust:
         self._opened = np.zeros(E)  # gated: the widest gate each row has reached (it latches)
         self.updates = 0
         self._t = np.full(E, self.settings.prior)
-        self._trust = torch.from_numpy(self._t)
+        self._values = torch.from_numpy(self._t)
 
     # ------------------------------------------------------------ evidence
     def update(self, evidence: torch.Tensor, actions: torch.Tensor, advantages: torch.Tensor,
@@ -183,7 +183,7 @@ class Trust:
 
     def _set(self, t: np.ndarray) -> None:
         self._t = t
-        self._trust = torch.from_numpy(t)
+        self._values = torch.from_numpy(t)
 
     def row_stats(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per row: the gap D_e (0 without evidence), its standard error se_e, whether it
@@ -223,10 +223,9 @@ class Trust:
         return np.clip((1.0 - w) * s.prior + w * ndtr(z), 0.0, 1.0)
 
     # ------------------------------------------------------------ what it says
-    @property
-    def trust(self) -> torch.Tensor:
-        """t [E] (float64)."""
-        return self._trust
+    def values(self) -> torch.Tensor:
+        """t [E] (float64), one trust per evidence row."""
+        return self._values
 
     @property
     def sums(self) -> torch.Tensor:
@@ -289,22 +288,22 @@ class IntuitionTrust:
     def __init__(self, intuition: Any, settings: TrustSettings):
         self.intuition = intuition
         labels = tuple(intuition.ir.evidence_label(e) for e in range(intuition.ir.n_evidence))
-        self.trust = Trust(preference.of_intuition(intuition), settings, labels)
+        self.row_trust = RowTrust(preference.of_intuition(intuition), settings, labels)
 
     @property
     def settings(self) -> TrustSettings:
-        return self.trust.settings
+        return self.row_trust.settings
 
     @property
     def labels(self) -> tuple[str, ...]:
-        return self.trust.labels
+        return self.row_trust.labels
 
     def values(self) -> torch.Tensor:
         """t [E] (float64), one per evidence row, in the intuition's evidence order."""
-        return self.trust.trust
+        return self.row_trust.values()
 
     def mean(self) -> float:
-        return self.trust.mean()
+        return self.row_trust.mean()
 
     def step(self, rows: torch.Tensor, raw_obs: Any, actions: torch.Tensor,
              advantages: torch.Tensor, output: PolicyOutput) -> torch.Tensor:
@@ -312,13 +311,13 @@ class IntuitionTrust:
         rollout policy's output on those samples); return ``rows`` scaled by trust."""
         with torch.no_grad():
             evidence = self.intuition.encode(raw_obs, torch.float64)
-            self.trust.update(evidence, actions, advantages, output)
-            weight = self.trust.sample_weights(evidence, rows.dtype).to(rows.device)
+            self.row_trust.update(evidence, actions, advantages, output)
+            weight = self.row_trust.sample_weights(evidence, rows.dtype).to(rows.device)
             return self.intuition.scale_rows(rows, weight)
 
     def state_dict(self) -> dict[str, Any]:
-        return self.trust.state_dict()
+        return self.row_trust.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.trust.load_state_dict(state)
+        self.row_trust.load_state_dict(state)
 

@@ -10,7 +10,7 @@ import torch
 
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.preference import box_preference, discrete_preference, follows
-from shire_dsl.guide.trust import Trust, TrustSettings
+from shire_dsl.guide.trust import RowTrust, TrustSettings
 
 # Two evidence rows of a CartPole-like net: row 0 prefers action 0, row 1 action 1;
 # row 2 has no opinion (0.5 / 0.5).
@@ -69,10 +69,10 @@ def test_follows_on_a_row_is_that_rows_column_of_the_soft_answer():
 
 
 def test_trust_falls_where_following_costs_and_rises_where_it_pays():
-    trust = Trust(discrete_preference(TABLE, (0, 1)), TrustSettings(prior=0.5))
+    trust = RowTrust(discrete_preference(TABLE, (0, 1)), TrustSettings(prior=0.5))
     for k in range(5):
         trust.update(*_rollout(2048, gaps=(-1.0, 1.0, 0.0), seed=k))
-    t = trust.trust.tolist()
+    t = trust.values().tolist()
     assert t[0] == pytest.approx(0.0, abs=0.01)  # following costs: trust gone
     assert t[1] == pytest.approx(1.0, abs=0.01)  # following pays: full trust
     assert t[2] == 0.5  # no opinion: the prior
@@ -81,19 +81,19 @@ def test_trust_falls_where_following_costs_and_rises_where_it_pays():
 
 
 def test_little_evidence_keeps_the_prior():
-    trust = Trust(discrete_preference(TABLE, (0, 1)), TrustSettings(prior=1.0))
+    trust = RowTrust(discrete_preference(TABLE, (0, 1)), TrustSettings(prior=1.0))
     trust.update(*_rollout(16, gaps=(-0.2, 0.0, 0.0), seed=1))
-    assert trust.trust[0].item() > 0.7  # a few samples: mostly the prior
+    assert trust.values()[0].item() > 0.7  # a few samples: mostly the prior
 
 
 def test_a_gap_that_fades_into_noise_leaves_a_wrong_row_near_one_half_not_at_the_prior():
-    trust = Trust(discrete_preference(TABLE, (0, 1)), TrustSettings(prior=1.0, memory=200.0))
+    trust = RowTrust(discrete_preference(TABLE, (0, 1)), TrustSettings(prior=1.0, memory=200.0))
     for k in range(3):
         trust.update(*_rollout(2048, gaps=(-1.0, 1.0, 0.0), seed=k))
-    assert trust.trust[0].item() < 0.05
+    assert trust.values()[0].item() < 0.05
     for k in range(40):  # the action stops mattering there: pure noise
         trust.update(*_rollout(2048, gaps=(0.0, 1.0, 0.0), seed=50 + k))
-    assert 0.2 < trust.trust[0].item() < 0.8
+    assert 0.2 < trust.values()[0].item() < 0.8
 
 
 def test_a_row_right_in_most_of_its_states_keeps_its_trust():
@@ -112,51 +112,51 @@ def test_a_row_right_in_most_of_its_states_keeps_its_trust():
     actions = torch.where(follow, 0, 1)
     probs = torch.stack([pi_follow, 1 - pi_follow], 1)
     e = torch.zeros(n, dtype=torch.long)
-    trust = Trust(discrete_preference(TABLE, (0, 1)))
+    trust = RowTrust(discrete_preference(TABLE, (0, 1)))
     trust.update(e, actions, adv, CategoricalOutput(probs.log(), probs))
-    assert trust.trust[0].item() == pytest.approx(1.0, abs=0.01)
+    assert trust.values()[0].item() == pytest.approx(1.0, abs=0.01)
     assert trust.gap()[0].item() * adv.std().item() == pytest.approx(0.8, abs=0.05)
 
 
 def test_no_contrast_does_not_restore_a_lost_trust():
     """After a wrong row is distrusted, rollouts in which the policy always follows it
     (pi = 1: no contrast) leave the verdict where it was."""
-    trust = Trust(discrete_preference(TABLE, (0, 1)), TrustSettings(memory=200.0))
+    trust = RowTrust(discrete_preference(TABLE, (0, 1)), TrustSettings(memory=200.0))
     for k in range(3):
         trust.update(*_rollout(2048, gaps=(-1.0, 1.0, 0.0), seed=k))
-    lost = trust.trust[0].item()
+    lost = trust.values()[0].item()
     assert lost < 0.05
     for k in range(30):
         e, a, adv, _ = _rollout(2048, gaps=(0.0, 0.0, 0.0), pi_follow=1.0, seed=10 + k)
         ones = torch.ones(len(e), dtype=torch.float64)
         probs = torch.stack([torch.where(e == 0, ones, 1 - ones), torch.where(e == 0, 0 * ones, ones)], 1)
         trust.update(e, a, adv, CategoricalOutput(probs.clamp_min(1e-12).log(), probs))
-    assert trust.trust[0].item() == pytest.approx(lost)
+    assert trust.values()[0].item() == pytest.approx(lost)
     # new contrast does move it: following now pays in row 0
     for k in range(40):
         trust.update(*_rollout(2048, gaps=(1.0, 1.0, 0.0), seed=100 + k))
-    assert trust.trust[0].item() > 0.99
+    assert trust.values()[0].item() > 0.99
 
 
 def test_soft_evidence_equals_hard_for_one_hot_memberships():
     pref = discrete_preference(TABLE, (0, 1))
-    hard, soft = Trust(pref, TrustSettings(prior=0.5)), Trust(pref, TrustSettings(prior=0.5))
+    hard, soft = RowTrust(pref, TrustSettings(prior=0.5)), RowTrust(pref, TrustSettings(prior=0.5))
     for k in range(3):
         e, a, adv, out = _rollout(1024, gaps=(-0.5, 0.7, 0.0), seed=k)
         hard.update(e, a, adv, out)
         soft.update(torch.nn.functional.one_hot(e, 3).double(), a, adv, out)
     torch.testing.assert_close(hard.sums, soft.sums)
-    torch.testing.assert_close(hard.trust, soft.trust)
+    torch.testing.assert_close(hard.values(), soft.values())
     m = torch.tensor([[0.25, 0.75, 0.0]])
     assert soft.sample_weights(m).item() == pytest.approx(
-        0.25 * soft.trust[0].item() + 0.75 * soft.trust[1].item())
+        0.25 * soft.values()[0].item() + 0.75 * soft.values()[1].item())
 
 
 def test_box_trust():
     # one dimension whose node prefers positive in row 0, negative in row 1
     table = torch.tensor([[0.2, 0.8], [0.8, 0.2]], dtype=torch.float64)
     pref = box_preference(table, (2,), (0,), 1)
-    trust = Trust(pref, TrustSettings(prior=0.5))
+    trust = RowTrust(pref, TrustSettings(prior=0.5))
     g = torch.Generator().manual_seed(0)
     n = 4096
     e = torch.randint(2, (n,), generator=g)
@@ -166,19 +166,19 @@ def test_box_trust():
     # positive actions are good everywhere: row 0 (wants positive) right, row 1 wrong
     adv = torch.sign(act[:, 0]) * 0.5 + 0.3 * torch.randn(n, generator=g, dtype=torch.float64)
     trust.update(e, act, adv, GaussianOutput(loc, scale))
-    assert trust.trust.tolist() == pytest.approx([1.0, 0.0], abs=0.01)
+    assert trust.values().tolist() == pytest.approx([1.0, 0.0], abs=0.01)
 
 
 def test_state_dict_round_trip():
     pref = discrete_preference(TABLE, (0, 1))
-    a = Trust(pref)
+    a = RowTrust(pref)
     a.update(*_rollout(1024, gaps=(-1.0, 1.0, 0.0)))
-    b = Trust(pref)
+    b = RowTrust(pref)
     b.load_state_dict(a.state_dict())
-    torch.testing.assert_close(a.trust, b.trust)
+    torch.testing.assert_close(a.values(), b.values())
     assert b.updates == 1
     with pytest.raises(ValueError, match="evidence rows"):
-        Trust(discrete_preference(TABLE[:2], (0, 1))).load_state_dict(a.state_dict())
+        RowTrust(discrete_preference(TABLE[:2], (0, 1))).load_state_dict(a.state_dict())
 
 
 def test_settings_are_checked():

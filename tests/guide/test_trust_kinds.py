@@ -129,7 +129,7 @@ def test_gated_does_not_return_to_the_prior_once_its_evidence_was_significant(in
     trust = _run(intuition.new_trust("gated"), intuition, wrong_left, 3)
     assert trust.values()[0] < 0.05
     fade = _run(trust, intuition, lambda x, u: torch.where(x <= 0, 0.0, 1.0).to(torch.float64), 20)
-    assert fade.trust.opened[0] == 1.0
+    assert fade.row_trust.opened[0] == 1.0
     assert fade.values()[0] < 0.9
 
 
