@@ -69,6 +69,17 @@ def test_no_module_imports_upward(path: Path):
     assert not bad, f"{rel} imports upward: " + "; ".join(bad)
 
 
+# Names Windows reserves for devices, in any case and with any extension: a file so named
+# cannot be checked out there (``aux.py`` could not).
+WINDOWS_RESERVED = {"con", "prn", "aux", "nul", *(f"{p}{i}" for p in ("com", "lpt") for i in range(1, 10))}
+
+
+def test_no_module_or_package_has_a_windows_reserved_name():
+    paths = [p for p in PKG.rglob("*") if "__pycache__" not in p.parts]
+    bad = [str(p.relative_to(PKG)) for p in paths
+           if p.name.split(".")[0].strip().lower() in WINDOWS_RESERVED]
+    assert paths and not bad, f"Windows reserves these names (rename them): {bad}"
+
 
 RUN_FILES = ("config.toml", "metrics.csv", "trust.csv", "result.json", "checkpoint.pt")
 

@@ -1,7 +1,7 @@
 """Training-time guidance: the intuition loss, trust, and the interface PPO and SB3 call.
 
 Re-exports only. Names load on first use (PEP 562), so that importing the light protocol
-(``shire_dsl.guide.aux``) from ``shire_dsl.ppo`` does not import the compiler.
+(``shire_dsl.guide.auxiliary``) from ``shire_dsl.ppo`` does not import the compiler.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ _WHERE = {
     "LossSpec": "shire_dsl.guide.loss",
     "ObservationError": "shire_dsl.compiler.runtime",
     "IntuitionTrust": "shire_dsl.guide.trust",
-    "AuxiliaryLoss": "shire_dsl.guide.aux",
-    "CoefSchedule": "shire_dsl.guide.aux",
+    "AuxiliaryLoss": "shire_dsl.guide.auxiliary",
+    "CoefSchedule": "shire_dsl.guide.auxiliary",
     "CategoricalOutput": "shire_dsl.guide.policy_output",
     "GaussianOutput": "shire_dsl.guide.policy_output",
     "PolicyOutput": "shire_dsl.guide.policy_output",
@@ -41,7 +41,7 @@ __all__ = [
 
 if TYPE_CHECKING:  # pragma: no cover
     from shire_dsl.compiler.runtime import ObservationError
-    from shire_dsl.guide.aux import AuxiliaryLoss, CoefSchedule
+    from shire_dsl.guide.auxiliary import AuxiliaryLoss, CoefSchedule
     from shire_dsl.guide.intuition import IntuitionLoss, compile_source, load, spec_of
     from shire_dsl.guide.loss import LossSpec
     from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput

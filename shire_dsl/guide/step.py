@@ -23,7 +23,7 @@ from typing import Any
 
 import torch
 
-from shire_dsl.guide.aux import CoefSchedule
+from shire_dsl.guide.auxiliary import CoefSchedule
 
 
 @dataclass(frozen=True)

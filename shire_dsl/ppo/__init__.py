@@ -14,7 +14,7 @@ protocol, ``plan`` run planning (config layering, the intuition, eval defaults).
     agent = load_agent("runs/cp"); agent.act(raw_obs); agent.distribution(raw_obs)
 """
 
-from shire_dsl.guide.aux import AuxiliaryLoss, CoefSchedule, parse_schedule
+from shire_dsl.guide.auxiliary import AuxiliaryLoss, CoefSchedule, parse_schedule
 from shire_dsl.ppo.agent import Agent, load_agent
 from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import (

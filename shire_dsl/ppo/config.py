@@ -19,7 +19,7 @@ from typing import Any, Literal
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from shire_dsl.guide.aux import parse_schedule
+from shire_dsl.guide.auxiliary import parse_schedule
 from shire_dsl.lang.model import TRUST_KINDS
 from shire_dsl.registry import SOLVED_REWARD
 

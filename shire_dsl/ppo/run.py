@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shire_dsl.guide.aux import (
+from shire_dsl.guide.auxiliary import (
     UNTIL_REWARD_WINDOW,
     AuxiliaryLoss,
     CoefSchedule,

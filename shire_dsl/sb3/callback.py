@@ -19,7 +19,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
-from shire_dsl.guide.aux import UNTIL_REWARD_WINDOW, CoefSchedule, parse_schedule
+from shire_dsl.guide.auxiliary import UNTIL_REWARD_WINDOW, CoefSchedule, parse_schedule
 from shire_dsl.guide.probe import probe_seed
 from shire_dsl.guide.step import IntuitionStep, Rollout
 from shire_dsl.sb3._adapter import RETURNS_API, TrustTerm

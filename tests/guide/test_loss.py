@@ -257,9 +257,10 @@ def test_agreement_box():
 
 
 def test_aux_loss_protocol():
-    aux_mod = pytest.importorskip("shire_dsl.guide.aux")
+    from shire_dsl.guide.auxiliary import AuxiliaryLoss
+
     it = load(NET["hidden_chain"])
-    assert isinstance(it, aux_mod.AuxiliaryLoss)
+    assert isinstance(it, AuxiliaryLoss)
     assert (it.coef, it.schedule, it.schedule_value, it.env_id) == (
         0.2, "linear", 10000.0, "CartPole-v1")
     soft = load(NET["soft_multi"])

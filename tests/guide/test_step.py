@@ -7,7 +7,7 @@ import math
 
 import torch
 
-from shire_dsl.guide.aux import CoefSchedule
+from shire_dsl.guide.auxiliary import CoefSchedule
 from shire_dsl.guide.step import IntuitionStep, Rollout
 
 
