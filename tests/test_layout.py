@@ -5,6 +5,7 @@ count; imports under ``if TYPE_CHECKING:`` do not (they are types, not dependenc
 from __future__ import annotations
 
 import ast
+import itertools
 from pathlib import Path
 
 import pytest
@@ -29,16 +30,21 @@ def _part(module: str) -> str | None:
     return parts[1] if parts[0] == "shire_dsl" and len(parts) > 1 else None
 
 
-def _imports(path: Path) -> list[tuple[int, str]]:
+def _import_nodes(path: Path) -> list[ast.Import | ast.ImportFrom]:
+    """Every import statement of a module, inside functions too, but not under
+    ``if TYPE_CHECKING:``."""
     tree = ast.parse(path.read_text())
     skip: set[int] = set()
     for node in ast.walk(tree):  # imports under `if TYPE_CHECKING:`
         if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
             skip |= {id(n) for b in node.body for n in ast.walk(b)}
+    return [n for n in ast.walk(tree)
+            if isinstance(n, ast.Import | ast.ImportFrom) and id(n) not in skip]
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
     out = []
-    for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
+    for node in _import_nodes(path):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             names = [node.module] if _part(node.module) else [
                 f"{node.module}.{a.name}" for a in node.names if node.module == "shire_dsl"]
@@ -67,6 +73,58 @@ def test_no_module_imports_upward(path: Path):
         elif FLOORS[there] > FLOORS[here] or (FLOORS[there] == FLOORS[here] and there == "cli"):
             bad.append(f"line {line}: {module} (floor {FLOORS[there]} above {here}'s {FLOORS[here]})")
     assert not bad, f"{rel} imports upward: " + "; ".join(bad)
+
+
+def _module(path: Path) -> str:
+    parts = path.relative_to(PKG.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {_module(p): p for p in PKG.rglob("*.py")}
+
+
+def _module_imports(path: Path) -> dict[str, int]:
+    """The shire_dsl modules a module imports, each with its first line: ``from P import x``
+    imports the module P.x where there is one, else P itself."""
+    out: dict[str, int] = {}
+    for node in _import_nodes(path):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in MODULES
+                     else node.module for a in node.names]
+        else:
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+        for name in names:
+            if name in MODULES:
+                out.setdefault(name, node.lineno)
+    return out
+
+
+def _cycle(graph: dict[str, dict[str, int]], start: str) -> list[str] | None:
+    """The shortest import chain from ``start`` back to itself, or None."""
+    paths, seen = [[start]], {start}
+    while paths:
+        path = paths.pop(0)
+        for nxt in graph[path[-1]]:
+            if nxt == start:
+                return [*path, start]
+            if nxt not in seen:
+                seen.add(nxt)
+                paths.append([*path, nxt])
+    return None
+
+
+def test_no_import_cycles():
+    """No module imports itself through others, inside a package or across packages: two
+    modules that need each other share a piece that belongs in a third (lazy imports inside
+    functions count, so hiding one there does not break a cycle)."""
+    graph = {m: _module_imports(p) for m, p in MODULES.items()}
+    found: dict[frozenset[str], str] = {}
+    for m in sorted(graph):
+        cycle = _cycle(graph, m)
+        if cycle and frozenset(cycle) not in found:
+            steps = [f"{a} (line {graph[a][b]})" for a, b in itertools.pairwise(cycle)]
+            found[frozenset(cycle)] = " -> ".join([*steps, cycle[-1]])
+    assert not found, "import cycles:\n" + "\n".join(found.values())
 
 
 # Names Windows reserves for devices, in any case and with any extension: a file so named

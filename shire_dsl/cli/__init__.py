@@ -12,6 +12,9 @@ import importlib
 import os
 import sys
 
+from shire_dsl.cli.errors import UsageError
+from shire_dsl.cli.vocab import HelpFormatter
+
 # Order is the order shown in ``shire --help``.
 COMMAND_MODULES = (
     "shire_dsl.cli.lang_cmds",  # check, fmt
@@ -23,10 +26,6 @@ COMMAND_MODULES = (
     "shire_dsl.cli.fit_cmds",  # new, fit
     "shire_dsl.cli.lsp_cmds",  # lsp
 )
-
-
-class UsageError(Exception):
-    """Bad flags or arguments: exit status 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -59,8 +58,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.set_defaults(_commands=sub.choices)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
-    from shire_dsl.cli.vocab import HelpFormatter
-
     for command in sub.choices.values():  # --help shows every default, in every command
         command.formatter_class = HelpFormatter
     return parser
@@ -99,6 +96,9 @@ def main(argv: list[str] | None = None) -> int:
               "this is a bug in shire-dsl; rerun with SHIRE_DEBUG=1 for the traceback",
               file=sys.stderr)
         return 3
+
+
+__all__ = ["UsageError", "build_parser", "main"]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.vocab import add_out
 
 

@@ -11,7 +11,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from shire_dsl.cli import UsageError, env_kwargs
+from shire_dsl.cli import env_kwargs
+from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS, expand_paths
 from shire_dsl.cli.vocab import add_out, add_quiet
 from shire_dsl.io.fsio import fsync_dir, fsync_file, write_atomic

@@ -10,7 +10,7 @@ import argparse
 import json
 from typing import Any
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli.errors import UsageError
 
 METAVAR = "KEY=VALUE|JSON"
 

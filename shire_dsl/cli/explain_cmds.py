@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from shire_dsl.cli import UsageError, env_kwargs
+from shire_dsl.cli import env_kwargs
+from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS
 from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_format, add_out, add_quiet, writable
 from shire_dsl.io import rundir

@@ -11,7 +11,8 @@ import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
-from shire_dsl.cli import UsageError, env_kwargs
+from shire_dsl.cli import env_kwargs
+from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.vocab import add_force, add_quiet, alias, make_folder, writable
 from shire_dsl.io import rundir
 

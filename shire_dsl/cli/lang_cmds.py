@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from shire_dsl.cli import UsageError, env_kwargs
+from shire_dsl.cli import env_kwargs
+from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.vocab import add_quiet, note
 from shire_dsl.io.fsio import write_atomic  # beside the target, fsynced, renamed over it
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from shire_dsl.cli import UsageError
+from shire_dsl.cli.errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

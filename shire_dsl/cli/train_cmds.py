@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from shire_dsl.cli import UsageError, env_kwargs
+from shire_dsl.cli import env_kwargs
+from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.vocab import add_format, add_out, add_quiet
 from shire_dsl.io import rundir
 

@@ -17,6 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from shire_dsl.cli.errors import UsageError
+
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Adds "(default: X)" where the help does not already say its default; leaves out the
@@ -91,8 +93,6 @@ def add_force(parser: argparse.ArgumentParser, what: str = "OUT") -> None:
 
 def make_folder(path: Path, flag: str) -> None:
     """Create ``path`` (a folder) and its missing parents, or refuse in one line (exit 2)."""
-    from shire_dsl.cli import UsageError
-
     try:
         path.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
@@ -108,8 +108,6 @@ def writable(path: str | Path, force: bool, flag: str = "-o") -> Path:
     """Where a command will write the file ``path``, checked before any work: refused in one
     line (exit 2) if it exists and ``force`` is not given, or if it is a folder; its missing
     folders are created (as ``train --out`` and ``compile -o`` do)."""
-    from shire_dsl.cli import UsageError
-
     path = Path(path)
     if path.is_dir():
         raise UsageError(f"{flag} {path}: is a folder; name a file")
