@@ -5,6 +5,7 @@ count; imports under ``if TYPE_CHECKING:`` do not (they are types, not dependenc
 from __future__ import annotations
 
 import ast
+import importlib
 import itertools
 from pathlib import Path
 
@@ -15,7 +16,7 @@ PKG = Path(__file__).resolve().parents[1] / "shire_dsl"
 # Floors, bottom to top (docs/design.md, "One job per part"). Modules at the package root
 # are placed where they belong.
 FLOORS = {
-    "lang": 1, "watchdog": 1,
+    "lang": 1, "watchdog": 1, "_lazy": 1,
     "io": 2, "registry": 2,
     "compiler": 3,
     "guide": 4,
@@ -125,6 +126,21 @@ def test_no_import_cycles():
             steps = [f"{a} (line {graph[a][b]})" for a, b in itertools.pairwise(cycle)]
             found[frozenset(cycle)] = " -> ".join([*steps, cycle[-1]])
     assert not found, "import cycles:\n" + "\n".join(found.values())
+
+
+LAZY = ("shire_dsl.bench", "shire_dsl.compiler", "shire_dsl.explain", "shire_dsl.guide")
+
+
+@pytest.mark.parametrize("package", LAZY)
+def test_a_lazy_package_exports_every_name_it_lists_and_no_other(package: str):
+    """Each name in ``__all__`` loads from the module its __init__ names (shire_dsl/_lazy.py);
+    an unknown name is the usual AttributeError."""
+    mod = importlib.import_module(package)
+    assert sorted(mod.__all__) == sorted(mod._WHERE)
+    missing = [name for name in mod.__all__ if getattr(mod, name, None) is None]
+    assert not missing, f"{package} lists {missing} but its modules do not define them"
+    with pytest.raises(AttributeError, match=f"module '{package}' has no attribute 'nothing'"):
+        mod.nothing  # noqa: B018
 
 
 # Names Windows reserves for devices, in any case and with any extension: a file so named

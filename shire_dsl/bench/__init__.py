@@ -5,18 +5,19 @@ row keys to build its parser, does not import the runner, its tables and its plo
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from shire_dsl._lazy import lazy_exports
 
 _WHERE = {
-    "PAPER_ROWS": "shire_dsl.bench.grid",
-    "VARIANTS": "shire_dsl.bench.grid",
-    "GridPlan": "shire_dsl.bench.grid",
-    "Row": "shire_dsl.bench.grid",
-    "RunSpec": "shire_dsl.bench.grid",
-    "plan_grid": "shire_dsl.bench.grid",
-    "run_grid": "shire_dsl.bench.runner",
-    "write_outputs": "shire_dsl.bench.runner",
+    "PAPER_ROWS": ".grid",
+    "VARIANTS": ".grid",
+    "GridPlan": ".grid",
+    "Row": ".grid",
+    "RunSpec": ".grid",
+    "plan_grid": ".grid",
+    "run_grid": ".runner",
+    "write_outputs": ".runner",
 }
 
 __all__ = ["PAPER_ROWS", "VARIANTS", "GridPlan", "Row", "RunSpec", "plan_grid", "run_grid",
@@ -27,8 +28,4 @@ if TYPE_CHECKING:  # pragma: no cover
     from shire_dsl.bench.runner import run_grid, write_outputs
 
 
-def __getattr__(name: str) -> Any:
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module 'shire_dsl.bench' has no attribute {name!r}")
-    return getattr(importlib.import_module(where), name)
+__getattr__ = lazy_exports(__name__, _WHERE)

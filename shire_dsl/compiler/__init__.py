@@ -9,13 +9,14 @@ Re-exports only. Names load on first use (PEP 562): ``ir`` and ``infer`` are num
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from shire_dsl._lazy import lazy_exports
 
 _WHERE = {
-    "CompiledIntuition": "shire_dsl.compiler.build",
-    "compile_checked": "shire_dsl.compiler.build",
-    "ObservationError": "shire_dsl.compiler.runtime",
+    "CompiledIntuition": ".build",
+    "compile_checked": ".build",
+    "ObservationError": ".runtime",
 }
 
 __all__ = ["CompiledIntuition", "ObservationError", "compile_checked"]
@@ -25,8 +26,4 @@ if TYPE_CHECKING:  # pragma: no cover
     from shire_dsl.compiler.runtime import ObservationError
 
 
-def __getattr__(name: str) -> Any:
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module 'shire_dsl.compiler' has no attribute {name!r}")
-    return getattr(importlib.import_module(where), name)
+__getattr__ = lazy_exports(__name__, _WHERE)

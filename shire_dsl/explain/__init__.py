@@ -8,16 +8,17 @@ inspect`` reach ``describe`` and ``diagnose`` (numpy only) without importing tor
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from shire_dsl._lazy import lazy_exports
 
 _WHERE = {
-    "DISTRUSTED": "provenance", "Provenance": "provenance", "Scoring": "provenance",
-    "scoring_intuitions": "provenance",
-    "plot": "render", "render_explanations": "render", "render_suggestions": "render",
-    "ComboStats": "report", "Explanation": "report", "action_labels": "report",
-    "evidence_names": "report", "explain_run": "report",
-    "RolloutResult": "rollout", "rollout_intuition": "rollout",
+    "DISTRUSTED": ".provenance", "Provenance": ".provenance", "Scoring": ".provenance",
+    "scoring_intuitions": ".provenance",
+    "plot": ".render", "render_explanations": ".render", "render_suggestions": ".render",
+    "ComboStats": ".report", "Explanation": ".report", "action_labels": ".report",
+    "evidence_names": ".report", "explain_run": ".report",
+    "RolloutResult": ".rollout", "rollout_intuition": ".rollout",
 }
 __all__ = [
     "DISTRUSTED",
@@ -49,8 +50,4 @@ if TYPE_CHECKING:  # pragma: no cover
     from shire_dsl.explain.rollout import RolloutResult, rollout_intuition
 
 
-def __getattr__(name: str) -> Any:
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module 'shire_dsl.explain' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"shire_dsl.explain.{where}"), name)
+__getattr__ = lazy_exports(__name__, _WHERE)

@@ -6,22 +6,23 @@ Re-exports only. Names load on first use (PEP 562), so that importing the light 
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from shire_dsl._lazy import lazy_exports
 
 _WHERE = {
-    "IntuitionLoss": "shire_dsl.guide.intuition",
-    "compile_source": "shire_dsl.guide.intuition",
-    "load": "shire_dsl.guide.intuition",
-    "spec_of": "shire_dsl.guide.intuition",
-    "LossSpec": "shire_dsl.guide.loss",
+    "IntuitionLoss": ".intuition",
+    "compile_source": ".intuition",
+    "load": ".intuition",
+    "spec_of": ".intuition",
+    "LossSpec": ".loss",
     "ObservationError": "shire_dsl.compiler.runtime",
-    "IntuitionTrust": "shire_dsl.guide.trust",
-    "AuxiliaryLoss": "shire_dsl.guide.auxiliary",
-    "CoefSchedule": "shire_dsl.guide.auxiliary",
-    "CategoricalOutput": "shire_dsl.guide.policy_output",
-    "GaussianOutput": "shire_dsl.guide.policy_output",
-    "PolicyOutput": "shire_dsl.guide.policy_output",
+    "IntuitionTrust": ".trust",
+    "AuxiliaryLoss": ".auxiliary",
+    "CoefSchedule": ".auxiliary",
+    "CategoricalOutput": ".policy_output",
+    "GaussianOutput": ".policy_output",
+    "PolicyOutput": ".policy_output",
 }
 
 __all__ = [
@@ -48,8 +49,4 @@ if TYPE_CHECKING:  # pragma: no cover
     from shire_dsl.guide.trust import IntuitionTrust
 
 
-def __getattr__(name: str) -> Any:
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module 'shire_dsl.guide' has no attribute {name!r}")
-    return getattr(importlib.import_module(where), name)
+__getattr__ = lazy_exports(__name__, _WHERE)
