@@ -5,6 +5,8 @@ count; imports under ``if TYPE_CHECKING:`` do not (they are types, not dependenc
 from __future__ import annotations
 
 import ast
+import importlib
+import itertools
 from pathlib import Path
 
 import pytest
@@ -14,7 +16,7 @@ PKG = Path(__file__).resolve().parents[1] / "shire_dsl"
 # Floors, bottom to top (docs/design.md, "One job per part"). Modules at the package root
 # are placed where they belong.
 FLOORS = {
-    "lang": 1, "watchdog": 1,
+    "lang": 1, "watchdog": 1, "_lazy": 1,
     "io": 2, "registry": 2,
     "compiler": 3,
     "guide": 4,
@@ -29,16 +31,21 @@ def _part(module: str) -> str | None:
     return parts[1] if parts[0] == "shire_dsl" and len(parts) > 1 else None
 
 
-def _imports(path: Path) -> list[tuple[int, str]]:
+def _import_nodes(path: Path) -> list[ast.Import | ast.ImportFrom]:
+    """Every import statement of a module, inside functions too, but not under
+    ``if TYPE_CHECKING:``."""
     tree = ast.parse(path.read_text())
     skip: set[int] = set()
     for node in ast.walk(tree):  # imports under `if TYPE_CHECKING:`
         if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
             skip |= {id(n) for b in node.body for n in ast.walk(b)}
+    return [n for n in ast.walk(tree)
+            if isinstance(n, ast.Import | ast.ImportFrom) and id(n) not in skip]
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
     out = []
-    for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
+    for node in _import_nodes(path):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             names = [node.module] if _part(node.module) else [
                 f"{node.module}.{a.name}" for a in node.names if node.module == "shire_dsl"]
@@ -68,6 +75,84 @@ def test_no_module_imports_upward(path: Path):
             bad.append(f"line {line}: {module} (floor {FLOORS[there]} above {here}'s {FLOORS[here]})")
     assert not bad, f"{rel} imports upward: " + "; ".join(bad)
 
+
+def _module(path: Path) -> str:
+    parts = path.relative_to(PKG.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {_module(p): p for p in PKG.rglob("*.py")}
+
+
+def _module_imports(path: Path) -> dict[str, int]:
+    """The shire_dsl modules a module imports, each with its first line: ``from P import x``
+    imports the module P.x where there is one, else P itself."""
+    out: dict[str, int] = {}
+    for node in _import_nodes(path):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in MODULES
+                     else node.module for a in node.names]
+        else:
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+        for name in names:
+            if name in MODULES:
+                out.setdefault(name, node.lineno)
+    return out
+
+
+def _cycle(graph: dict[str, dict[str, int]], start: str) -> list[str] | None:
+    """The shortest import chain from ``start`` back to itself, or None."""
+    paths, seen = [[start]], {start}
+    while paths:
+        path = paths.pop(0)
+        for nxt in graph[path[-1]]:
+            if nxt == start:
+                return [*path, start]
+            if nxt not in seen:
+                seen.add(nxt)
+                paths.append([*path, nxt])
+    return None
+
+
+def test_no_import_cycles():
+    """No module imports itself through others, inside a package or across packages: two
+    modules that need each other share a piece that belongs in a third (lazy imports inside
+    functions count, so hiding one there does not break a cycle)."""
+    graph = {m: _module_imports(p) for m, p in MODULES.items()}
+    found: dict[frozenset[str], str] = {}
+    for m in sorted(graph):
+        cycle = _cycle(graph, m)
+        if cycle and frozenset(cycle) not in found:
+            steps = [f"{a} (line {graph[a][b]})" for a, b in itertools.pairwise(cycle)]
+            found[frozenset(cycle)] = " -> ".join([*steps, cycle[-1]])
+    assert not found, "import cycles:\n" + "\n".join(found.values())
+
+
+LAZY = ("shire_dsl.bench", "shire_dsl.compiler", "shire_dsl.explain", "shire_dsl.guide")
+
+
+@pytest.mark.parametrize("package", LAZY)
+def test_a_lazy_package_exports_every_name_it_lists_and_no_other(package: str):
+    """Each name in ``__all__`` loads from the module its __init__ names (shire_dsl/_lazy.py);
+    an unknown name is the usual AttributeError."""
+    mod = importlib.import_module(package)
+    assert sorted(mod.__all__) == sorted(mod._WHERE)
+    missing = [name for name in mod.__all__ if getattr(mod, name, None) is None]
+    assert not missing, f"{package} lists {missing} but its modules do not define them"
+    with pytest.raises(AttributeError, match=f"module '{package}' has no attribute 'nothing'"):
+        mod.nothing  # noqa: B018
+
+
+# Names Windows reserves for devices, in any case and with any extension: a file so named
+# cannot be checked out there (``aux.py`` could not).
+WINDOWS_RESERVED = {"con", "prn", "aux", "nul", *(f"{p}{i}" for p in ("com", "lpt") for i in range(1, 10))}
+
+
+def test_no_module_or_package_has_a_windows_reserved_name():
+    paths = [p for p in PKG.rglob("*") if "__pycache__" not in p.parts]
+    bad = [str(p.relative_to(PKG)) for p in paths
+           if p.name.split(".")[0].strip().lower() in WINDOWS_RESERVED]
+    assert paths and not bad, f"Windows reserves these names (rename them): {bad}"
 
 
 RUN_FILES = ("config.toml", "metrics.csv", "trust.csv", "result.json", "checkpoint.pt")

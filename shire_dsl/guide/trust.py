@@ -5,7 +5,7 @@ that multiplies that row's loss term. It is learned from the rollouts, once per 
 with no gradient: the per-abstract-state analogue of the Q-filter of DDPG from
 demonstrations (clone the teacher only where the critic agrees).
 
-The rule, per rollout (``Trust.update``):
+The rule, per rollout (``RowTrust.update``):
 
 1. Advantages A_i are normalised over the rollout (mean 0, standard deviation 1).
 2. In row e the intuition *prefers* a set of env actions P_e (Discrete: the actions whose
@@ -56,20 +56,13 @@ import numpy as np
 import torch
 from scipy.special import ndtr
 
-from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
-from shire_dsl.guide.preference import Preference, box_preference, discrete_preference
+from shire_dsl.guide import preference
+from shire_dsl.guide.arrays import as_numpy
+from shire_dsl.guide.policy_output import PolicyOutput
+from shire_dsl.guide.preference import Preference
 from shire_dsl.lang.model import TRUST_KINDS
 
-# off: a constant pull. advantage: the per-row verdict above. gated: the same verdict, but a
-# row leaves its prior only as far as its evidence has been significant (``gate``, latched).
-# critic: a per-sample verdict, the per-row one refined by a learned head (guide/critic.py).
-# returns: the intuition judged as a policy by its return (guide/returns.py).
-# The list itself is the language's (lang/model.py).
-# What a loss clause without a trust option gets, chosen on CartPole's tuning seeds (right,
-# partly wrong and all wrong files; benchmarks/results/returns_tuning/TUNING.md).
-DEFAULT_KIND = "returns"
-
-# Pseudo-samples of unit variance in a row's residual variance (see Trust._compute).
+# Pseudo-samples of unit variance in a row's residual variance (see RowTrust._compute).
 VARIANCE_PRIOR = 10.0
 # Information (sum x^2) at which a row's verdict and its prior weigh the same.
 INFORMATION_PRIOR = 10.0
@@ -116,17 +109,7 @@ class TrustSettings:
                              f"got {self.kind!r}")
 
 
-def _np(x: torch.Tensor | np.ndarray, dtype: Any = None) -> np.ndarray:
-    """A CPU numpy view (or copy, where it must move or convert) of a rollout tensor."""
-    if isinstance(x, torch.Tensor):
-        x = x.detach()
-        if x.device.type != "cpu":
-            x = x.cpu()
-        x = x.numpy()
-    return x if dtype is None else x.astype(dtype, copy=False)
-
-
-class Trust:
+class RowTrust:
     """Running per-row evidence and the trust it gives (see the module docstring).
 
     ``update`` once per rollout; ``sample_weights(evidence)`` gives each sample's trust
@@ -135,60 +118,27 @@ class Trust:
     The bookkeeping runs in numpy on the CPU: it is a few dozen operations on arrays of a
     rollout's length, once per rollout, where each torch call would cost several times its
     arithmetic (and an accelerator would only add transfers). Inputs may be torch tensors
-    on any device; what comes back (``trust``, ``gap``, ``sample_weights``) is torch.
+    on any device; what comes back (``values()``, ``gap``, ``sample_weights``) is torch.
     """
 
     SUMS = ("n", "sxx", "sxy", "syy")
 
-    def __init__(self, preference: Preference, settings: TrustSettings | None = None,
+    def __init__(self, pref: Preference, settings: TrustSettings | None = None,
                  labels: tuple[str, ...] | None = None):
-        self.preference = preference
+        self.preference = pref
         self.settings = settings or TrustSettings()
-        E = preference.n_evidence
+        E = pref.n_evidence
         self.labels = labels if labels is not None else tuple(str(e) for e in range(E))
-        self._opinion = _np(preference.opinion, np.float64)
-        if preference.discrete:
-            self._preferred = _np(preference.preferred, np.float64)  # [E, n]
-        else:
-            self._signs = _np(preference.signs, np.float64)  # [E, D]
+        self._opinion = as_numpy(pref.opinion, np.float64)
         self._sums = np.zeros((len(self.SUMS), E))
         self.last_contrast: tuple[np.ndarray, np.ndarray] | None = None
         self._seen = np.zeros(E)
         self._opened = np.zeros(E)  # gated: the widest gate each row has reached (it latches)
         self.updates = 0
         self._t = np.full(E, self.settings.prior)
-        self._trust = torch.from_numpy(self._t)
+        self._values = torch.from_numpy(self._t)
 
     # ------------------------------------------------------------ evidence
-    def _follow(self, evidence: np.ndarray, actions: torch.Tensor, policy: PolicyOutput,
-                soft: bool) -> tuple[np.ndarray, np.ndarray]:
-        """f [N] or [N, E] (1: the sampled action follows the row) and pi(follow | s)."""
-        if self.preference.discrete:
-            if not isinstance(policy, CategoricalOutput):
-                raise TypeError("trust on Discrete actions needs the policy's CategoricalOutput")
-            probs = _np(policy.probs, np.float64)  # [N, n]
-            P = self._preferred  # [E, n]
-            a = _np(actions).reshape(-1).astype(np.int64, copy=False)
-            if soft:
-                return P.T[a], probs @ P.T  # [N, E] each
-            Pi = P[evidence]  # [N, n]
-            return Pi[np.arange(a.shape[0]), a], np.einsum("ij,ij->i", probs, Pi)
-        if not isinstance(policy, GaussianOutput):
-            raise TypeError("trust on Box actions needs the policy's GaussianOutput")
-        loc = _np(policy.loc, np.float64)
-        z = loc / _np(policy.scale, np.float64)  # broadcasts a [D] scale
-        act_sign = np.sign(_np(actions, np.float64))  # [N, D]
-        S = self._signs  # [E, D]
-        if soft:
-            lean = S[None]  # [1, E, D]
-            match = (lean == 0) | (act_sign[:, None] == lean)  # [N, E, D]
-            prob = np.where(lean == 0, 1.0, ndtr(lean * z[:, None]))
-            return match.all(2).astype(np.float64), prob.prod(2)
-        lean = S[evidence]  # [N, D]
-        match = (lean == 0) | (act_sign == lean)
-        prob = np.where(lean == 0, 1.0, ndtr(lean * z))
-        return match.all(1).astype(np.float64), prob.prod(1)
-
     def update(self, evidence: torch.Tensor, actions: torch.Tensor, advantages: torch.Tensor,
                policy: PolicyOutput) -> None:
         """Add one rollout's evidence.
@@ -200,13 +150,13 @@ class Trust:
         ``GaussianOutput``).
         """
         soft = evidence.is_floating_point()
-        adv = _np(advantages, np.float64).reshape(-1)
+        adv = as_numpy(advantages, np.float64).reshape(-1)
         self.last_contrast = None
         if adv.size < 2:
             return
         adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
-        ev = _np(evidence, np.float64) if soft else _np(evidence).reshape(-1).astype(np.int64)
-        f, pi = self._follow(ev, actions, policy, soft)
+        ev = as_numpy(evidence, np.float64) if soft else as_numpy(evidence).reshape(-1).astype(np.int64)
+        f, pi = preference.follows(self.preference, ev, actions, policy)
         x = f - pi
         # this rollout's per-sample contrast and advantage (read by the per-sample kinds)
         self.last_contrast = ((ev * x).sum(1) if soft else x, adv)
@@ -233,7 +183,7 @@ class Trust:
 
     def _set(self, t: np.ndarray) -> None:
         self._t = t
-        self._trust = torch.from_numpy(t)
+        self._values = torch.from_numpy(t)
 
     def row_stats(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per row: the gap D_e (0 without evidence), its standard error se_e, whether it
@@ -254,6 +204,12 @@ class Trust:
         return np.where(has, self.settings.rate * gap / se, 0.0)
 
     @property
+    def opinion(self) -> np.ndarray:
+        """Per row, 1.0 where the intuition has an opinion (prefers something, not everything),
+        else 0.0 [E] (float64: it weighs each sample's evidence)."""
+        return self._opinion
+
+    @property
     def opened(self) -> np.ndarray:
         """Per row, the widest significance gate reached so far (``gated``; it never closes)."""
         return self._opened
@@ -267,10 +223,9 @@ class Trust:
         return np.clip((1.0 - w) * s.prior + w * ndtr(z), 0.0, 1.0)
 
     # ------------------------------------------------------------ what it says
-    @property
-    def trust(self) -> torch.Tensor:
-        """t [E] (float64)."""
-        return self._trust
+    def values(self) -> torch.Tensor:
+        """t [E] (float64), one trust per evidence row."""
+        return self._values
 
     @property
     def sums(self) -> torch.Tensor:
@@ -297,9 +252,9 @@ class Trust:
                        ) -> torch.Tensor:
         """Each sample's trust [N]: its row's, or the membership-weighted mean (soft)."""
         if evidence.is_floating_point():
-            w = _np(evidence, np.float64) @ self._t
+            w = as_numpy(evidence, np.float64) @ self._t
         else:
-            w = self._t[_np(evidence).reshape(-1).astype(np.int64, copy=False)]
+            w = self._t[as_numpy(evidence).reshape(-1).astype(np.int64, copy=False)]
         return torch.from_numpy(w).to(device=evidence.device, dtype=dtype)
 
     # ------------------------------------------------------------ checkpoints
@@ -332,28 +287,23 @@ class IntuitionTrust:
 
     def __init__(self, intuition: Any, settings: TrustSettings):
         self.intuition = intuition
-        spec = intuition.spec
-        if spec.discrete_actions:
-            pref = discrete_preference(intuition.table, spec.action_configs)
-        else:
-            pref = box_preference(intuition.table, spec.node_sizes, spec.box_dims, spec.n_actions)
         labels = tuple(intuition.ir.evidence_label(e) for e in range(intuition.ir.n_evidence))
-        self.trust = Trust(pref, settings, labels)
+        self.row_trust = RowTrust(preference.of_intuition(intuition), settings, labels)
 
     @property
     def settings(self) -> TrustSettings:
-        return self.trust.settings
+        return self.row_trust.settings
 
     @property
     def labels(self) -> tuple[str, ...]:
-        return self.trust.labels
+        return self.row_trust.labels
 
     def values(self) -> torch.Tensor:
         """t [E] (float64), one per evidence row, in the intuition's evidence order."""
-        return self.trust.trust
+        return self.row_trust.values()
 
     def mean(self) -> float:
-        return self.trust.mean()
+        return self.row_trust.mean()
 
     def step(self, rows: torch.Tensor, raw_obs: Any, actions: torch.Tensor,
              advantages: torch.Tensor, output: PolicyOutput) -> torch.Tensor:
@@ -361,49 +311,13 @@ class IntuitionTrust:
         rollout policy's output on those samples); return ``rows`` scaled by trust."""
         with torch.no_grad():
             evidence = self.intuition.encode(raw_obs, torch.float64)
-            self.trust.update(evidence, actions, advantages, output)
-            weight = self.trust.sample_weights(evidence, rows.dtype).to(rows.device)
+            self.row_trust.update(evidence, actions, advantages, output)
+            weight = self.row_trust.sample_weights(evidence, rows.dtype).to(rows.device)
             return self.intuition.scale_rows(rows, weight)
 
     def state_dict(self) -> dict[str, Any]:
-        return self.trust.state_dict()
+        return self.row_trust.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.trust.load_state_dict(state)
+        self.row_trust.load_state_dict(state)
 
-
-def make_trust(intuition: Any, settings: TrustSettings) -> IntuitionTrust:
-    """The run's trust object for ``settings.kind`` (every kind has IntuitionTrust's interface)."""
-    if settings.kind == "critic":
-        from shire_dsl.guide.critic import CriticTrust  # torch modules: only where used
-
-        return CriticTrust(intuition, settings)
-    if settings.kind == "returns":
-        from shire_dsl.guide.returns import ReturnsTrust
-
-        return ReturnsTrust(intuition, settings)
-    return IntuitionTrust(intuition, settings)
-
-
-def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
-                     file_kind: str | None = None, file_prior: float | None = None,
-                     file_rate: float | None = None, memory: float | None = None,
-                     ablate: bool | None = None, patience: float | None = None
-                     ) -> TrustSettings | None:
-    """The run's trust: explicit values first, then the .intuit file's, then the defaults
-    (DEFAULT_KIND). None when the resolved kind is ``off``."""
-    kind = kind or file_kind or DEFAULT_KIND
-    if kind not in TRUST_KINDS:
-        raise ValueError(f"unknown trust {kind!r}; expected one of {', '.join(TRUST_KINDS)}")
-    if kind == "off":
-        return None
-    base = TrustSettings()
-
-    def first(*values: float | None) -> float:
-        return float(next(v for v in values if v is not None))
-
-    return TrustSettings(kind=kind, prior=first(prior, file_prior, base.prior),
-                         rate=first(rate, file_rate, base.rate),
-                         memory=first(memory, base.memory),
-                         ablate=base.ablate if ablate is None else bool(ablate),
-                         patience=base.patience if patience is None else (patience or None))
