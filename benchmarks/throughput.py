@@ -15,8 +15,11 @@ Usage::
     python benchmarks/throughput.py --parity       # steps-to-solve, 5 seeds each
     python benchmarks/throughput.py --json out.json
 
-One line per setting, then as the last line (the Zoo setting)
-``ours_sps=<..> sb3_sps=<..> ratio=<ours/sb3> intuition_overhead_pct=<..>``.
+One line per setting, then as the last line
+``ratio_defaults=<..> ratio_zoo=<..> intuition_share_pct=<..>``: our speed over SB3's in each
+setting, and the intuition's in-process share of an iteration (thread CPU time, see
+``breakdown``) in the worse of the two. The load average before and after is printed, since
+the machine's other work slows both implementations, not alike.
 SB3 is a benchmark-only dependency (``pip install -e .[bench]``); without it the script says
 so and measures ours and the overhead only.
 """
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -231,6 +235,7 @@ def throughput(steps: int, repeats: int) -> dict:
     overhead is the median over rounds of each round's own on/off ratio: the two runs of
     a pair are seconds apart, so a loaded machine shifts both alike."""
     torch.set_num_threads(1)
+    load_before = os.getloadavg()
     have_sb3 = sb3_available()
     if not have_sb3:
         print(SB3_MISSING, file=sys.stderr)
@@ -292,10 +297,15 @@ def throughput(steps: int, repeats: int) -> dict:
     for setting, r in results.items():
         print(f"{setting}: ours_sps={r['ours_sps']:.0f} sb3_sps={r['sb3_sps']:.0f} "
               f"ratio={r['ratio']:.2f} intuition_overhead_pct={r['intuition_overhead_pct']:.1f}")
-    d = results["zoo-cartpole"]  # the last line: the setting where the overhead is hard
-    print(f"ours_sps={d['ours_sps']:.0f} sb3_sps={d['sb3_sps']:.0f} ratio={d['ratio']:.2f} "
-          f"intuition_overhead_pct={d['intuition_overhead_pct']:.1f}")
-    return {"intuition": aux_name, "settings": results}
+    share = max(b["intuition_cpu_pct_of_iteration"] for b in parts.values())
+    load = os.getloadavg()
+    print(f"load average (1, 5, 15 min): {load_before[0]:.2f} {load_before[1]:.2f} "
+          f"{load_before[2]:.2f} before, {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} after, "
+          f"on {os.cpu_count()} CPUs")
+    print(f"ratio_defaults={results['sb3-defaults']['ratio']:.2f} "
+          f"ratio_zoo={results['zoo-cartpole']['ratio']:.2f} intuition_share_pct={share:.1f}")
+    return {"intuition": aux_name, "settings": results, "load_before": load_before,
+            "load_after": load, "intuition_share_pct": share}
 
 
 # -- learning parity -------------------------------------------------------------------------
