@@ -8,13 +8,15 @@
 Each run is ``shire train --env ENV --seed S --steps BUDGET --stop-on-solve --set
 final_eval_episodes=0`` plus the grid's overrides for the env (shire_dsl.bench.grid
 GRID_OVERRIDES) and ``--intuition FILE --set intuition_trust=KIND``. A run already in
-runs.jsonl is skipped. Only runs.jsonl is meant to be committed (the run folders are not).
+runs.jsonl is skipped; a killed one starts again from scratch. Only runs.jsonl is meant to be
+committed (the run folders are not).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import statistics
 import subprocess
 import sys
@@ -63,6 +65,8 @@ def run(args: argparse.Namespace) -> None:
                 if key in _done(log):
                     continue
                 run_dir = out / "runs" / key.replace("|", "__").replace("=", "-").replace(",", "+")
+                if run_dir.exists():  # a killed run: start it again (a resume would not
+                    shutil.rmtree(run_dir)  # replay the same episodes)
                 cmd = command(args.env, seed, file, kind, run_dir, args.set)
                 print(" ".join(cmd[1:]), flush=True)
                 subprocess.run(cmd, check=True)
