@@ -271,9 +271,10 @@ class RowTrust:
         self._sums = sums.numpy().copy()
         self._seen = torch.as_tensor(state["seen"], dtype=torch.float64).numpy().copy()
         self.updates = int(state["updates"])
-        opened = state.get("opened")  # absent in states saved before gated: from the sums
-        self._opened = (torch.as_tensor(opened, dtype=torch.float64).numpy().copy()
-                        if opened is not None else gate(self.z()))
+        if "opened" not in state:
+            raise ValueError("trust state has no 'opened' gate (saved by a version before 0.1.0); "
+                             "train the run again")
+        self._opened = torch.as_tensor(state["opened"], dtype=torch.float64).numpy().copy()
         self._set(self._compute())
 
 

@@ -142,3 +142,10 @@ def test_the_language_takes_the_new_kinds_and_the_run_gets_them(kind):
     assert loss.new_trust("off") is None
     assert (loss.new_trust("advantage").settings.kind, loss.new_trust().settings.kind) == (
         "advantage", kind)
+
+
+def test_a_state_from_before_the_gate_is_refused_with_what_to_do(intuition):
+    state = _run(intuition.new_trust("gated"), intuition, split_left, 2).state_dict()
+    del state["opened"]  # what states saved before gated lacked
+    with pytest.raises(ValueError, match=r"no 'opened' gate.*train the run again"):
+        intuition.new_trust("gated").load_state_dict(state)
