@@ -217,6 +217,7 @@ def test_a_strong_intuition_coefficient_makes_the_policy_follow_it(tmp_path, cap
     assert main(["train", "--env", "CartPole-v1", "--steps", "3000", "--seed", "0", "-q",
                  "--intuition", str(INTUITIONS / "cartpole_angvel.intuit"),
                  "--intuition-coef", "20", "--set", "final_eval_episodes=0",
+                 "--set", "intuition_trust=off",  # a constant pull: only the coefficient acts
                  "--out", str(run)]) == 0
     capsys.readouterr()
     assert main(["explain", str(run), "--episodes", "2", "--json"]) == 0

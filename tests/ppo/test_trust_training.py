@@ -46,7 +46,7 @@ def test_trust_is_logged_checkpointed_and_survives_resume(tmp_path: Path):
     run = tmp_path / "run"
     args = ["train", "--env", "CartPole-v1", "--intuition", str(SWAPPED), "--steps", "4096",
             "--seed", "3", "--out", str(run), "-q", "--set", "checkpoint_every=1",
-            "--set", "final_eval_episodes=0"]
+            "--set", "final_eval_episodes=0", "--set", "intuition_trust=gated"]  # per-row trust
     assert main(args) == 0
     with open(run / TRUST_FILE, newline="") as fh:
         rows = list(csv.reader(fh))
@@ -54,7 +54,7 @@ def test_trust_is_logged_checkpointed_and_survives_resume(tmp_path: Path):
     assert len(rows) == 1 + 16  # one per update
     final = [float(x) for x in rows[-1][2:]]
     state = load_checkpoint(run / CHECKPOINT_FILE)["trust"]
-    trust = shire_dsl.load(SWAPPED).new_trust()
+    trust = shire_dsl.load(SWAPPED).new_trust("gated")
     trust.load_state_dict(state)
     assert trust.values().tolist() == pytest.approx(final)
     metrics = read_metrics(run / "metrics.csv")

@@ -362,7 +362,9 @@ def test_the_sb3_example_runs_end_to_end(tmp_path, extra):
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "model"
     proc = subprocess.run([sys.executable, str(root / "examples" / "sb3_cartpole.py"),
-                           "--steps", "512", "--out", str(out), *extra],
+                           # the default trust first measures the intuition (about 1,000
+                           # steps, counted in the budget), then trains
+                           "--steps", "2048", "--out", str(out), *extra],
                           capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "model.zip").is_file()
