@@ -139,7 +139,7 @@ def time_pgmpy(intuition, obs: np.ndarray, n: int) -> tuple[float, float]:
             results.append(query_row(ir, inference, evidence))
         chunk_times.append((time.perf_counter() - t0) / len(rows[start:start + chunk]))
     per_sample = statistics.median(chunk_times)
-    ours = intuition.intuition(torch.as_tensor(rows), torch.float64).numpy()
+    ours = intuition.q(torch.as_tensor(rows), torch.float64).numpy()
     return per_sample, float(np.abs(np.stack(results) - ours).max())
 
 

@@ -118,7 +118,7 @@ def _distributions(intuition, obs: torch.Tensor, dist) -> tuple[np.ndarray, ...]
     layout (one-hot; for Box 1 where the mean is positive, 1/2 where it is exactly 0, as
     fit counts it), and agreement / confidence flags with the same definitions as the
     kernel's ``agreement``."""
-    q = intuition.intuition(obs).double()
+    q = intuition.q(obs).double()
     if isinstance(dist, torch.distributions.Categorical):
         ir = intuition.ir
         qa = preference.action_probs(q, preference.action_matrix(ir.action_configs, ir.n_configs))

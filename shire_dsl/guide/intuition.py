@@ -142,7 +142,7 @@ class IntuitionLoss:
         k = self.constants(e.device, dt)
         return (e @ k.table if e.is_floating_point() else k.table.index_select(0, e)), k
 
-    def intuition(self, obs: Any, dtype: torch.dtype | None = None) -> torch.Tensor:
+    def q(self, obs: Any, dtype: torch.dtype | None = None) -> torch.Tensor:
         """q [B, n_configs]: the intuitive distribution over action configurations."""
         return self._q(obs, dtype)[0]
 

@@ -161,7 +161,7 @@ def test_trace_matches_the_kernel():
     t = trace(it, 328)
     assert t.preferred == int(it.preferred_action(torch.tensor([328]))[0])
     assert dict((n, v) for _k, n, v in t.values)["goal_row"] == 4.0
-    q = it.intuition(torch.tensor([328]), torch.float64)[0]
+    q = it.q(torch.tensor([328]), torch.float64)[0]
     assert list(t.q.values()) == pytest.approx(q.tolist())
     swim = load(next(p for p in SHIPPED if p.stem == "swimmer"))
     row = [0.0, 0.3, -0.2, 0, 0, 0, 0, 0]

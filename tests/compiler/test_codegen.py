@@ -51,7 +51,7 @@ def test_user_names_are_sanitised_and_user_text_never_becomes_code(tmp_path):
     assert str(path) == it.kernel.SOURCE_FILE
     obs = torch.randn(64, 4)
     obs[0] = torch.tensor([1.0, 1.0, 0.0, 1.0])
-    q = it.intuition(obs)
+    q = it.q(obs)
     assert q.shape == (64, 2)
 
 

@@ -43,7 +43,7 @@ def test_kernel_encodes_env_observations_like_the_reference(path):
                                        atol=1e-5, rtol=0)
         else:
             assert it.encode(obs).tolist() == _expected_evidence(it, obs)
-        q = it.intuition(obs)
+        q = it.q(obs)
         assert q.shape == (len(obs), it.ir.n_configs)
         torch.testing.assert_close(q.sum(-1), torch.ones(len(obs), dtype=q.dtype))
 
@@ -53,7 +53,7 @@ def test_kernel_encodes_env_observations_like_the_reference(path):
 def test_float32_and_float64(path, dtype):
     it = load(path)
     obs = obs_tensor(it, dtype=dtype)
-    q = it.intuition(obs, dtype) if it.checked.env.obs_kind == "discrete" else it.intuition(obs)
+    q = it.q(obs, dtype) if it.checked.env.obs_kind == "discrete" else it.q(obs)
     assert q.dtype == dtype
     expected = (_expected_weights(it, obs) @ it.table.double()).to(dtype)
     torch.testing.assert_close(q, expected, atol=1e-5 if it.soft else None, rtol=0 if it.soft else None)
@@ -157,7 +157,7 @@ def test_soft_memberships_match_the_reference_and_sum_to_one(name):
     for i in range(len(obs)):
         sample = encode_sample(it.checked, obs[i].tolist())
         np.testing.assert_allclose(m[i].numpy(), evidence_weights(it.checked, sample), atol=1e-9)
-    q = it.intuition(obs)
+    q = it.q(obs)
     torch.testing.assert_close(q, m @ it.table)
 
 

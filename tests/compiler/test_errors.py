@@ -25,7 +25,7 @@ def test_non_finite_observation_names_the_component_and_sample(bad, column, name
     obs[:, 3] = -0.5
     obs[17, column] = bad
     obs[30, column] = bad
-    for call in (it.encode, it.intuition, it.prepare):
+    for call in (it.encode, it.q, it.prepare):
         with pytest.raises(ObservationError) as info:
             call(obs)
         err = info.value
@@ -77,7 +77,7 @@ def test_taxi_observation_out_of_range_or_not_whole():
     with pytest.raises(ObservationError, match=r"batch index 2 is 500, outside its Discrete\(500\)"):
         it.encode(torch.tensor([0, 499, 500, 7]))
     with pytest.raises(ObservationError, match="batch index 0 is -1"):
-        it.intuition(torch.tensor([-1]))
+        it.q(torch.tensor([-1]))
     with pytest.raises(ObservationError, match="not a whole number"):
         it.encode(torch.tensor([1.0, 2.5]))
     with pytest.raises(ObservationError, match="not a whole number"):

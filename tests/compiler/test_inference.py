@@ -58,7 +58,7 @@ def test_hidden_child_of_action_node_does_not_change_q():
 def test_no_states_gives_the_prior():
     it = load(next(p for p in TEST_NETS if p.stem == "no_states"))
     assert it.table.shape == (1, 2)
-    q = it.intuition(torch.zeros(5, 4))
+    q = it.q(torch.zeros(5, 4))
     torch.testing.assert_close(q, torch.tensor([[0.25, 0.75]] * 5))
 
 
@@ -139,7 +139,7 @@ def test_random_nets_match_pgmpy_and_the_kernel_uses_the_table(text):
     np.testing.assert_allclose(ours, pgmpy_table(ir), atol=1e-6, rtol=0)
     # The kernel's q is the table row of each sample's evidence (or the mixture of rows).
     obs = random_obs(it, 16, seed=1, scale=1.0)
-    q = it.intuition(obs).numpy()
+    q = it.q(obs).numpy()
     for i in range(len(obs)):
         sample = encode_sample(it.checked, obs[i].tolist())
         expected = np.asarray(evidence_weights(it.checked, sample)) @ ours

@@ -27,7 +27,7 @@ def _obs(it, n: int = 64) -> torch.Tensor:
 
 def _reference(it, obs, output):
     """The long-way loss of the same policy output, q in float64."""
-    q = it.intuition(obs, torch.float64)
+    q = it.q(obs, torch.float64)
     return reference_loss(it, q, it.policy_probs(output))
 
 
@@ -157,7 +157,7 @@ def test_agreement_is_the_share_of_confident_rows_the_policy_follows():
         g = torch.Generator().manual_seed(3)
         out = torch.randn(256, it.ir.n_actions, generator=g) * 2
         rows = it.prepare(obs)
-        q = it.intuition(obs, torch.float64)
+        q = it.q(obs, torch.float64)
         if it.ir.is_box_action:
             output = GaussianOutput(out, torch.ones(it.ir.n_actions))
             signs = it.preferred_action(obs)

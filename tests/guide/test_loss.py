@@ -63,7 +63,7 @@ def test_loss_matches_the_reference(path):
     it = load(path)
     obs = random_obs(it, 64, seed=11, scale=1.0)
     dist, _ = policy_dist(it, 64, seed=2, dtype=torch.float64)
-    q = it.intuition(obs, torch.float64).numpy()
+    q = it.q(obs, torch.float64).numpy()
     p = it.policy_probs(dist).detach().numpy()
     want = (reference_hinge if it.checked.loss.kind == "hinge" else reference_cross_entropy)(it, q, p)
     got = loss_of(it, obs, dist).detach()
@@ -82,7 +82,7 @@ def test_hinge_two_state_node_is_the_binary_formula():
     it = load(next(p for p in SHIPPED if p.stem == "lunarlander"))
     obs = obs_tensor(it)
     dist, _ = policy_dist(it, len(obs), seed=4, dtype=torch.float64)
-    q = it.intuition(obs, torch.float64).numpy()
+    q = it.q(obs, torch.float64).numpy()
     p = it.policy_probs(dist).detach().numpy()
     weights = dict(it.checked.loss.weights)
     total = np.zeros(len(q))
@@ -102,7 +102,7 @@ def test_multi_state_hinge_is_one_vs_rest():
     assert len(it.ir.action_nodes[0].states) == 6
     obs = torch.arange(500)
     dist, _ = policy_dist(it, 500, seed=5, dtype=torch.float64)
-    q = it.intuition(obs, torch.float64).numpy()
+    q = it.q(obs, torch.float64).numpy()
     p = it.policy_probs(dist).detach().numpy()
     assert math.isclose(float(loss_of(it, obs, dist).detach()), reference_hinge(it, q, p), rel_tol=1e-9)
 
@@ -212,7 +212,7 @@ def test_wrong_distribution_kind_is_a_clear_error():
 def test_preferred_action_discrete():
     it = load(next(p for p in SHIPPED if p.stem == "lunarlander"))
     obs = obs_tensor(it)
-    q = it.intuition(obs)
+    q = it.q(obs)
     scores = torch.stack([q[:, c] for c in it.ir.action_configs], -1)
     assert it.preferred_action(obs).tolist() == scores.argmax(-1).tolist()
     assert it.preferred_action(obs).dtype == torch.long
@@ -321,7 +321,7 @@ def test_cuda_matches_cpu(path):
     assert gpu_loss.device.type == "cuda"
     torch.testing.assert_close(gpu_loss.detach().cpu(), cpu_loss.detach(), rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(gleaf.grad.cpu(), cpu_grad, rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(it.intuition(gobs).cpu(), it.intuition(obs))
+    torch.testing.assert_close(it.q(gobs).cpu(), it.q(obs))
     torch.testing.assert_close(it.preferred_action(gobs).cpu(), it.preferred_action(obs))
     prepared = it.prepare(gobs)
     assert float(it.agreement(prepared, gdist)) == pytest.approx(

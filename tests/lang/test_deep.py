@@ -130,7 +130,7 @@ def test_compile_and_trace_whatever_the_checker_accepts(text: str):
         assert "inf" in exc.errors[0].message or "NaN" in exc.errors[0].message
         return
     # the trace's walk through the text lands where the generated kernel does
-    kernel_q = intuition.intuition(torch.tensor([obs], dtype=torch.float64))[0]
+    kernel_q = intuition.q(torch.tensor([obs], dtype=torch.float64))[0]
     assert list(t.q.values()) == pytest.approx(kernel_q.tolist(), abs=1e-9)
     assert t.render().startswith("trace of deep for CartPole-v1")
 

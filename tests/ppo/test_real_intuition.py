@@ -117,7 +117,9 @@ def test_compiled_cartpole_intuition_with_a_large_coefficient_drives_agreement_t
                                           total_steps=512)),
 ])
 def test_compiled_intuitions_train_on_one_hot_and_gaussian_paths(env_id, name, extra):
-    cfg = resolve_config(env_id, overrides=dict(n_epochs=2, final_eval_episodes=0, **extra))
+    # a constant pull: the default trust would first spend steps measuring the file
+    cfg = resolve_config(env_id, overrides=dict(n_epochs=2, final_eval_episodes=0,
+                                                intuition_trust="off", **extra))
     out = train(cfg, aux=_aux(name))
     assert len(out.metrics) == 2
     for row in out.metrics:
