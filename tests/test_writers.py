@@ -109,6 +109,7 @@ def test_fit_over_its_own_input_needs_in_place_and_keeps_a_backup(npz, intuit, c
     assert main(["fit", str(intuit), "--npz", str(npz), "--in-place", "-o", "other.intuit"]) == 2
 
 
+@pytest.mark.slow  # an ONNX export, about 9 s
 def test_export_quiet_says_nothing_and_sb3_gets_the_run_s_n_envs(run_dir, tmp_path, capfd):
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("onnxscript")

@@ -1,6 +1,7 @@
 """``shire lsp`` over stdio against malformed input: every request gets a result or a JSON-RPC
 error, the stream recovers from any bytes, and ``exit`` ends the process with stdin still open.
-Each case has a 10 s limit."""
+Each case has a 10 s limit. The cases share one server (starting one costs more than all of
+them): after each, it must still answer."""
 
 from __future__ import annotations
 
@@ -74,6 +75,21 @@ class Server:
             if isinstance(message, list) or (message.get("id") == msg_id and "method" not in message):
                 return message
 
+    def error(self):
+        """The next message that is an error (notifications in between are skipped)."""
+        while True:
+            message = self.next()
+            if isinstance(message, dict) and "error" in message:
+                return message
+
+    def ping(self) -> None:
+        """The server still reads and answers: a hover on a document never opened is null."""
+        self.pings = getattr(self, "pings", 1000) + 1
+        self.send(request(self.pings, "textDocument/hover", {
+            "textDocument": {"uri": "file:///nowhere/ping.intuit"},
+            "position": {"line": 0, "character": 0}}))
+        assert self.response(self.pings) == {"jsonrpc": "2.0", "id": self.pings, "result": None}
+
     def shutdown_and_exit(self) -> None:
         self.send(request(99, "shutdown"))
         assert self.response(99) == {"jsonrpc": "2.0", "id": 99, "result": None}
@@ -82,13 +98,34 @@ class Server:
         assert "Traceback" not in self.proc.stderr.read().decode()
 
 
-@pytest.fixture
-def server():
-    s = Server()
-    yield s
+def _stop(s: Server) -> None:
     if s.proc.poll() is None:
         s.proc.kill()
         s.proc.wait()
+
+
+@pytest.fixture(scope="module")
+def shared():
+    s = Server()
+    yield s
+    try:
+        s.shutdown_and_exit()  # after every case: a clean exit, and no traceback on stderr
+    finally:
+        _stop(s)
+
+
+@pytest.fixture
+def server(shared):
+    yield shared
+    shared.ping()  # whatever the case sent, the next messages are read and answered
+
+
+def test_shutdown_then_exit_ends_the_process_with_stdin_open():
+    s = Server()
+    try:
+        s.shutdown_and_exit()
+    finally:
+        _stop(s)
 
 
 @pytest.mark.parametrize(("method", "params", "code"), [
@@ -100,14 +137,12 @@ def test_a_request_with_invalid_params_gets_an_error(server, method, params, cod
     server.send(request(2, method, params))
     answer = server.response(2)
     assert answer["error"]["code"] == code and method in answer["error"]["message"]
-    server.shutdown_and_exit()
 
 
 def test_a_batch_gets_one_error_per_member(server):
     server.send(frame([{"jsonrpc": "2.0", "id": 5, "method": "shutdown"}, {"nonsense": True}]))
     answer = server.response(None)
     assert [(a["id"], a["error"]["code"]) for a in answer] == [(5, -32600), (None, -32600)]
-    server.shutdown_and_exit()
 
 
 @pytest.mark.parametrize("garbage", [
@@ -122,9 +157,8 @@ def test_the_stream_recovers_from_any_bytes(server, garbage):
     if garbage.startswith(b"\x00"):
         garbage += b"\r\n\r\n"
     server.send(garbage)
-    error = server.next()
+    error = server.error()
     assert error["error"]["code"] in (-32700, -32600)
-    server.shutdown_and_exit()  # the next messages are read and answered
 
 
 def test_hover_and_formatting_on_a_document_never_opened_are_null(server):
@@ -134,7 +168,6 @@ def test_hover_and_formatting_on_a_document_never_opened_are_null(server):
                                                                            "insertSpaces": True}}))
     assert server.response(2) == {"jsonrpc": "2.0", "id": 2, "result": None}
     assert server.response(3) == {"jsonrpc": "2.0", "id": 3, "result": None}
-    server.shutdown_and_exit()
 
 
 def test_an_opened_document_still_gets_diagnostics_and_hovers(server):
@@ -150,4 +183,3 @@ def test_an_opened_document_still_gets_diagnostics_and_hovers(server):
     server.send(request(2, "textDocument/hover", {"textDocument": {"uri": uri},
                                                   "position": {"line": 2, "character": 9}}))
     assert "lean" in server.response(2)["result"]["contents"]["value"]
-    server.shutdown_and_exit()
