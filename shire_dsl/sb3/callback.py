@@ -12,6 +12,7 @@ the rows of the intuition loss from the rollout's raw observations, per-evidence
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -111,6 +112,10 @@ class IntuitionCallback(BaseCallback):
         self.model.num_timesteps += steps
         if steps and self.verbose:
             print(f"IntuitionCallback: measured the intuition in {steps} env steps (counted)")
+        if steps and self.model.num_timesteps >= self.model._total_timesteps:
+            warnings.warn(f"IntuitionCallback: measuring the intuition took {steps} env steps, "
+                          f"which count in learn()'s total_timesteps; none are left for a "
+                          f"rollout (learn more steps, or trust='off' for no probe)", stacklevel=2)
 
     def _on_step(self) -> bool:
         return True

@@ -418,3 +418,11 @@ def test_save_and_load_keep_the_returns_trust_s_probe(tmp_path):
     loaded.learn(128, callback=fresh, reset_num_timesteps=False)
     assert loaded.num_timesteps == before + 128  # no second probe
     assert fresh.trust.report()["probe"] == probe
+
+
+def test_a_budget_the_probe_uses_up_is_said():
+    model = PPO(IntuitionPolicy, _venv("CartPole-v1", 2), n_steps=64, batch_size=128, n_epochs=1,
+                policy_kwargs=dict(intuition=CARTPOLE), seed=0, device="cpu")
+    with pytest.warns(UserWarning, match="none are left for a rollout"):
+        model.learn(256, callback=IntuitionCallback())  # the probe alone takes about 1,000
+    assert model.num_timesteps > 256  # the probe's steps, counted; no rollout after them
