@@ -24,8 +24,8 @@ from shire_dsl.registry import DEFAULT_INTUITIONS, intuitions_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 CONTROLS = ROOT / "benchmarks" / "controls"
-# The last packed grid (trust gated/advantage, before returns became the default).
-RECORDED = ROOT / "benchmarks" / "results" / "grid_trust" / "gated"
+# The packed grid under the current defaults (the older one, gated/, planned the same PPO).
+RECORDED = ROOT / "benchmarks" / "results" / "grid_trust"
 
 # What the grid may add to the plain command, and nothing else.
 DOCUMENTED_FLAGS = {"--env", "--seed", "--stop-on-solve", "--out", "-q", "--set", "--intuition",
