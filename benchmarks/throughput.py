@@ -27,6 +27,7 @@ so and measures ours and the overhead only.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -127,8 +128,10 @@ def our_config(setting: str, steps: int, seed: int, **extra):
         solved_reward=NO_SOLVE_CHECK, **extra))
 
 
-# The intuition's runs use trust, the default (cartpole.intuit itself says `trust off`): the
-# cost measured is that of the whole machinery a user gets by default.
+# The intuition's runs use `trust advantage` (cartpole.intuit itself says `trust off`): the
+# per-row kind with the most once-per-rollout work, and one that keeps pulling, so every
+# timed update carries the intuition term. Under the default `returns` this file would get
+# no pull (its probe is no better than random), which would time no intuition at all.
 TRUST = "advantage"
 
 
@@ -147,15 +150,25 @@ def time_ours(setting: str, steps: int, seed: int, aux=None, cpu: list | None = 
 def _cpu_us(fn, reps: int, rounds: int = 7) -> float:
     """Thread CPU microseconds per call of ``fn``: the best of ``rounds`` rounds of ``reps``
     calls (the best round is the one least disturbed by the machine's other work)."""
-    for _ in range(max(3, reps // 10)):
-        fn()
-    best = math.inf
-    for _ in range(rounds):
-        t = time.thread_time()
-        for _ in range(reps):
+    return _cpu_us_interleaved([fn], reps, rounds)[0]
+
+
+def _cpu_us_interleaved(fns, reps: int, rounds: int = 7) -> list[float]:
+    """``_cpu_us`` for several functions at once, their rounds interleaved (a, b, a, b, ...)
+    so that a drift of the machine (its clock, a neighbour's load) during the measurement
+    touches each alike; the best round of each."""
+    for fn in fns:
+        for _ in range(max(3, reps // 10)):
             fn()
-        best = min(best, (time.thread_time() - t) / reps)
-    return 1e6 * best
+    best = [math.inf] * len(fns)
+    for r in range(rounds):
+        order = range(len(fns)) if r % 2 == 0 else reversed(range(len(fns)))
+        for i in order:
+            t = time.thread_time()
+            for _ in range(reps):
+                fns[i]()
+            best[i] = min(best[i], (time.thread_time() - t) / reps)
+    return [1e6 * b for b in best]
 
 
 def breakdown(setting: str, aux) -> dict:
@@ -173,18 +186,20 @@ def breakdown(setting: str, aux) -> dict:
     with torch.no_grad():
         rows = aux.prepare(raw)
     start = {k: v.clone() for k, v in ppo.policy.state_dict().items()}
+    adam = ppo.optimizer.state_dict()  # and the optimizer's moments: every call starts alike
     output = ppo.policy_output(batch["actor_out"])
     trust = aux.new_trust(TRUST)
 
     def update(prepared, coef: float):
         def run() -> None:
-            ppo.policy.load_state_dict(start)  # copies into the flat buffers: not the update's
+            load()  # copies into the flat buffers: not the update's
             ppo.update_idx = 0
             ppo.update(batch, prepared, coef)
         return run
 
     def load() -> None:
         ppo.policy.load_state_dict(start)
+        ppo.optimizer.load_state_dict(adam)
 
     def prepare() -> None:
         with torch.no_grad():
@@ -196,33 +211,58 @@ def breakdown(setting: str, aux) -> dict:
     def agreement() -> None:
         float(aux.agreement(rows, output))
 
+    # The loss head alone on one fixed minibatch (the policy's outputs as leaves, no step):
+    # what the intuition term itself adds to a minibatch step, forward and backward. The
+    # whole update's difference also holds how the MLP's own ops cost on the weights the
+    # intuition leads to (tanh's backward costs up to 1.6x on some values), which moves
+    # either way and is not the intuition's work.
+    mb = next(ppo._minibatches(batch, rows))
+    mb_off = dataclasses.replace(mb, rows=None)
+    with torch.no_grad():
+        out0, value0 = ppo.policy.actor_out(mb.obs), ppo.policy.value(mb.obs)
+    ent = c.ent_coef > 0.0
+    base = [1.0, c.vf_coef, -c.ent_coef if ent else 0.0]
+
+    def head(m, coefs: torch.Tensor):
+        def run() -> None:
+            out, value = out0.detach().requires_grad_(), value0.detach().requires_grad_()
+            total = ppo._fused_loss(m, out, value, c.clip_coef, coefs, ent)[0]
+            total.backward()
+        return run
+
     minibatches = c.n_epochs * math.ceil(c.rollout_size / c.batch_size)
     reps = 5 if setting == "sb3-defaults" else 20
     off = update(None, 0.0)
     on = update(rows, 0.1)
-    t_load = _cpu_us(load, reps)
-    t_off, t_on = _cpu_us(off, reps) - t_load, _cpu_us(on, reps) - t_load
+    t_load, t_off, t_on = _cpu_us_interleaved([load, off, on], reps, rounds=15)
+    t_off, t_on = t_off - t_load, t_on - t_load
+    h_off, h_on = _cpu_us_interleaved(
+        [head(mb_off, torch.tensor(base)), head(mb, torch.tensor(base + [0.1]))], 500, rounds=15)
     t_rollout = _cpu_us(ppo.collect_rollout, max(2, reps // 4))
     per_rollout = {"prepare": _cpu_us(prepare, 200), "trust": _cpu_us(trust_step, 200),
                    "agreement": _cpu_us(agreement, 200)}
     iteration = t_rollout + t_off
-    extra = (t_on - t_off) + sum(per_rollout.values())
+    extra = (h_on - h_off) * minibatches + sum(per_rollout.values())
     return {
         "minibatches_per_update": minibatches,
         "update_us": t_off, "update_with_intuition_us": t_on,
-        "per_minibatch_us": (t_on - t_off) / minibatches,
+        "update_diff_pct_of_iteration": 100.0 * (t_on - t_off) / iteration,
+        "head_us": h_off, "head_with_intuition_us": h_on,
+        "per_minibatch_us": h_on - h_off,
         "per_rollout_us": per_rollout, "rollout_us": t_rollout,
         "intuition_cpu_pct_of_iteration": 100.0 * extra / iteration,
     }
 
 
 def print_breakdown(results: dict[str, dict]) -> None:
-    print("\nwhere the intuition's time goes (thread CPU time, one real rollout, best of 7 rounds):")
+    print("\nwhere the intuition's time goes (thread CPU time, one real rollout, best of 15 interleaved rounds):")
     for setting, b in results.items():
         r = b["per_rollout_us"]
-        print(f"  {setting}: update {b['update_us'] / 1e3:.2f} ms -> "
-              f"{b['update_with_intuition_us'] / 1e3:.2f} ms with the intuition term "
-              f"({b['per_minibatch_us']:.0f} us per minibatch x {b['minibatches_per_update']}); "
+        print(f"  {setting}: loss head {b['head_us']:.0f} -> {b['head_with_intuition_us']:.0f} us "
+              f"per minibatch with the intuition term ({b['per_minibatch_us']:+.0f} us x "
+              f"{b['minibatches_per_update']}); whole update {b['update_us'] / 1e3:.2f} -> "
+              f"{b['update_with_intuition_us'] / 1e3:.2f} ms "
+              f"({b['update_diff_pct_of_iteration']:+.1f} % of an iteration); "
               f"per rollout: rows {r['prepare']:.0f} us, trust {r['trust']:.0f} us, agreement "
               f"{r['agreement']:.0f} us; rollout {b['rollout_us'] / 1e3:.2f} ms; "
               f"intuition = {b['intuition_cpu_pct_of_iteration']:.1f} % of an iteration")

@@ -215,14 +215,14 @@ class IntuitionLoss:
 
     def new_trust(self, kind: str | None = None, prior: float | None = None,
                   rate: float | None = None, memory: float | None = None,
-                  ablate: bool | None = None, patience: float | None = None
-                  ) -> IntuitionTrust | ReturnsTrust | None:
+                  ablate: bool | None = None, patience: float | None = None,
+                  competence: float | None = None) -> IntuitionTrust | ReturnsTrust | None:
         """A fresh trust for one training run (the kinds: ``guide/kinds.py``), or
         None where the resolved kind is ``off``: the arguments first, then the file's
         ``trust`` loss option, then the default."""
         loss = self.checked.loss
         settings = resolve_settings(kind, prior, rate, loss.trust, loss.trust_prior,
-                                    loss.trust_rate, memory, ablate, patience)
+                                    loss.trust_rate, memory, ablate, patience, competence)
         return None if settings is None else make_trust(self, settings)
 
     def _output(self, output: Any) -> PolicyOutput:

@@ -36,8 +36,8 @@ def make_trust(intuition: Any, settings: TrustSettings) -> IntuitionTrust | Retu
 def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
                      file_kind: str | None = None, file_prior: float | None = None,
                      file_rate: float | None = None, memory: float | None = None,
-                     ablate: bool | None = None, patience: float | None = None
-                     ) -> TrustSettings | None:
+                     ablate: bool | None = None, patience: float | None = None,
+                     competence: float | None = None) -> TrustSettings | None:
     """The run's trust: explicit values first, then the .intuit file's, then the defaults
     (DEFAULT_KIND). None when the resolved kind is ``off``."""
     kind = kind or file_kind or DEFAULT_KIND
@@ -54,7 +54,9 @@ def resolve_settings(kind: str | None, prior: float | None, rate: float | None,
                          rate=first(rate, file_rate, base.rate),
                          memory=first(memory, base.memory),
                          ablate=base.ablate if ablate is None else bool(ablate),
-                         patience=base.patience if patience is None else (patience or None))
+                         patience=base.patience if patience is None else (patience or None),
+                         competence=(base.competence if competence is None
+                                     else (competence or None)))
 
 
 __all__ = ["DEFAULT_KIND", "make_trust", "resolve_settings"]

@@ -143,6 +143,16 @@ class ProbeSettings:
     ablate: bool = False  # drop rows whose removal raises the return
     ablate_share: float = 0.01  # only rows holding at least this share of the teacher's steps
     max_ablations: int = 8
+    # competence: the teacher must earn this share of the way from random to ``solved`` (the
+    # task's solved return) to guide; None (or no solved return): only "better than random"
+    competence: float | None = None
+    solved: float | None = None
+
+    def bar(self, random_mean: float) -> float | None:
+        """The return a competent teacher reaches, given random's mean (None: no bar)."""
+        if self.competence is None or self.solved is None or not math.isfinite(random_mean):
+            return None
+        return random_mean + self.competence * (self.solved - random_mean)
 
 
 @dataclass
@@ -156,6 +166,8 @@ class Probe:
     dropped: tuple[int, ...] = ()
     pruned: Returns | None = None
     labels: tuple[str, ...] = ()
+    competence: float | None = None  # the settings' share and solved return, where set
+    solved: float | None = None
 
     @property
     def steps(self) -> int:
@@ -182,6 +194,19 @@ class Probe:
         gain, se = paired_se(self.chosen.returns, self.random.returns)
         return bool(gain > z * se and gain > 0)
 
+    @property
+    def bar(self) -> float | None:
+        """The return the guiding teacher must reach to guide (None: no competence test)."""
+        return ProbeSettings(competence=self.competence, solved=self.solved).bar(self.random.mean)
+
+    def competent(self, z: float = ProbeSettings.z) -> bool:
+        """The guiding teacher reaches the bar: its mean less ``z`` standard errors of its own
+        episodes is at least ``bar`` (True where there is no bar)."""
+        bar = self.bar
+        if bar is None:
+            return True
+        return _lower(self.chosen.returns, z) >= bar
+
     def as_dict(self) -> dict[str, Any]:
         def name(e):
             return (self.labels[e] if e < len(self.labels) else str(e))
@@ -194,6 +219,10 @@ class Probe:
             "dropped": [name(e) for e in self.dropped],
             "rows_dropped": [name(e) for e in self.rows_dropped],
             "pruned": self.pruned.as_dict() if self.pruned is not None else None,
+            "competence": None if self.bar is None else {
+                "share": self.competence, "solved": self.solved, "bar": self.bar,
+                "teacher_lower": _lower(self.chosen.returns, ProbeSettings.z),
+                "met": self.competent()},
         }
 
     @classmethod
@@ -201,10 +230,20 @@ class Probe:
         index = {label: e for e, label in enumerate(labels)}
         def ret(r):
             return (Returns(tuple(r["returns"]), int(r["steps"])))
+        comp = d.get("competence") or {}  # absent in probes made before the test existed
         return cls(int(d["seed"]), ret(d["intuition"]), ret(d["random"]),
                    {index[k]: ret(v) for k, v in d["ablations"].items()},
                    tuple(index[k] for k in d["dropped"]),
-                   ret(d["pruned"]) if d.get("pruned") else None, tuple(labels))
+                   ret(d["pruned"]) if d.get("pruned") else None, tuple(labels),
+                   comp.get("share"), comp.get("solved"))
+
+
+def _lower(returns: Sequence[float], z: float) -> float:
+    """Mean less ``z`` standard errors (se 0 for one episode)."""
+    a = np.asarray(returns, np.float64)
+    if len(a) < 2:
+        return float(a.mean()) if len(a) else math.nan
+    return float(a.mean() - z * a.std(ddof=1) / math.sqrt(len(a)))
 
 
 def _measure(env: Any, act: Callable[[Any], Any], seed: int, n_max: int,
@@ -253,10 +292,11 @@ def _probe(env: Any, intuition: Any, seed: int, s: ProbeSettings,
         r_steps += len(ep.rewards)
         gain, se = paired_se(t_ret, r_ret)
         if len(t_ret) >= s.min_episodes and (se <= s.rel_se * abs(gain)
-                                             or (len(t_ret) >= 3 and gain + s.z * se < 0)):
+                                             or (len(t_ret) >= 3 and gain + s.z * se < 0)
+                                             or (len(t_ret) >= 3 and _short(t_ret, r_ret, s))):
             break
     out = Probe(seed, Returns(tuple(t_ret), t_steps), Returns(tuple(r_ret), r_steps),
-                labels=labels)
+                labels=labels, competence=s.competence, solved=s.solved)
     if not s.ablate or not out.useful(s.z):
         return out
     scale = abs(out.teacher.mean - out.random.mean)
@@ -270,6 +310,15 @@ def _probe(env: Any, intuition: Any, seed: int, s: ProbeSettings,
         pruned = Teacher(intuition, env.action_space, drop=out.dropped, rng=rng)
         out.pruned = _measure(env, pruned.act, seed, len(t_ret), lambda r: False)
     return out
+
+
+def _short(t_ret: list[float], r_ret: list[float], s: ProbeSettings) -> bool:
+    """The teacher clearly falls short of the competence bar: its mean plus ``z`` standard
+    errors is below it (so more episodes would not make it guide)."""
+    bar = s.bar(float(np.mean(r_ret)))
+    if bar is None:
+        return False
+    return -_lower([-x for x in t_ret], s.z) < bar
 
 
 def _rows_to_ablate(intuition: Any, visits: np.ndarray, s: ProbeSettings) -> list[int]:

@@ -11,6 +11,11 @@ whole-episode returns instead, in three parts:
    teacher without them is measured again and guides if it earns more.
 2. **No better than random, no pull**: if the guiding teacher's return is not above R_0 by
    more than ``z`` standard errors (paired episodes), λ is 0 from the first update.
+   **Not competent, no pull** (``competence`` c, where the run knows the task's solved
+   return S): the teacher guides only if its return less ``z`` standard errors reaches
+   R_0 + c (S - R_0). A teacher that does not solve the task pulls the student into its
+   own basin, which PPO leaves slowly (measured: benchmarks/results/returns_tuning/).
+   The probe stops early once the teacher's mean plus ``z`` se is below that bar.
 3. **Guide while the student is worse than the teacher**: the pull is on until the mean
    return of the last training episodes (the ``until_reward`` window) reaches the
    teacher's return; then it is withdrawn for good. No per-step verdict takes a row away
@@ -71,14 +76,22 @@ class ReturnsTrust:
     def measured(self) -> bool:
         return self.probe is not None
 
-    def measure(self, seed: int, budget: int, env_kwargs: dict[str, Any] | None = None) -> int:
-        """Probe the intuition (episode seeds from ``seed``); return the env steps it took."""
+    def measure(self, seed: int, budget: int, env_kwargs: dict[str, Any] | None = None,
+                solved: float | None = None) -> int:
+        """Probe the intuition (episode seeds from ``seed``); return the env steps it took.
+        ``solved``: the task's solved return, for the competence test (None: not tested)."""
         s = self.settings
-        settings = ProbeSettings(ablate=s.ablate)
+        settings = ProbeSettings(ablate=s.ablate, competence=s.competence, solved=solved)
         self._set_probe(probe(self.intuition, seed, settings, env_kwargs, self.labels), budget)
-        if not self.probe.useful(settings.z):
-            self._withdraw(0, "no better than random", None)
-        return self.probe.steps
+        p = self.probe
+        useful, competent = p.useful(settings.z), p.competent(settings.z)
+        if not (useful and competent):
+            # a teacher above random that falls short of the bar (the probe may have stopped
+            # on that, before "better than random" was clear) is named by the bar
+            short = not competent and p.teacher_return > p.random.mean
+            self._withdraw(0, "does not solve the task (competence)" if short
+                           else "no better than random", None)
+        return p.steps
 
     def _set_probe(self, result: Probe, budget: int) -> None:
         self._keep(result)

@@ -83,13 +83,15 @@ class IntuitionStep:
         coef = self.schedule(step, recent)
         return coef * gate(step, recent) if gate is not None else coef
 
-    def measure(self, seed: int, budget: int, env_kwargs: dict[str, Any] | None = None) -> int:
+    def measure(self, seed: int, budget: int, env_kwargs: dict[str, Any] | None = None,
+                solved: float | None = None) -> int:
         """Before the first update: let a trust that judges the intuition as a policy
-        measure it (``trust returns``); the env steps it took (0 for other kinds)."""
+        measure it (``trust returns``; ``solved``: the task's solved return, for its
+        competence test); the env steps it took (0 for other kinds)."""
         measure = getattr(self.trust, "measure", None)
         if measure is None or self.trust.measured:
             return 0
-        return int(measure(seed, budget, env_kwargs))
+        return int(measure(seed, budget, env_kwargs, solved))
 
     def report(self) -> dict[str, Any] | None:
         """What the trust says about the run for result.json (``trust returns``), or None."""

@@ -91,6 +91,9 @@ class TrustSettings:
     ablate: bool = False
     patience: float | None = 0.05
     progress: float = 0.05
+    # returns: the share of the way from random's return to the task's solved return that
+    # the teacher must earn to guide (None: any teacher clearly better than random guides)
+    competence: float | None = None
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("prior", 0.0, 1.0), ("rate", 0.0, math.inf),
@@ -102,6 +105,11 @@ class TrustSettings:
         if self.patience is not None and not (math.isfinite(self.patience) and self.patience > 0):
             raise ValueError(f"trust patience must be a share of the step budget > 0, "
                              f"got {self.patience!r}")
+        if self.competence is not None and not (isinstance(self.competence, int | float)
+                                                and math.isfinite(self.competence)
+                                                and self.competence >= 0):
+            raise ValueError(f"trust competence must be a finite share >= 0 of the way from "
+                             f"random to solved, got {self.competence!r}")
         if self.memory <= 0:
             raise ValueError(f"trust memory must be > 0, got {self.memory!r}")
         if self.kind not in TRUST_KINDS or self.kind == "off":

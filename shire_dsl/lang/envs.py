@@ -5,13 +5,21 @@ per process and kwargs), since kwargs can change them (``FrozenLake-v1`` with
 ``map_name="8x8"`` has 64 states, not 16). Unknown ids become a diagnostic with close
 matches from the registry. An id ``module:Env-vN`` imports ``module`` first, which
 registers the env, as gymnasium.make does.
+
+The spaces of Gymnasium's own environments are also kept between processes, in the
+user's cache folder (beside the parser's): importing gymnasium and making the env is a
+fifth of a ``shire check``, and those spaces change only with Gymnasium itself, whose
+installed files key the entry. Other environments (a user's module, a plugin) are made
+every time: their code can change under the same id.
 """
 
 from __future__ import annotations
 
 import functools
 import json
-from dataclasses import dataclass
+import os
+import sys
+from dataclasses import asdict, dataclass
 from typing import Any
 
 
@@ -68,7 +76,89 @@ def env_spaces(env_id: str, env_kwargs: dict[str, Any] | None = None) -> EnvSpac
 
 @functools.lru_cache(maxsize=64)
 def _cached(env_id: str, key: str) -> EnvSpaces:
-    return _spaces(env_id, json.loads(key))
+    disk = None if ":" in env_id else _disk_key(env_id, key)
+    if disk is not None:
+        found = _read_disk().get(disk)
+        if found is not None:
+            try:
+                return _from_json(found)
+            except (KeyError, TypeError, ValueError):
+                pass  # an entry of another shape: make the env again and overwrite it
+    spaces = _spaces(env_id, json.loads(key))
+    if disk is not None and _builtin(env_id):
+        _write_disk(disk, spaces)
+    return spaces
+
+
+# -- the cache between processes ---------------------------------------------------------
+def spaces_cache_file() -> str:
+    """The JSON file of known spaces (``$XDG_CACHE_HOME`` or ``~/.cache``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "shire-dsl", "env-spaces.json")
+
+
+def _disk_key(env_id: str, key: str) -> str | None:
+    """The entry's key: the id, its kwargs and the installed gymnasium (where its package
+    lies and when it was written), found without importing it. None: no gymnasium found."""
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("gymnasium")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin:
+        return None
+    try:
+        st = os.stat(spec.origin)
+    except OSError:
+        return None
+    return json.dumps([env_id, key, spec.origin, st.st_mtime_ns, st.st_size, sys.version_info[:2]])
+
+
+def _read_disk() -> dict[str, Any]:
+    try:
+        with open(spaces_cache_file(), encoding="utf-8") as f:
+            data = json.load(f)
+    except (OSError, ValueError):  # missing, unreadable or torn: as if empty
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _write_disk(disk: str, spaces: EnvSpaces) -> None:
+    """Add one entry; written whole to a temporary file and renamed, so a reader never
+    sees half a file. Any failure leaves the cache as it was (it is only a cache)."""
+    path = spaces_cache_file()
+    data = _read_disk()
+    if len(data) > 256:  # stale keys from older installs: start over
+        data = {}
+    data[disk] = asdict(spaces)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(data, f)
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+
+
+def _from_json(d: dict[str, Any]) -> EnvSpaces:
+    return EnvSpaces(str(d["env_id"]), str(d["obs_kind"]), tuple(int(x) for x in d["obs_shape"]),
+                     int(d["obs_n"]), str(d["action_kind"]), int(d["action_n"]),
+                     tuple(float(x) for x in d["action_low"]),
+                     tuple(float(x) for x in d["action_high"]))
+
+
+def _builtin(env_id: str) -> bool:
+    """Whether ``env_id`` is one of Gymnasium's own environments (its code ships with it)."""
+    import gymnasium
+
+    spec = gymnasium.envs.registry.get(env_id)
+    entry = getattr(spec, "entry_point", None)
+    return isinstance(entry, str) and entry.startswith("gymnasium.envs.")
 
 
 def _spaces(env_id: str, env_kwargs: dict[str, Any]) -> EnvSpaces:

@@ -98,6 +98,9 @@ class PPOConfig(BaseModel):
     # paid for this share of the step budget (0: never)
     intuition_trust_ablate: bool | None = None
     intuition_trust_patience: float | None = Field(None, ge=0)
+    # trust returns: guide only with a teacher that earns this share of the way from random's
+    # return to the solved return (0: any teacher clearly better than random)
+    intuition_trust_competence: float | None = Field(None, ge=0)
 
     # Solved-state protocol
     solved_reward: float | None = Field(
@@ -174,11 +177,17 @@ class PPOConfig(BaseModel):
     def resolved_solved_reward(self) -> float | None:
         if self.solved_reward is not None:
             return self.solved_reward
-        if self.env_id in SOLVED_REWARD:
-            return SOLVED_REWARD[self.env_id]
-        from shire_dsl.ppo.envs import reward_threshold  # the env spec's, where it has one
+        return solved_reward_of(self.env_id)
 
-        return reward_threshold(self.env_id)
+
+def solved_reward_of(env_id: str) -> float | None:
+    """The solved return of ``env_id``: the SSR table's, else the env spec's
+    ``reward_threshold``, else None."""
+    if env_id in SOLVED_REWARD:
+        return SOLVED_REWARD[env_id]
+    from shire_dsl.ppo.envs import reward_threshold  # the env spec's, where it has one
+
+    return reward_threshold(env_id)
 
 
 def _check_value(where: str, value: Any) -> None:

@@ -77,7 +77,8 @@ def intuition_step(config: PPOConfig, aux: AuxiliaryLoss | None
     if new_trust is not None:
         trust = new_trust(config.intuition_trust, config.intuition_trust_prior,
                           config.intuition_trust_rate, config.intuition_trust_memory,
-                          config.intuition_trust_ablate, config.intuition_trust_patience)
+                          config.intuition_trust_ablate, config.intuition_trust_patience,
+                          config.intuition_trust_competence)
     t = trust.settings if trust is not None else None
     config = config.model_copy(update={
         "intuition_trust": t.kind if t else "off",
@@ -85,7 +86,9 @@ def intuition_step(config: PPOConfig, aux: AuxiliaryLoss | None
         "intuition_trust_rate": t.rate if t else None,
         "intuition_trust_memory": t.memory if t else None,
         "intuition_trust_ablate": t.ablate if t and t.kind == "returns" else None,
-        "intuition_trust_patience": (t.patience or 0.0) if t and t.kind == "returns" else None})
+        "intuition_trust_patience": (t.patience or 0.0) if t and t.kind == "returns" else None,
+        "intuition_trust_competence": ((t.competence or 0.0) if t and t.kind == "returns"
+                                       else None)})
     return config, IntuitionStep(aux, schedule, trust)
 
 
@@ -192,7 +195,8 @@ class Run:
         c, p = self.config, self.ppo
         if p.intuition is None or p.update_idx:
             return
-        steps = p.intuition.measure(probe_seed(c.seed), c.steps_run, c.env_kwargs)
+        steps = p.intuition.measure(probe_seed(c.seed), c.steps_run, c.env_kwargs,
+                                    c.resolved_solved_reward)
         if steps:
             p.global_step += steps
             self.progress.message(f"measured the intuition in {steps:,} env steps (counted)")

@@ -48,11 +48,14 @@ class IntuitionCallback(BaseCallback):
         keeps it and a new callback after ``PPO.load`` continues from it.
     :param agreement: log ``train/agreement`` (one forward pass over the rollout, shared
         with the trust).
+    :param solved_reward: the task's solved return, for ``trust returns``'s competence test
+        (None: the project's table, else the env spec's ``reward_threshold``).
     """
 
     def __init__(self, schedule: str | None = None, trust: str | TrustHook | None = None,
-                 agreement: bool = True, verbose: int = 0):
+                 agreement: bool = True, verbose: int = 0, solved_reward: float | None = None):
         super().__init__(verbose)
+        self.solved_reward = solved_reward
         self.schedule_text = schedule
         self.trust_hook: TrustHook | None = trust if callable(trust) else None
         self.trust_kind: str | None = None if callable(trust) else trust
@@ -108,7 +111,14 @@ class IntuitionCallback(BaseCallback):
         assert self.intuition_step is not None
         seed = self.model.seed if self.model.seed is not None else 0
         budget = int(self.locals.get("total_timesteps", self.model._total_timesteps))
-        steps = self.intuition_step.measure(probe_seed(seed), budget)
+        policy = self.model.policy
+        solved = self.solved_reward
+        if solved is None:
+            from shire_dsl.ppo.config import solved_reward_of
+
+            solved = solved_reward_of(policy.intuition.env_id)
+        steps = self.intuition_step.measure(probe_seed(seed), budget,
+                                            getattr(policy, "env_kwargs", None), solved)
         self.model.num_timesteps += steps
         if steps and self.verbose:
             print(f"IntuitionCallback: measured the intuition in {steps} env steps (counted)")

@@ -182,3 +182,90 @@ def test_probe_settings_stop_early_when_decided():
     it = shire_dsl.load(RIGHT)
     p = probe(it, 9, ProbeSettings(min_episodes=2, max_episodes=10))
     assert len(p.teacher.returns) == 2  # 500 against about 20, twice: decided
+
+
+HALFWRONG = ROOT / "benchmarks" / "controls" / "cartpole_angvel_halfwrong.intuit"
+
+
+def test_competence_lets_a_teacher_that_solves_the_task_guide_as_before():
+    it = shire_dsl.load(RIGHT)
+    plain = probe(it, 123, labels=_labels(it))
+    bar = probe(it, 123, ProbeSettings(competence=1.0, solved=475.0), labels=_labels(it))
+    assert bar.teacher == plain.teacher and bar.random == plain.random  # the same episodes
+    assert bar.bar == pytest.approx(475.0) and bar.competent()
+    c = bar.as_dict()["competence"]
+    assert c["met"] and c["teacher_lower"] == 500.0 and c["share"] == 1.0
+    t = _trust(it, competence=1.0)
+    t.measure(123, 50_000, solved=475.0)
+    assert t.gate(0, None) == 1.0 and t.state.withdrawn is None
+
+
+def test_a_teacher_short_of_the_bar_gets_no_pull_and_a_shorter_probe():
+    it = shire_dsl.load(HALFWRONG)
+    # the half-wrong file: better than random, far from solving (its episodes: 9 to 500)
+    seeds = [s for s in range(40) if probe(it, s).useful()][:3]
+    assert seeds
+    for seed in seeds:
+        plain = probe(it, seed)
+        short = probe(it, seed, ProbeSettings(competence=1.0, solved=475.0))
+        if short.competent():
+            continue  # a lucky start (every episode 500) passes the bar, as the docs say
+        assert short.steps <= plain.steps
+        assert short.teacher.returns == plain.teacher.returns[:len(short.teacher.returns)]
+        t = _trust(it, competence=1.0)
+        t.measure(seed, 50_000, solved=475.0)
+        assert t.gate(0, None) == 0.0
+        assert t.state.withdrawn["reason"] == "does not solve the task (competence)"
+        return
+    pytest.fail("no seed where the half-wrong teacher fell short of the bar")
+
+
+def test_without_a_solved_return_or_a_share_there_is_no_bar():
+    it = shire_dsl.load(HALFWRONG)
+    seed = next(s for s in range(40) if probe(it, s).useful())
+    for settings in (ProbeSettings(competence=1.0, solved=None), ProbeSettings(competence=None,
+                                                                               solved=475.0)):
+        p = probe(it, seed, settings)
+        assert p.bar is None and p.competent() and p.as_dict()["competence"] is None
+        assert p.teacher == probe(it, seed).teacher
+    t = _trust(it, competence=1.0)
+    t.measure(seed, 50_000, solved=None)
+    assert t.state.withdrawn is None and t.gate(0, None) == 1.0
+
+
+def test_the_competence_test_survives_a_checkpoint_and_older_probes_load():
+    it = shire_dsl.load(HALFWRONG)
+    t = _trust(it, competence=0.5)
+    t.measure(3, 50_000, solved=475.0)
+    u = _trust(it, competence=0.5)
+    u.load_state_dict(t.state_dict())
+    assert u.probe.as_dict() == t.probe.as_dict() and u.probe.bar == t.probe.bar
+    old = t.state_dict()
+    del old["probe"]["competence"]  # a probe saved before the test existed: no bar
+    v = _trust(it)
+    v.load_state_dict(old)
+    assert v.probe.bar is None and v.state == t.state
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf")])
+def test_competence_must_be_a_finite_share(bad):
+    with pytest.raises(ValueError, match="competence"):
+        TrustSettings(kind="returns", competence=bad)
+
+
+def test_a_run_records_and_explains_the_competence_test(tmp_path):
+    from shire_dsl.explain.render import _measured_line
+    from shire_dsl.ppo import PPOConfig, train
+
+    out = train(PPOConfig(env_id="CartPole-v1", total_steps=1536, seed=5, num_envs=4,
+                          num_steps=64, batch_size=64, final_eval_episodes=0,
+                          intuition=str(RIGHT), intuition_trust="returns",
+                          intuition_trust_competence=1.0),
+                shire_dsl.load(RIGHT), run_dir=tmp_path / "r")
+    report = out.result["intuition_trust"]
+    assert report["probe"]["competence"]["bar"] == pytest.approx(500.0)  # CartPole's SSR
+    assert report["probe"]["competence"]["met"]
+    line = _measured_line(report)
+    assert "competence bar 500.0 (1 of the way from random to solved 500): met" in line
+    cfg = (tmp_path / "r" / "config.toml").read_text()
+    assert "intuition_trust_competence = 1.0" in cfg

@@ -73,6 +73,7 @@ EVERY_FIELD: dict[str, object] = {
     "intuition_trust_memory": 5000.0,
     "intuition_trust_ablate": True,
     "intuition_trust_patience": 0.2,
+    "intuition_trust_competence": 0.5,
     "fused_update": False,
     "solved_reward": -110.0, "solve_window": 10, "solve_eval_episodes": 3,
     "solve_recheck_episodes": 4, "stop_on_solve": True, "eval_deterministic": False,
