@@ -92,8 +92,9 @@ class TrustSettings:
     patience: float | None = 0.05
     progress: float = 0.05
     # returns: the share of the way from random's return to the task's solved return that
-    # the teacher must earn to guide (None: any teacher clearly better than random guides)
-    competence: float | None = None
+    # the teacher must earn to guide (None: any teacher clearly better than random guides);
+    # 1, the teacher solves the task, chosen on tuning seeds (returns_tuning/TUNING.md)
+    competence: float | None = 1.0
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("prior", 0.0, 1.0), ("rate", 0.0, math.inf),
