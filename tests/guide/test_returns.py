@@ -269,3 +269,22 @@ def test_a_run_records_and_explains_the_competence_test(tmp_path):
     assert "competence bar 500.0 (1 of the way from random to solved 500): met" in line
     cfg = (tmp_path / "r" / "config.toml").read_text()
     assert "intuition_trust_competence = 1.0" in cfg
+
+
+def test_sb3_reads_the_solved_return_for_the_bar():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from shire_dsl.sb3 import IntuitionCallback, IntuitionPolicy
+
+    reports = {}
+    for solved in (None, 1e6):  # None: CartPole's 500 from the project's table
+        model = PPO(IntuitionPolicy, "CartPole-v1", n_steps=64, seed=3,
+                    policy_kwargs={"intuition": str(RIGHT)})
+        cb = IntuitionCallback(trust="returns", solved_reward=solved)
+        model.learn(1200, callback=cb)
+        reports[solved] = cb.trust.report()
+    assert reports[None]["probe"]["competence"]["solved"] == 500.0
+    assert reports[None]["probe"]["competence"]["met"]
+    assert not reports[1e6]["probe"]["competence"]["met"]
+    assert reports[1e6]["withdrawn"]["reason"] == "does not solve the task (competence)"
