@@ -20,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "rollout", help="act greedily on an intuition alone and compare with a random policy",
         description="Roll out the intuition as a policy (the argmax of its action distribution "
                     "mapped to an env action) and a uniformly random policy on the same seeds; "
-                    "print both mean returns.")
+                    "print both mean returns, and whether the default trust (returns) would "
+                    "guide with it: clearly better than random, and solving the task.")
     r.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
     r.add_argument("--episodes", type=int, default=10, metavar="N", help="episodes per policy")
     r.add_argument("--seed", type=int, default=0, metavar="S",
@@ -85,10 +86,24 @@ def run_rollout(args: argparse.Namespace) -> int:
         if args.format == "json":
             print(json.dumps({"file": str(path), **res.as_dict()}))
         else:
+            d = res.as_dict()
             print(f"{path}: {res.env_id}: intuition {res.intuition_mean:.1f} "
-                  f"(± {res.as_dict()['intuition_std']:.1f}), random {res.random_mean:.1f} "
-                  f"(± {res.as_dict()['random_std']:.1f}) over {res.episodes} episodes")
+                  f"(± {d['intuition_std']:.1f}), random {res.random_mean:.1f} "
+                  f"(± {d['random_std']:.1f}) over {res.episodes} episodes; "
+                  + _guide_line(d))
     return status
+
+
+def _guide_line(d: dict) -> str:
+    """What the default trust would do with this teacher, in words."""
+    if not d["better_than_random"]:
+        return "trust returns would not guide: not clearly better than random"
+    if d["competence_bar"] is None:
+        return "trust returns would guide (no solved return known, so no competence bar)"
+    verb = "would guide" if d["competent"] else "would not guide"
+    return (f"trust returns {verb}: the bar is {d['competence_bar']:.1f} (the solved return "
+            f"{d['solved_reward']:g}), and the teacher's mean less 2 standard errors is "
+            f"{'at or above' if d['competent'] else 'below'} it")
 
 
 def _run_env(run_dir: str) -> str:

@@ -30,6 +30,21 @@ class RolloutResult:
     seed: int
     intuition_returns: tuple[float, ...]
     random_returns: tuple[float, ...]
+    solved_reward: float | None = None  # the task's solved return, where known
+
+    def verdict(self) -> dict[str, Any]:
+        """What ``trust returns`` (the default trust, its default competence bar) would make
+        of these episodes: whether the teacher is clearly better than random, the bar, and
+        whether it would guide. The probe's own tests (guide/probe.py), on these episodes."""
+        from shire_dsl.guide.trust import TrustSettings
+
+        p = probe.Probe(self.seed, probe.Returns(self.intuition_returns, 0),
+                        probe.Returns(self.random_returns, 0),
+                        competence=TrustSettings().competence, solved=self.solved_reward)
+        useful, competent = p.useful(), p.competent()
+        return {"better_than_random": useful, "solved_reward": self.solved_reward,
+                "competence_bar": p.bar, "competent": competent,
+                "would_guide": useful and competent}
 
     @property
     def intuition_mean(self) -> float:
@@ -45,6 +60,7 @@ class RolloutResult:
             "intuition_mean": self.intuition_mean,
             "intuition_std": float(np.std(self.intuition_returns)),
             "random_mean": self.random_mean, "random_std": float(np.std(self.random_returns)),
+            **self.verdict(),
         }
 
 
@@ -66,7 +82,10 @@ def rollout_intuition(intuition, episodes: int = 10, seed: int = 0,
         theirs = [run_episode(env, rand.act, seed + i, max_steps).total for i in range(episodes)]
     finally:
         env.close()
-    return RolloutResult(intuition.env_id, episodes, seed, tuple(ours), tuple(theirs))
+    from shire_dsl.ppo.config import solved_reward_of
+
+    return RolloutResult(intuition.env_id, episodes, seed, tuple(ours), tuple(theirs),
+                         solved_reward_of(intuition.env_id))
 
 
 def _greedy(agent, obs: np.ndarray) -> Any:

@@ -53,6 +53,19 @@ def test_rollout_cli_json(capsys):
                  "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["intuition_mean"] == 500.0 and out["episodes"] == 2
+    assert out["would_guide"] and out["competence_bar"] == 500.0 and out["solved_reward"] == 500.0
+
+
+def test_rollout_says_whether_the_default_trust_would_guide(capsys):
+    assert main(["rollout", str(INTUITIONS / "cartpole_angvel.intuit"), "--episodes", "2"]) == 0
+    assert "trust returns would guide: the bar is 500.0" in capsys.readouterr().out
+    # the paper's velocity LunarLander net: better than random, far from solving
+    assert main(["rollout", str(INTUITIONS / "lunarlander.intuit"), "--episodes", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "trust returns would not guide: the bar is 200.0" in out and "below it" in out
+    swapped = ROOT / "benchmarks" / "controls" / "cartpole_angvel_swapped.intuit"
+    assert main(["rollout", str(swapped), "--episodes", "3"]) == 0
+    assert "not clearly better than random" in capsys.readouterr().out
 
 
 def test_rollout_bad_flags_exit_2(tmp_path):
