@@ -37,9 +37,9 @@ def _measured_line(m: dict[str, Any]) -> str:
         line += f"; rows dropped: {', '.join(p['rows_dropped'])}"
     c = p.get("competence")
     if c:
-        line += (f"; competence bar {c['bar']:.1f} ({c['share']:g} of the way from random to "
-                 f"solved {c['solved']:g}): {'met' if c['met'] else 'not met'}, lower bound "
-                 f"{c['teacher_lower']:.1f}")
+        line += (f"; competence bar {c['bar']:.1f} (random + {c['share']:g} x (solved "
+                 f"{c['solved']:g} - random)): {'met' if c['met'] else 'not met'}, the "
+                 f"teacher's lower bound {c['teacher_lower']:.1f}")
     w = m.get("withdrawn")
     if w:
         entropy = "" if w.get("entropy") is None else f", policy entropy {w['entropy']:.2f}"

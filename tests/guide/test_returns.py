@@ -266,7 +266,7 @@ def test_a_run_records_and_explains_the_competence_test(tmp_path):
     assert report["probe"]["competence"]["bar"] == pytest.approx(500.0)  # CartPole's SSR
     assert report["probe"]["competence"]["met"]
     line = _measured_line(report)
-    assert "competence bar 500.0 (1 of the way from random to solved 500): met" in line
+    assert "competence bar 500.0 (random + 1 x (solved 500 - random)): met" in line
     cfg = (tmp_path / "r" / "config.toml").read_text()
     assert "intuition_trust_competence = 1.0" in cfg
 
