@@ -238,12 +238,18 @@ class Probe:
                    comp.get("share"), comp.get("solved"))
 
 
-def _lower(returns: Sequence[float], z: float) -> float:
-    """Mean less ``z`` standard errors (se 0 for one episode)."""
+def _mean_se(returns: Sequence[float]) -> tuple[float, float]:
+    """Mean and standard error of the mean (se 0 for one episode; nan mean for none)."""
     a = np.asarray(returns, np.float64)
     if len(a) < 2:
-        return float(a.mean()) if len(a) else math.nan
-    return float(a.mean() - z * a.std(ddof=1) / math.sqrt(len(a)))
+        return (float(a.mean()) if len(a) else math.nan), 0.0
+    return float(a.mean()), float(a.std(ddof=1) / math.sqrt(len(a)))
+
+
+def _lower(returns: Sequence[float], z: float) -> float:
+    """Mean less ``z`` standard errors."""
+    mean, se = _mean_se(returns)
+    return mean - z * se
 
 
 def _measure(env: Any, act: Callable[[Any], Any], seed: int, n_max: int,
@@ -318,7 +324,8 @@ def _short(t_ret: list[float], r_ret: list[float], s: ProbeSettings) -> bool:
     bar = s.bar(float(np.mean(r_ret)))
     if bar is None:
         return False
-    return -_lower([-x for x in t_ret], s.z) < bar
+    mean, se = _mean_se(t_ret)
+    return mean + s.z * se < bar
 
 
 def _rows_to_ablate(intuition: Any, visits: np.ndarray, s: ProbeSettings) -> list[int]:

@@ -22,6 +22,8 @@ import sys
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from shire_dsl.lang.cachedir import cache_folder
+
 
 @dataclass(frozen=True)
 class EnvSpaces:
@@ -93,8 +95,7 @@ def _cached(env_id: str, key: str) -> EnvSpaces:
 # -- the cache between processes ---------------------------------------------------------
 def spaces_cache_file() -> str:
     """The JSON file of known spaces (``$XDG_CACHE_HOME`` or ``~/.cache``)."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "shire-dsl", "env-spaces.json")
+    return os.path.join(cache_folder(), "env-spaces.json")
 
 
 def _disk_key(env_id: str, key: str) -> str | None:

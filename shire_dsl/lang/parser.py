@@ -22,6 +22,7 @@ from lark import Lark, Token, Transformer_NonRecursive, v_args
 from lark.exceptions import UnexpectedInput, VisitError
 
 from shire_dsl.lang import ast
+from shire_dsl.lang.cachedir import cache_folder
 from shire_dsl.lang.errors import Diagnostic, ShireError, Span
 from shire_dsl.lang.limits import BOM, MAX_FILE_BYTES, MAX_NESTING, too_large
 from shire_dsl.lang.syntax import syntax_diagnostic
@@ -66,8 +67,7 @@ def grammar_cache_file() -> str | bool:
 
     grammar = (Path(__file__).parent / "grammar.lark").read_bytes()
     key = hashlib.sha256(grammar + f"{lark.__version__} {sys.version_info[:2]}".encode()).hexdigest()
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    folder = os.path.join(base, "shire-dsl")
+    folder = cache_folder()
     try:
         os.makedirs(folder, exist_ok=True)
     except OSError:
