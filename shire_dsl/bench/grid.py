@@ -171,15 +171,29 @@ def append_record(path: Path, record: dict[str, Any]) -> None:
     append_durable(path, json.dumps(record, sort_keys=True) + "\n")
 
 
+def checkout_relative(path: str | None, root: Path | None = None) -> str | None:
+    """``path`` relative to ``root`` (the working directory: the checkout a grid runs
+    from) when it lies inside it, else unchanged: a committed record names an intuition
+    the same way in every checkout."""
+    if path is None or not Path(path).is_absolute():
+        return path
+    try:
+        return Path(path).resolve().relative_to((root or Path.cwd()).resolve()).as_posix()
+    except ValueError:
+        return path
+
+
 def record_from_result(spec: RunSpec, run_dir: Path, result: dict[str, Any],
                        out: Path | None = None) -> dict[str, Any]:
     """One runs.jsonl line; ``run_dir`` is stored relative to the grid directory ``out``
-    (when inside it) so that a committed grid reads back from any checkout."""
+    (when inside it) and the intuition relative to the checkout, so that a committed grid
+    reads back from any checkout."""
     if out is not None:
         with contextlib.suppress(ValueError):
             run_dir = Path(run_dir).resolve().relative_to(Path(out).resolve())
     return {
         **{k: v for k, v in asdict(spec).items() if k != "overrides"},
+        "intuition": checkout_relative(spec.intuition),
         "overrides": list(spec.overrides),
         "rows": list(spec.rows),
         "run_dir": str(run_dir),

@@ -195,15 +195,22 @@ def pack_grid(out: Path) -> tuple[int, int]:
     result, its metrics and trust as metrics.csv.gz and trust.csv.gz (floats at 7
     significant digits, at most PACKED_ROWS updates; what the plots read), and no
     checkpoint nor console log (``runs/<key>.log``: what it says of a finished run is in its
-    result.json and metrics). Returns (runs packed, bytes removed). Runs not recorded are
-    left alone (they may still be running)."""
+    result.json and metrics). Paths inside the checkout (the working directory) are written
+    relative to it in config.toml and result.json (as runs.jsonl names the intuition), so
+    a committed grid names no machine's folders. Returns (runs packed, bytes removed). Runs
+    not recorded are left alone (they may still be running)."""
     import gzip
 
     records = read_records(out / "runs.jsonl")
+    root = str(Path.cwd().resolve()) + "/"
     packed = removed = 0
     for rec in records.values():
         d = Path(rec["run_dir"])
         d = d if d.is_absolute() else out / d
+        for name in (rundir.CONFIG_FILE, rundir.RESULT_FILE):
+            f = d / name
+            if f.exists() and root in (text := f.read_text(encoding="utf-8")):
+                write_atomic(f, text.replace(root, "").encode())
         for log in (d / rundir.METRICS_FILE, d / rundir.TRUST_FILE):
             if log.exists():
                 text = _round_csv(log.read_text(encoding="utf-8"))

@@ -277,3 +277,30 @@ def test_a_missing_run_of_an_archived_grid_says_to_untar(tmp_path: Path):
     (tmp_path / plots.RUNS_ARCHIVE).write_bytes(b"")
     with pytest.raises(plots.MissingRunError, match=r"tar -xzf runs\.tar\.gz"):
         plots._curve(run)
+
+
+def test_committed_records_and_packed_runs_name_no_machine_folder(tmp_path: Path, monkeypatch):
+    """A grid run from a checkout records its intuition relative to it, and packing
+    rewrites the checkout's absolute paths in each run's config.toml and result.json."""
+    import json
+
+    from shire_dsl.bench.grid import RunSpec, checkout_relative, record_from_result
+    from shire_dsl.bench.runner import pack_grid
+
+    monkeypatch.chdir(tmp_path)
+    here = str(tmp_path.resolve())
+    intuition = f"{here}/intuitions/cartpole.intuit"
+    out = tmp_path / "grid"
+    run = out / "runs" / "k"
+    run.mkdir(parents=True)
+    (run / "config.toml").write_text(f'intuition = "{intuition}"\nseed = 0\n')
+    (run / "result.json").write_text(json.dumps({"intuition": intuition, "solved": True}))
+    spec = RunSpec("k", "CartPole-v1", "shire", intuition, 0, 2048, (), ("CartPole",))
+    rec = record_from_result(spec, run, {"solved": True}, out)
+    assert rec["intuition"] == "intuitions/cartpole.intuit" and rec["run_dir"] == "runs/k"
+    assert checkout_relative("/elsewhere/x.intuit") == "/elsewhere/x.intuit"  # outside: kept
+    assert checkout_relative(None) is None
+    append_record(out / "runs.jsonl", rec)
+    assert pack_grid(out)[0] == 1
+    assert 'intuition = "intuitions/cartpole.intuit"' in (run / "config.toml").read_text()
+    assert json.loads((run / "result.json").read_text())["intuition"] == "intuitions/cartpole.intuit"
