@@ -1,6 +1,6 @@
 """What trust buys, from a benchmark grid: the cost of wrong intuitions and the gain of right ones.
 
-    python benchmarks/trust.py [--grid benchmarks/results/grid] [--variant shire]
+    python benchmarks/trust.py [--grid benchmarks/results/grid] [--variant shire] [--seeds 0-9]
 
 Reads the grid's runs.jsonl (``shire bench`` writes it; see benchmarks/results/grid/COMMANDS.md)
 and prints, per row, the median steps to solve of vanilla and of the variant, the gain with
@@ -15,6 +15,8 @@ its last line,
 - rows_ci_excludes_zero: the non-control rows whose 95 % interval on the gain lies above 0.
 
 Rows missing from the grid are listed as missing and count against the totals.
+``--seeds`` keeps the runs of those seeds only (``0-9``, ``0 1 2``, or both: ``0-4 7``),
+so a grid extended to more seeds still prints the line of the seeds it had first.
 """
 
 from __future__ import annotations
@@ -36,17 +38,40 @@ from shire_dsl.bench.tables import (
 )
 
 
+def parse_seeds(items: list[str]) -> set[int]:
+    """``["0-9", "12"]`` -> {0, ..., 9, 12}."""
+    out: set[int] = set()
+    for item in items:
+        lo, sep, hi = item.partition("-")
+        try:
+            a, b = int(lo), int(hi) if sep else int(lo)
+        except ValueError:
+            raise ValueError(f"{item!r} is not a seed or a range A-B of seeds (say 0-9)") from None
+        if b < a:
+            raise ValueError(f"{item!r}: the range's end is below its start")
+        out.update(range(a, b + 1))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--grid", default=str(Path(__file__).parent / "results" / "grid"))
     ap.add_argument("--variant", default="shire", help="the variant against vanilla (default shire)")
+    ap.add_argument("--seeds", nargs="+", metavar="A-B", default=None,
+                    help="only these seeds: ranges A-B and single seeds (default: all)")
     args = ap.parse_args(argv)
+    try:
+        keep = None if args.seeds is None else parse_seeds(args.seeds)
+    except ValueError as e:
+        ap.error(f"--seeds: {e}")
     path = Path(args.grid) / "runs.jsonl"
     if not path.exists():
         print(f"trust.py: {path} does not exist; run the grid first (see COMMANDS.md)",
               file=sys.stderr)
         return 2
-    records = list(read_records(path).values())
+    records = [r for r in read_records(path).values() if keep is None or r["seed"] in keep]
+    if keep is not None:
+        print(f"seeds: {' '.join(str(s) for s in sorted(keep))}")
 
     worst = -math.inf
     positive = ci_above = total = 0
