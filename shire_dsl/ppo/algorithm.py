@@ -27,13 +27,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import nn
 
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.step import IntuitionStep, Rollout
+from shire_dsl.ppo import backprop
 from shire_dsl.ppo.config import PPOConfig
 from shire_dsl.ppo.envs import make_vec_env, space_info
 from shire_dsl.ppo.gae import gae
-from shire_dsl.ppo.head import DiscreteHead, HeadInputs
+from shire_dsl.ppo.head import DiscreteHead, HeadInputs, head_and_grad
 from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
 from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
 from shire_dsl.ppo.policy import ActorCritic
@@ -75,6 +77,8 @@ class PPO:
         self.policy = ActorCritic(space, c.hidden_sizes, c.log_std_init)
         self.flat_param, self.flat_grad = self.policy.flatten_parameters()
         self._fused = c.fused_update and space.discrete_actions  # the head is Categorical's
+        # ... and with Box observations the networks' backward too: no autograd in a step
+        self._layers = self._closed_form_layers() if self._fused else None
         self.optimizer = FlatAdam(self.flat_param, self.flat_grad, c.learning_rate, eps=c.adam_eps)
         self.obs_norm = ObsNormalizer(space.obs_shape, c.normalize_obs, c.obs_clip)
         self.reward_norm = RewardNormalizer(c.num_envs, c.gamma, c.normalize_reward, c.reward_clip)
@@ -284,36 +288,76 @@ class PPO:
                                 s["values"][mb] if value_clip else None,
                                 None if s_rows is None else s_rows[mb])
 
+    def _closed_form_layers(self) -> tuple[list[nn.Linear], list[nn.Linear]] | None:
+        """The actor's and critic's layers when :mod:`~shire_dsl.ppo.backprop` can run
+        their backward and they hold every parameter, else None (autograd)."""
+        actor, critic = (backprop.closed_form_layers(net) for net in
+                         (self.policy.actor, self.policy.critic))
+        if actor is None or critic is None:
+            return None
+        covered = {id(p) for layer in actor + critic for p in (layer.weight, layer.bias)}
+        return (actor, critic) if covered == {id(p) for p in self.policy.parameters()} else None
+
     def _minibatch_step(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
                         entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
         """One gradient step; its loss terms and log-ratios (None: stopped at target KL)."""
         c, policy = self.config, self.policy
-        out, value = policy.actor_out(mb.obs), policy.value(mb.obs)
         # an auxiliary loss without a closed-form gradient takes the autograd path
         fused = self._fused and (mb.rows is None or hasattr(self.intuition.aux, "loss_grad"))
+        if fused and self._layers is not None:
+            return self._closed_form_step(mb, clip, coefs, entropy_grad)
+        out, value = policy.actor_out(mb.obs), policy.value(mb.obs)
         loss = self._fused_loss if fused else self._autograd_loss
         total, stacked, logratio = loss(mb, out, value, clip, coefs, entropy_grad)
-        if c.target_kl is not None:
-            with torch.no_grad():
-                approx_kl = ((logratio.exp() - 1.0) - logratio).mean().item()
-            if approx_kl > 1.5 * c.target_kl:
-                return None
+        if self._stop_at_kl(logratio):
+            return None
         self.flat_grad.zero_()
         total.backward()
         clip_grad_norm_(self.flat_grad, c.max_grad_norm)
         self.optimizer.step()
         return stacked, logratio
 
+    def _closed_form_step(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
+                          entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """:meth:`_minibatch_step` without autograd: the networks' forward keeps what their
+        backward needs, the head gives the gradient at the logits and the value, and
+        :func:`~shire_dsl.ppo.backprop.backward` writes every parameter's gradient (all of
+        them: no zeroing). Autograd's numbers to the last bit."""
+        actor, critic = self._layers
+        out, actor_acts = backprop.forward(actor, mb.obs)
+        value, critic_acts = backprop.forward(critic, mb.obs)
+        _, stacked, logratio, d_logits, d_value = head_and_grad(
+            out, value.squeeze(-1), self._head_inputs(mb, clip, coefs, entropy_grad))
+        if self._stop_at_kl(logratio):
+            return None
+        backprop.backward(actor, actor_acts, d_logits)
+        backprop.backward(critic, critic_acts, d_value.unsqueeze(-1))
+        clip_grad_norm_(self.flat_grad, self.config.max_grad_norm)
+        self.optimizer.step()
+        return stacked, logratio
+
+    def _stop_at_kl(self, logratio: torch.Tensor) -> bool:
+        """Whether the minibatch's approximate KL passes 1.5 x target_kl (stop the update)."""
+        target = self.config.target_kl
+        if target is None:
+            return False
+        with torch.no_grad():
+            approx_kl = ((logratio.exp() - 1.0) - logratio).mean().item()
+        return approx_kl > 1.5 * target
+
+    def _head_inputs(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
+                     entropy_grad: bool) -> HeadInputs:
+        c = self.config
+        return HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values,
+                          c.value_clip, clip, coefs, entropy_grad, mb.rows,
+                          None if mb.rows is None else self.intuition.aux.loss_grad,
+                          not c.intuition_detach)
+
     def _fused_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
                     coefs: torch.Tensor, entropy_grad: bool):
         """The loss of the policy's ``out`` and ``value`` as one
         :class:`~shire_dsl.ppo.head.DiscreteHead` (closed-form gradient)."""
-        c = self.config
-        x = HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values, c.value_clip,
-                       clip, coefs, entropy_grad, mb.rows,
-                       None if mb.rows is None else self.intuition.aux.loss_grad,
-                       not c.intuition_detach)
-        return DiscreteHead.apply(out, value, x)
+        return DiscreteHead.apply(out, value, self._head_inputs(mb, clip, coefs, entropy_grad))
 
     def _autograd_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
                        coefs: torch.Tensor, entropy_grad: bool):

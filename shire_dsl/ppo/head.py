@@ -51,49 +51,57 @@ class DiscreteHead(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, logits: torch.Tensor, value: torch.Tensor, x: HeadInputs):
-        logp = torch.log_softmax(logits, -1)
-        p = logp.exp()
-        where = x.actions.unsqueeze(-1)
-        logratio = logp.gather(-1, where).squeeze(-1) - x.old_logp
-        ratio = logratio.exp()
-        a = x.neg_adv * ratio
-        b = x.neg_adv * ratio.clamp(1.0 - x.clip, 1.0 + x.clip)
-        n = logits.shape[0]
-        plogp = p * logp
-        terms = [torch.maximum(a, b).mean(), None, plogp.sum(-1).mean().neg()]
-        terms[1], d_value = _value_loss(value, x)
-        # The gradient, by the operations autograd runs, in its order (see the module doc).
-        # Surrogate: where b is the larger, ratio is clipped and b passes nothing; where the
-        # two are equal (inside the clip range) each passes half, which sums to the whole.
-        d_act = torch.where(a >= b, x.neg_adv * (x.coefs[0] / n), 0.0).mul_(ratio)
-        d_gather = torch.zeros_like(logp).scatter_(-1, where, d_act.unsqueeze(-1))
-        d_probs = d_direct = None
-        if x.entropy_grad:  # H = -sum p logp: -g logp into p, -g p into logp
-            g = (x.coefs[2] / n).neg()
-            d_probs, d_direct = g * logp, g * p
-        if x.intuition is not None:
-            i_loss, i_probs, i_logp = x.intuition(x.rows, logp, p, x.coefs[3])
-            terms.append(i_loss)
-            if x.intuition_grad:
-                d_probs = i_probs if d_probs is None else (d_probs if i_probs is None else i_probs + d_probs)
-                d_direct = i_logp if d_direct is None else (d_direct if i_logp is None else i_logp + d_direct)
-        # into logp, as autograd sums them: (direct + through p) + through the gather
-        through_p = None if d_probs is None else d_probs * p
-        d_logp = (d_direct if through_p is None else through_p if d_direct is None
-                  else d_direct + through_p)
-        d_logp = d_gather if d_logp is None else d_logp + d_gather
-        # d logits = d - p sum(d) by the kernel LogSoftmaxBackward calls (its exp is not
-        # torch.exp's to the last bit)
-        d_logits = torch._log_softmax_backward_data(d_logp, logp, -1, logits.dtype)
+        total, stacked, logratio, d_logits, d_value = head_and_grad(logits, value, x)
         ctx.save_for_backward(d_logits, d_value)
-        stacked = torch.stack(terms)
         ctx.mark_non_differentiable(stacked, logratio)
-        return stacked @ x.coefs, stacked, logratio
+        return total, stacked, logratio
 
     @staticmethod
     def backward(ctx, grad, _terms, _logratio):
         d_logits, d_value = ctx.saved_tensors
         return d_logits * grad, d_value * grad, None
+
+
+def head_and_grad(logits: torch.Tensor, value: torch.Tensor, x: HeadInputs):
+    """``(terms @ coefs, terms, logratio, d total / d logits, d total / d value)``, without a
+    graph: :class:`DiscreteHead`'s forward, and what :mod:`shire_dsl.ppo.backprop` sends
+    on through the networks when no autograd runs at all."""
+    logp = torch.log_softmax(logits, -1)
+    p = logp.exp()
+    where = x.actions.unsqueeze(-1)
+    logratio = logp.gather(-1, where).squeeze(-1) - x.old_logp
+    ratio = logratio.exp()
+    a = x.neg_adv * ratio
+    b = x.neg_adv * ratio.clamp(1.0 - x.clip, 1.0 + x.clip)
+    n = logits.shape[0]
+    plogp = p * logp
+    terms = [torch.maximum(a, b).mean(), None, plogp.sum(-1).mean().neg()]
+    terms[1], d_value = _value_loss(value, x)
+    # The gradient, by the operations autograd runs, in its order (see the module doc).
+    # Surrogate: where b is the larger, ratio is clipped and b passes nothing; where the
+    # two are equal (inside the clip range) each passes half, which sums to the whole.
+    d_act = torch.where(a >= b, x.neg_adv * (x.coefs[0] / n), 0.0).mul_(ratio)
+    d_gather = torch.zeros_like(logp).scatter_(-1, where, d_act.unsqueeze(-1))
+    d_probs = d_direct = None
+    if x.entropy_grad:  # H = -sum p logp: -g logp into p, -g p into logp
+        g = (x.coefs[2] / n).neg()
+        d_probs, d_direct = g * logp, g * p
+    if x.intuition is not None:
+        i_loss, i_probs, i_logp = x.intuition(x.rows, logp, p, x.coefs[3])
+        terms.append(i_loss)
+        if x.intuition_grad:
+            d_probs = i_probs if d_probs is None else (d_probs if i_probs is None else i_probs + d_probs)
+            d_direct = i_logp if d_direct is None else (d_direct if i_logp is None else i_logp + d_direct)
+    # into logp, as autograd sums them: (direct + through p) + through the gather
+    through_p = None if d_probs is None else d_probs * p
+    d_logp = (d_direct if through_p is None else through_p if d_direct is None
+              else d_direct + through_p)
+    d_logp = d_gather if d_logp is None else d_logp + d_gather
+    # d logits = d - p sum(d) by the kernel LogSoftmaxBackward calls (its exp is not
+    # torch.exp's to the last bit)
+    d_logits = torch._log_softmax_backward_data(d_logp, logp, -1, logits.dtype)
+    stacked = torch.stack(terms)
+    return stacked @ x.coefs, stacked, logratio, d_logits, d_value
 
 
 def _value_loss(value: torch.Tensor, x: HeadInputs) -> tuple[torch.Tensor, torch.Tensor]:
@@ -115,4 +123,4 @@ def _value_loss(value: torch.Tensor, x: HeadInputs) -> tuple[torch.Tensor, torch
     return torch.maximum(sq, sq_clipped).mean(), d_value
 
 
-__all__ = ["DiscreteHead", "HeadInputs", "IntuitionGrad"]
+__all__ = ["DiscreteHead", "HeadInputs", "IntuitionGrad", "head_and_grad"]

@@ -113,7 +113,51 @@ def test_fused_update_is_the_default_for_discrete_actions_and_off_for_box():
     assert not PPO(resolve_config("Pendulum-v1"))._fused
 
 
-@pytest.mark.parametrize("extra", [dict(), dict(ent_coef=0.01, value_clip=0.2, batch_size=100)])
+def test_the_networks_backward_runs_without_autograd_only_where_it_can():
+    """Box observations and a Categorical head: no autograd in a step. One-hot observations
+    (Taxi: an embedding), Box actions, and the autograd path keep autograd."""
+    assert PPO(resolve_config("CartPole-v1"))._layers is not None
+    assert PPO(resolve_config("CartPole-v1", overrides=dict(fused_update=False)))._layers is None
+    assert PPO(resolve_config("Taxi-v4"))._layers is None
+    assert PPO(resolve_config("Pendulum-v1"))._layers is None
+
+
+@pytest.mark.parametrize("out_dim", [1, 3])
+@pytest.mark.parametrize("hidden", [(64, 64), (16,), (32, 8, 24)])
+def test_closed_form_backward_is_autograds_to_the_last_bit(hidden, out_dim):
+    from torch import nn
+
+    from shire_dsl.ppo import backprop
+
+    torch.manual_seed(0)
+    widths = (5, *hidden)
+    mods: list[nn.Module] = []
+    for a, b in zip(widths, widths[1:], strict=False):
+        mods += [nn.Linear(a, b), nn.Tanh()]
+    net = nn.Sequential(*mods, nn.Linear(widths[-1], out_dim))
+    grads = torch.zeros(3 + sum(p.numel() for p in net.parameters()))
+    offset = 3  # gradients in views of one flat buffer, unaligned, as PPO's are (flattened)
+    for p in net.parameters():  # biases away from zero, weights of PPO's scale
+        nn.init.normal_(p, std=0.7)
+        p.grad = grads[offset:offset + p.numel()].view_as(p)
+        offset += p.numel()
+    x, g = torch.randn(256, 5), torch.randn(256, out_dim)
+    net(x).backward(g)
+    want = [p.grad.clone() for p in net.parameters()]
+    layers = backprop.closed_form_layers(net)
+    for p in net.parameters():
+        p.grad.fill_(float("nan"))  # every entry is written, none accumulated
+    out, acts = backprop.forward(layers, x)
+    assert torch.equal(out, net(x))
+    backprop.backward(layers, acts, g)
+    for p, w in zip(net.parameters(), want, strict=True):
+        assert torch.equal(p.grad, w)
+    assert backprop.closed_form_layers(nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1))) is None
+    assert backprop.closed_form_layers(nn.Sequential(nn.Linear(2, 2), nn.Tanh())) is None
+
+
+@pytest.mark.parametrize("extra", [dict(), dict(ent_coef=0.01, value_clip=0.2, batch_size=100),
+                                   dict(target_kl=0.002, intuition_detach=True)])
 def test_a_training_with_the_fused_head_is_the_autograd_training_bit_for_bit(extra):
     """The closed form runs autograd's operations in autograd's order: the same weights and
     metrics to the last bit (a one-bit difference grows into another training)."""

@@ -1,0 +1,66 @@
+"""The actor's and critic's MLPs forward and backward in closed form: a minibatch step without
+autograd.
+
+With the Categorical head in closed form (:mod:`shire_dsl.ppo.head`), what autograd still
+does in an update step is the two 64-64 tanh MLPs' backward: some dozen nodes, each a few
+microseconds of engine bookkeeping around a small matrix product. Here the forward keeps each
+layer's input and output, and the backward runs the operations autograd's nodes run
+(``AddmmBackward0``: ``grad.t() @ input`` for the weight, ``grad.sum(0)`` for the bias,
+``grad @ weight`` for the input; ``TanhBackward0``: ``tanh_backward(grad, output)``), copying
+each parameter's gradient into its view of the flat gradient. The result is
+autograd's to the last bit (tests/ppo/test_head.py trains both ways and compares the
+weights and the metrics), for the networks :func:`shire_dsl.ppo.policy._mlp` builds:
+``Linear, Tanh, ..., Linear`` on Box observations. One-hot observations (an embedding's
+backward) and Gaussian heads keep autograd.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+_tanh_backward = torch.ops.aten.tanh_backward
+
+
+def closed_form_layers(net: nn.Sequential) -> list[nn.Linear] | None:
+    """The Linear layers of a ``Linear, Tanh, ..., Linear`` network (exactly those types:
+    a subclass such as the one-hot layer computes something else), else None."""
+    mods = list(net)
+    if len(mods) % 2 == 0:
+        return None
+    linears = mods[0::2]
+    if not all(type(m) is nn.Linear and m.bias is not None for m in linears):
+        return None
+    if not all(type(m) is nn.Tanh for m in mods[1::2]):
+        return None
+    return linears  # type: ignore[return-value]
+
+
+@torch.no_grad()
+def forward(layers: list[nn.Linear], x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The network's output (the operations ``nn.Sequential`` runs) and each hidden layer's
+    tanh output, for :func:`backward`; ``acts[0]`` is the input."""
+    acts = [x]
+    for layer in layers[:-1]:
+        x = torch.tanh(F.linear(x, layer.weight, layer.bias))
+        acts.append(x)
+    last = layers[-1]
+    return F.linear(x, last.weight, last.bias), acts
+
+
+@torch.no_grad()
+def backward(layers: list[nn.Linear], acts: list[torch.Tensor], grad: torch.Tensor) -> None:
+    """Write d loss / d each parameter into its ``.grad`` (overwritten, not accumulated),
+    given ``grad`` = d loss / d the network's output."""
+    for i in range(len(layers) - 1, -1, -1):
+        layer, inp = layers[i], acts[i]
+        # computed, then copied: a product written with out= into the flat gradient's view
+        # takes another BLAS path where the view is not aligned, and differs in the last bit
+        layer.weight.grad.copy_(grad.t().mm(inp))
+        layer.bias.grad.copy_(grad.sum(0))
+        if i:
+            grad = _tanh_backward(grad.mm(layer.weight), inp)
+
+
+__all__ = ["backward", "closed_form_layers", "forward"]
