@@ -237,7 +237,7 @@ def breakdown(setting: str, aux) -> dict:
     t_load, t_off, t_on = _cpu_us_interleaved([load, off, on], reps, rounds=15)
     t_off, t_on = t_off - t_load, t_on - t_load
     h_off, h_on = _cpu_us_interleaved(
-        [head(mb_off, torch.tensor(base)), head(mb, torch.tensor(base + [0.1]))], 500, rounds=15)
+        [head(mb_off, torch.tensor(base)), head(mb, torch.tensor([*base, 0.1]))], 500, rounds=15)
     t_rollout = _cpu_us(ppo.collect_rollout, max(2, reps // 4))
     per_rollout = {"prepare": _cpu_us(prepare, 200), "trust": _cpu_us(trust_step, 200),
                    "agreement": _cpu_us(agreement, 200)}
@@ -255,7 +255,8 @@ def breakdown(setting: str, aux) -> dict:
 
 
 def print_breakdown(results: dict[str, dict]) -> None:
-    print("\nwhere the intuition's time goes (thread CPU time, one real rollout, best of 15 interleaved rounds):")
+    print("\nwhere the intuition's time goes (thread CPU time, one real rollout, "
+          "best of 15 interleaved rounds):")
     for setting, b in results.items():
         r = b["per_rollout_us"]
         print(f"  {setting}: loss head {b['head_us']:.0f} -> {b['head_with_intuition_us']:.0f} us "

@@ -15,6 +15,7 @@ every time: their code can change under the same id.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
@@ -140,10 +141,8 @@ def _write_disk(disk: str, spaces: EnvSpaces) -> None:
             json.dump(data, f)
         os.replace(tmp, path)
     except OSError:
-        try:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
 
 
 def _from_json(d: dict[str, Any]) -> EnvSpaces:

@@ -324,14 +324,15 @@ class PPO:
         :func:`~shire_dsl.ppo.backprop.backward` writes every parameter's gradient (all of
         them: no zeroing). Autograd's numbers to the last bit."""
         actor, critic = self._layers
-        out, actor_acts = backprop.forward(actor, mb.obs)
-        value, critic_acts = backprop.forward(critic, mb.obs)
-        _, stacked, logratio, d_logits, d_value = head_and_grad(
-            out, value.squeeze(-1), self._head_inputs(mb, clip, coefs, entropy_grad))
-        if self._stop_at_kl(logratio):
-            return None
-        backprop.backward(actor, actor_acts, d_logits)
-        backprop.backward(critic, critic_acts, d_value.unsqueeze(-1))
+        with torch.no_grad():
+            out, actor_acts = backprop.forward(actor, mb.obs)
+            value, critic_acts = backprop.forward(critic, mb.obs)
+            _, stacked, logratio, d_logits, d_value = head_and_grad(
+                out, value.squeeze(-1), self._head_inputs(mb, clip, coefs, entropy_grad))
+            if self._stop_at_kl(logratio):
+                return None
+            backprop.backward(actor, actor_acts, d_logits)
+            backprop.backward(critic, critic_acts, d_value.unsqueeze(-1))
         clip_grad_norm_(self.flat_grad, self.config.max_grad_norm)
         self.optimizer.step()
         return stacked, logratio

@@ -37,10 +37,11 @@ def closed_form_layers(net: nn.Sequential) -> list[nn.Linear] | None:
     return linears  # type: ignore[return-value]
 
 
-@torch.no_grad()
 def forward(layers: list[nn.Linear], x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
     """The network's output (the operations ``nn.Sequential`` runs) and each hidden layer's
-    tanh output, for :func:`backward`; ``acts[0]`` is the input."""
+    tanh output, for :func:`backward`; ``acts[0]`` is the input. Call both under
+    ``torch.no_grad()`` (the caller enters it once per step: a decorator here would cost a
+    context per call, which at these sizes is measurable)."""
     acts = [x]
     for layer in layers[:-1]:
         x = torch.tanh(F.linear(x, layer.weight, layer.bias))
@@ -49,7 +50,6 @@ def forward(layers: list[nn.Linear], x: torch.Tensor) -> tuple[torch.Tensor, lis
     return F.linear(x, last.weight, last.bias), acts
 
 
-@torch.no_grad()
 def backward(layers: list[nn.Linear], acts: list[torch.Tensor], grad: torch.Tensor) -> None:
     """Write d loss / d each parameter into its ``.grad`` (overwritten, not accumulated),
     given ``grad`` = d loss / d the network's output."""

@@ -5,6 +5,7 @@ entropy's gradient, value clipping and a detached intuition."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
@@ -132,7 +133,7 @@ def test_closed_form_backward_is_autograds_to_the_last_bit(hidden, out_dim):
     torch.manual_seed(0)
     widths = (5, *hidden)
     mods: list[nn.Module] = []
-    for a, b in zip(widths, widths[1:], strict=False):
+    for a, b in itertools.pairwise(widths):
         mods += [nn.Linear(a, b), nn.Tanh()]
     net = nn.Sequential(*mods, nn.Linear(widths[-1], out_dim))
     grads = torch.zeros(3 + sum(p.numel() for p in net.parameters()))
@@ -147,9 +148,10 @@ def test_closed_form_backward_is_autograds_to_the_last_bit(hidden, out_dim):
     layers = backprop.closed_form_layers(net)
     for p in net.parameters():
         p.grad.fill_(float("nan"))  # every entry is written, none accumulated
-    out, acts = backprop.forward(layers, x)
-    assert torch.equal(out, net(x))
-    backprop.backward(layers, acts, g)
+    with torch.no_grad():
+        out, acts = backprop.forward(layers, x)
+        assert torch.equal(out, net(x))
+        backprop.backward(layers, acts, g)
     for p, w in zip(net.parameters(), want, strict=True):
         assert torch.equal(p.grad, w)
     assert backprop.closed_form_layers(nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1))) is None
