@@ -71,8 +71,9 @@ class PPOConfig(BaseModel):
     target_kl: float | None = Field(None, gt=0, description="None: no early stop")
     norm_adv: bool = True
     fused_update: bool = Field(
-        True, description="a Categorical policy's loss and gradient in closed form (ppo/head.py); "
-        "false: plain autograd, the same numbers to rounding")
+        True, description="a Categorical policy's loss and gradient in closed form (ppo/head.py), "
+        "and with Box observations the networks' backward too, without autograd (ppo/backprop.py); "
+        "false: plain autograd, the same numbers to the last bit")
 
     # Normalisation (the auxiliary loss always reads the raw observations)
     normalize_obs: bool = False
