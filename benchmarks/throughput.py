@@ -44,6 +44,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from shire_dsl.ppo import PPO, Run, resolve_config  # noqa: E402
+from shire_dsl.ppo.head import head_and_grad  # noqa: E402
 from shire_dsl.ppo.run import intuition_step  # noqa: E402
 
 ENV = "CartPole-v1"
@@ -212,7 +213,9 @@ def breakdown(setting: str, aux) -> dict:
         float(aux.agreement(rows, output))
 
     # The loss head alone on one fixed minibatch (the policy's outputs as leaves, no step):
-    # what the intuition term itself adds to a minibatch step, forward and backward. The
+    # what the intuition term itself adds to a minibatch step, forward and backward (the
+    # head's closed-form value and gradient where the update runs without autograd, else
+    # the head as an autograd node and its backward). The
     # whole update's difference also holds how the MLP's own ops cost on the weights the
     # intuition leads to (tanh's backward costs up to 1.6x on some values), which moves
     # either way and is not the intuition's work.
@@ -224,6 +227,12 @@ def breakdown(setting: str, aux) -> dict:
     base = [1.0, c.vf_coef, -c.ent_coef if ent else 0.0]
 
     def head(m, coefs: torch.Tensor):
+        if ppo._layers is not None:  # the update's path: the head's gradient, no autograd
+            def closed() -> None:
+                with torch.no_grad():
+                    head_and_grad(out0, value0, ppo._head_inputs(m, c.clip_coef, coefs, ent))
+            return closed
+
         def run() -> None:
             out, value = out0.detach().requires_grad_(), value0.detach().requires_grad_()
             total = ppo._fused_loss(m, out, value, c.clip_coef, coefs, ent)[0]
