@@ -162,8 +162,10 @@ def load_overhead(path: Path) -> dict[str, float] | None:
     return {str(k): float(v) for k, v in data.items() if isinstance(v, int | float)}
 
 
-# A packed metrics file keeps at most this many update rows, evenly spaced, and the last.
-PACKED_ROWS = 400
+# A packed metrics file keeps at most this many update rows, evenly spaced, and the last:
+# twice the 100 points the learning curves are drawn at (grids packed before 2026-12-21
+# kept 400).
+PACKED_ROWS = 200
 
 
 def _round_csv(text: str, digits: int = 7, max_rows: int = PACKED_ROWS) -> str:
