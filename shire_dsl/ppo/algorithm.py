@@ -77,7 +77,7 @@ class PPO:
         self.policy = ActorCritic(space, c.hidden_sizes, c.log_std_init)
         self.flat_param, self.flat_grad = self.policy.flatten_parameters()
         self._fused = c.fused_update and space.discrete_actions  # the head is Categorical's
-        # ... and with Box observations the networks' backward too: no autograd in a step
+        # ... and the networks' backward too (tanh MLPs): no autograd in a step
         self._layers = self._closed_form_layers() if self._fused else None
         self.optimizer = FlatAdam(self.flat_param, self.flat_grad, c.learning_rate, eps=c.adam_eps)
         self.obs_norm = ObsNormalizer(space.obs_shape, c.normalize_obs, c.obs_clip)

@@ -10,8 +10,9 @@ layer's input and output, and the backward runs the operations autograd's nodes 
 each parameter's gradient into its view of the flat gradient. The result is
 autograd's to the last bit (tests/ppo/test_head.py trains both ways and compares the
 weights and the metrics), for the networks :func:`shire_dsl.ppo.policy._mlp` builds:
-``Linear, Tanh, ..., Linear`` on Box observations. One-hot observations (an embedding's
-backward) and Gaussian heads keep autograd.
+``Linear, Tanh, ..., Linear``, the first layer a :class:`~shire_dsl.ppo.policy.OneHotLinear`
+on Discrete observations (a lookup; its weight's gradient is ``EmbeddingBackward0``'s
+``embedding_dense_backward``, transposed back). Gaussian heads keep autograd.
 """
 
 from __future__ import annotations
@@ -20,17 +21,22 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from shire_dsl.ppo.policy import OneHotLinear
+
 _tanh_backward = torch.ops.aten.tanh_backward
+_embedding_backward = torch.ops.aten.embedding_dense_backward
 
 
 def closed_form_layers(net: nn.Sequential) -> list[nn.Linear] | None:
-    """The Linear layers of a ``Linear, Tanh, ..., Linear`` network (exactly those types:
-    a subclass such as the one-hot layer computes something else), else None."""
+    """The Linear layers of a ``Linear, Tanh, ..., Linear`` network (exactly those types,
+    the first one possibly :class:`OneHotLinear`; any other subclass may compute something
+    else), else None."""
     mods = list(net)
     if len(mods) % 2 == 0:
         return None
     linears = mods[0::2]
-    if not all(type(m) is nn.Linear and m.bias is not None for m in linears):
+    if not all(m.bias is not None and (type(m) is nn.Linear or (i == 0 and type(m) is OneHotLinear))
+               for i, m in enumerate(linears)) or type(linears[-1]) is not nn.Linear:
         return None
     if not all(type(m) is nn.Tanh for m in mods[1::2]):
         return None
@@ -43,8 +49,11 @@ def forward(layers: list[nn.Linear], x: torch.Tensor) -> tuple[torch.Tensor, lis
     ``torch.no_grad()`` (the caller enters it once per step: a decorator here would cost a
     context per call, which at these sizes is measurable)."""
     acts = [x]
-    for layer in layers[:-1]:
-        x = torch.tanh(F.linear(x, layer.weight, layer.bias))
+    for i, layer in enumerate(layers[:-1]):
+        if i == 0 and type(layer) is OneHotLinear:  # OneHotLinear.forward's ops
+            x = torch.tanh(F.embedding(x, layer.weight.t()) + layer.bias)
+        else:
+            x = torch.tanh(F.linear(x, layer.weight, layer.bias))
         acts.append(x)
     last = layers[-1]
     return F.linear(x, last.weight, last.bias), acts
@@ -57,7 +66,10 @@ def backward(layers: list[nn.Linear], acts: list[torch.Tensor], grad: torch.Tens
         layer, inp = layers[i], acts[i]
         # computed, then copied: a product written with out= into the flat gradient's view
         # takes another BLAS path where the view is not aligned, and differs in the last bit
-        layer.weight.grad.copy_(grad.t().mm(inp))
+        if type(layer) is OneHotLinear:  # inp: int64 indices; the lookup's weight is W.t()
+            layer.weight.grad.copy_(_embedding_backward(grad, inp, layer.in_features, -1, False).t())
+        else:
+            layer.weight.grad.copy_(grad.t().mm(inp))
         layer.bias.grad.copy_(grad.sum(0))
         if i:
             grad = _tanh_backward(grad.mm(layer.weight), inp)

@@ -72,7 +72,7 @@ class PPOConfig(BaseModel):
     norm_adv: bool = True
     fused_update: bool = Field(
         True, description="a Categorical policy's loss and gradient in closed form (ppo/head.py), "
-        "and with Box observations the networks' backward too, without autograd (ppo/backprop.py); "
+        "and the networks' backward too, without autograd (ppo/backprop.py); "
         "false: plain autograd, the same numbers to the last bit")
 
     # Normalisation (the auxiliary loss always reads the raw observations)

@@ -15,6 +15,7 @@ import shire_dsl
 from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function, discrete_value_and_grad
 from shire_dsl.ppo import PPO, resolve_config, train
 from shire_dsl.ppo.algorithm import Minibatch
+from shire_dsl.ppo.policy import OneHotLinear
 
 # (kind, margin, node sizes, env action -> configuration), one per row_kind (tests/guide)
 FORMS = {
@@ -115,12 +116,21 @@ def test_fused_update_is_the_default_for_discrete_actions_and_off_for_box():
 
 
 def test_the_networks_backward_runs_without_autograd_only_where_it_can():
-    """Box observations and a Categorical head: no autograd in a step. One-hot observations
-    (Taxi: an embedding), Box actions, and the autograd path keep autograd."""
+    """A Categorical head, on Box or one-hot (Taxi) observations: no autograd in a step. Box
+    actions and the autograd path keep autograd."""
     assert PPO(resolve_config("CartPole-v1"))._layers is not None
+    assert PPO(resolve_config("Taxi-v4"))._layers is not None
     assert PPO(resolve_config("CartPole-v1", overrides=dict(fused_update=False)))._layers is None
-    assert PPO(resolve_config("Taxi-v4"))._layers is None
     assert PPO(resolve_config("Pendulum-v1"))._layers is None
+
+
+def test_a_taxi_training_without_autograd_is_the_autograd_training_bit_for_bit():
+    """One-hot observations: the first layer's gradient is the embedding's backward."""
+    runs = [train(resolve_config("Taxi-v4", overrides=dict(
+        total_steps=1024, final_eval_episodes=0, fused_update=f))) for f in (False, True)]
+    assert torch.equal(*(torch.nn.utils.parameters_to_vector(r.policy.parameters()) for r in runs))
+    for key in ("policy_loss", "value_loss", "entropy", "approx_kl"):
+        assert [r[key] for r in runs[0].metrics] == [r[key] for r in runs[1].metrics], key
 
 
 @pytest.mark.parametrize("out_dim", [1, 3])
@@ -155,6 +165,7 @@ def test_closed_form_backward_is_autograds_to_the_last_bit(hidden, out_dim):
     for p, w in zip(net.parameters(), want, strict=True):
         assert torch.equal(p.grad, w)
     assert backprop.closed_form_layers(nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1))) is None
+    assert backprop.closed_form_layers(nn.Sequential(OneHotLinear(3, 2))) is None
     assert backprop.closed_form_layers(nn.Sequential(nn.Linear(2, 2), nn.Tanh())) is None
 
 
