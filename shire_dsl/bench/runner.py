@@ -163,8 +163,8 @@ def load_overhead(path: Path) -> dict[str, float] | None:
 
 
 # A packed metrics file keeps at most this many update rows, evenly spaced, and the last:
-# twice the 100 points the learning curves are drawn at (grids packed before 2026-12-21
-# kept 400).
+# twice the 100 points the learning curves are drawn at (it was 400; packing again thins
+# a run packed with more).
 PACKED_ROWS = 200
 
 
@@ -195,7 +195,8 @@ def _round_csv(text: str, digits: int = 7, max_rows: int = PACKED_ROWS) -> str:
 def pack_grid(out: Path) -> tuple[int, int]:
     """Make a grid directory fit for committing: each recorded run keeps its config and
     result, its metrics and trust as metrics.csv.gz and trust.csv.gz (floats at 7
-    significant digits, at most PACKED_ROWS updates; what the plots read), and no
+    significant digits, at most PACKED_ROWS updates; what the plots read; a run packed
+    before, with more rows, is thinned to that), and no
     checkpoint nor console log (``runs/<key>.log``: what it says of a finished run is in its
     result.json and metrics). Paths inside the checkout (the working directory) are written
     relative to it in config.toml and result.json (as runs.jsonl names the intuition), so
@@ -214,12 +215,18 @@ def pack_grid(out: Path) -> tuple[int, int]:
             if f.exists() and root in (text := f.read_text(encoding="utf-8")):
                 write_atomic(f, text.replace(root, "").encode())
         for log in (d / rundir.METRICS_FILE, d / rundir.TRUST_FILE):
+            gz = log.with_name(log.name + rundir.PACKED_SUFFIX)
             if log.exists():
                 text = _round_csv(log.read_text(encoding="utf-8"))
-                write_atomic(log.with_name(log.name + rundir.PACKED_SUFFIX),
-                             gzip.compress(text.encode(), mtime=0))
+                write_atomic(gz, gzip.compress(text.encode(), mtime=0))
                 removed += log.stat().st_size
                 log.unlink()
+            elif gz.exists():  # packed before: thinned again if PACKED_ROWS has come down
+                before = gzip.decompress(gz.read_bytes()).decode()
+                if (text := _round_csv(before)) != before:
+                    size = gz.stat().st_size
+                    write_atomic(gz, gzip.compress(text.encode(), mtime=0))
+                    removed += size - gz.stat().st_size
         for extra in (d / rundir.CHECKPOINT_FILE, rundir.console_log(d)):
             if extra.exists():
                 removed += extra.stat().st_size

@@ -304,3 +304,26 @@ def test_committed_records_and_packed_runs_name_no_machine_folder(tmp_path: Path
     assert pack_grid(out)[0] == 1
     assert 'intuition = "intuitions/cartpole.intuit"' in (run / "config.toml").read_text()
     assert json.loads((run / "result.json").read_text())["intuition"] == "intuitions/cartpole.intuit"
+
+
+def test_packing_again_thins_a_run_packed_with_more_rows(tmp_path: Path):
+    """A run packed when PACKED_ROWS was larger is thinned to it; packing once more changes
+    nothing (the same bytes)."""
+    import gzip
+
+    from shire_dsl.bench.runner import PACKED_ROWS, _round_csv, pack_grid
+
+    out = tmp_path / "grid"
+    run = out / "runs" / "k"
+    run.mkdir(parents=True)
+    text = "update,steps,ep_return_mean\n" + "".join(f"{i},{64 * i},{i / 3}\n" for i in range(500))
+    (run / "metrics.csv.gz").write_bytes(gzip.compress(text.encode(), mtime=0))
+    append_record(out / "runs.jsonl", {"key": "k", "run_dir": "runs/k"})
+    pack_grid(out)
+    thinned = gzip.decompress((run / "metrics.csv.gz").read_bytes()).decode()
+    assert thinned == _round_csv(text)
+    rows = thinned.splitlines()[1:]
+    assert len(rows) <= PACKED_ROWS + 1 and rows[-1].startswith("499,")
+    before = (run / "metrics.csv.gz").read_bytes()
+    pack_grid(out)
+    assert (run / "metrics.csv.gz").read_bytes() == before
