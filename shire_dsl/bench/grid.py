@@ -171,14 +171,14 @@ def append_record(path: Path, record: dict[str, Any]) -> None:
     append_durable(path, json.dumps(record, sort_keys=True) + "\n")
 
 
-def checkout_relative(path: str | None, root: Path | None = None) -> str | None:
-    """``path`` relative to ``root`` (the working directory: the checkout a grid runs
-    from) when it lies inside it, else unchanged: a committed record names an intuition
-    the same way in every checkout."""
+def checkout_relative(path: str | None) -> str | None:
+    """``path`` relative to the working directory (the checkout a grid runs from) when it
+    lies inside it, else unchanged: a committed record names an intuition the same way in
+    every checkout."""
     if path is None or not Path(path).is_absolute():
         return path
     try:
-        return Path(path).resolve().relative_to((root or Path.cwd()).resolve()).as_posix()
+        return Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
     except ValueError:
         return path
 

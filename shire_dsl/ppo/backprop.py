@@ -18,7 +18,6 @@ on Discrete observations (a lookup; its weight's gradient is ``EmbeddingBackward
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from shire_dsl.ppo.policy import OneHotLinear
@@ -49,14 +48,12 @@ def forward(layers: list[nn.Linear], x: torch.Tensor) -> tuple[torch.Tensor, lis
     ``torch.no_grad()`` (the caller enters it once per step: a decorator here would cost a
     context per call, which at these sizes is measurable)."""
     acts = [x]
-    for i, layer in enumerate(layers[:-1]):
-        if i == 0 and type(layer) is OneHotLinear:  # OneHotLinear.forward's ops
-            x = torch.tanh(F.embedding(x, layer.weight.t()) + layer.bias)
-        else:
-            x = torch.tanh(F.linear(x, layer.weight, layer.bias))
+    for layer in layers[:-1]:
+        # each layer's own forward (F.linear, or the one-hot lookup), without the module
+        # call's hook machinery
+        x = torch.tanh(layer.forward(x))
         acts.append(x)
-    last = layers[-1]
-    return F.linear(x, last.weight, last.bias), acts
+    return layers[-1].forward(x), acts
 
 
 def backward(layers: list[nn.Linear], acts: list[torch.Tensor], grad: torch.Tensor) -> None:
