@@ -13,7 +13,10 @@ ours     ``loss(prepare(obs), dist)`` forward and backward at batch sizes 64, 25
          their size for scale.
 pgmpy    per sample: encode the observation in Python (shire_dsl.compiler.reference, a
          plain-float evaluator) and run one ``VariableElimination.query`` for the joint of the
-         action nodes given the abstract states. The inference object is built once. This
+         action nodes given the abstract states: hard states as evidence, a soft state's
+         memberships as pgmpy's virtual evidence (``io.bif.sample_evidence``), so that pgmpy
+         answers the kernel's question on soft files too (pgmpy rebuilds its model for each
+         virtual-evidence query, and that is counted). The inference object is built once. This
          does not depend on the batch size, so a subset of samples is timed (in five
          chunks; the median chunk) and reported per sample.
 
@@ -40,7 +43,7 @@ import torch
 from shire_dsl import registry
 from shire_dsl.compiler.reference import encode_sample
 from shire_dsl.guide import load
-from shire_dsl.io.bif import query_row, to_pgmpy
+from shire_dsl.io.bif import query_row, sample_evidence, to_pgmpy
 
 
 def rollout_observations(env_id: str, n: int, seed: int) -> np.ndarray:
@@ -118,14 +121,28 @@ def time_ours(intuition, policy: Policy, obs: torch.Tensor, args) -> tuple[float
                                                                          args.min_reps)
 
 
-def time_pgmpy(intuition, obs: np.ndarray, n: int) -> tuple[float, float]:
-    """(seconds per sample, largest |q_pgmpy - q_ours| over the timed samples)."""
+def pgmpy_inference(intuition):
+    """pgmpy's ``VariableElimination`` over the intuition's net, built once."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
         from pgmpy.inference import VariableElimination
+    return VariableElimination(to_pgmpy(intuition.ir))
+
+
+def pgmpy_q(intuition, inference, row) -> np.ndarray:
+    """q(c | s) of one raw observation, as the authors' loop computes it: the Python encoding,
+    then one pgmpy query (hard evidence, or virtual evidence for the soft states)."""
     ir = intuition.ir
-    checked = intuition.checked
-    inference = VariableElimination(to_pgmpy(ir))
+    sample = encode_sample(intuition.checked, row.tolist() if np.ndim(row) else int(row))
+    if sample.indices is not None:
+        hard = {s.name: s.states[i] for s, i in zip(ir.states, sample.indices, strict=True)}
+        return query_row(ir, inference, hard)
+    return query_row(ir, inference, *sample_evidence(ir, sample.memberships))
+
+
+def time_pgmpy(intuition, obs: np.ndarray, n: int) -> tuple[float, float]:
+    """(seconds per sample, largest |q_pgmpy - q_ours| over the timed samples)."""
+    inference = pgmpy_inference(intuition)
     rows = obs[:n]
     results = []
     chunk_times = []  # per-sample seconds of each chunk: the median resists load bursts
@@ -133,10 +150,7 @@ def time_pgmpy(intuition, obs: np.ndarray, n: int) -> tuple[float, float]:
     for start in range(0, len(rows), chunk):
         t0 = time.perf_counter()
         for row in rows[start:start + chunk]:
-            sample = encode_sample(checked, row.tolist() if np.ndim(row) else int(row))
-            picks = sample.indices or tuple(int(np.argmax(m)) for m in sample.memberships)
-            evidence = {s.name: s.states[i] for s, i in zip(ir.states, picks, strict=True)}
-            results.append(query_row(ir, inference, evidence))
+            results.append(pgmpy_q(intuition, inference, row))
         chunk_times.append((time.perf_counter() - t0) / len(rows[start:start + chunk]))
     per_sample = statistics.median(chunk_times)
     ours = intuition.q(torch.as_tensor(rows), torch.float64).numpy()
@@ -148,7 +162,7 @@ def _rows_of(path: Path, batch_sizes: list[int], args: argparse.Namespace):
     it = load(path)
     raw = rollout_observations(it.env_id, max(batch_sizes), args.seed)
     pgmpy_s, max_err = time_pgmpy(it, raw, args.pgmpy_samples)
-    assert max_err < 1e-6, f"{path}: pgmpy and the kernel disagree by {max_err}"
+    assert max_err < 1e-9, f"{path}: pgmpy and the kernel disagree by {max_err}"
     policy = Policy(it, args.seed)
     for b in batch_sizes:
         obs = torch.as_tensor(raw[:b])

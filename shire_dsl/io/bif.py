@@ -61,10 +61,31 @@ def to_pgmpy(ir: IntuitionIR):
     return model
 
 
-def query_row(ir: IntuitionIR, inference, evidence: dict[str, str]) -> np.ndarray:
-    """pgmpy's q(c | e) over the action configurations, in our configuration order."""
+def sample_evidence(ir: IntuitionIR, memberships) -> tuple[dict[str, str], list]:
+    """One sample's memberships (per abstract state, in declaration order) as pgmpy evidence:
+    a hard state's one-hot as hard evidence, a soft state's memberships as virtual evidence
+    (a likelihood ``TabularCPD`` over its states). The states are roots with uniform priors
+    and each membership sums to 1, so the posterior is the memberships' mixture of the
+    table's rows, the question the kernel answers."""
+    _, TabularCPD, _ = _pgmpy()
+    hard: dict[str, str] = {}
+    virtual = []
+    for s, m in zip(ir.states, memberships, strict=True):
+        if s.softness is None:
+            hard[s.name] = s.states[int(np.argmax(m))]
+        else:
+            virtual.append(TabularCPD(s.name, len(s.states), [[float(x)] for x in m],
+                                      state_names={s.name: list(s.states)}))
+    return hard, virtual
+
+
+def query_row(ir: IntuitionIR, inference, evidence: dict[str, str],
+              virtual_evidence: list | None = None) -> np.ndarray:
+    """pgmpy's q(c | e) over the action configurations, in our configuration order;
+    ``virtual_evidence`` (``sample_evidence``'s) for soft states."""
     actions = [n.name for n in ir.action_nodes]
-    factor = inference.query(variables=actions, evidence=evidence or None, joint=True,
+    factor = inference.query(variables=actions, evidence=evidence or None,
+                             virtual_evidence=virtual_evidence or None, joint=True,
                              show_progress=False)
     # Reorder pgmpy's axes and states into ours, by name.
     values = np.transpose(factor.values, [factor.variables.index(a) for a in actions])
