@@ -40,13 +40,17 @@ class Agent:
         """π(·|s) for a batch of RAW observations (``[B, obs_dim]`` float, or ``[B]`` int
         for Discrete observations): ``Categorical`` or ``Normal(loc, scale)`` ``[B, D]``.
         The saved observation normaliser is applied here."""
-        return self.policy.distribution(self.policy.actor_out(self._inputs(raw_obs)))
+        return self.policy.distribution(self._out(raw_obs))
 
     @torch.no_grad()
     def act(self, raw_obs: torch.Tensor | np.ndarray) -> torch.Tensor:
         """The greedy action for each RAW observation: int64 ``[B]`` or float ``[B, D]``
         (the Gaussian mean, clipped to the action bounds)."""
-        return self.policy.greedy(self.policy.actor_out(self._inputs(raw_obs)))
+        return self.policy.greedy(self._out(raw_obs))
+
+    def _out(self, raw_obs: torch.Tensor | np.ndarray) -> torch.Tensor:
+        """The actor's output for RAW observations, the guide's bias included."""
+        return self.policy.actor_out(self._inputs(raw_obs), self.policy.prior_bias(raw_obs))
 
     @torch.no_grad()
     def value(self, raw_obs: torch.Tensor | np.ndarray) -> torch.Tensor:

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from shire_dsl.guide.mechanism import Guide
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.step import IntuitionStep, Rollout
 from shire_dsl.ppo import backprop
@@ -45,7 +46,8 @@ RETURN_WINDOW = 100  # "the mean return of the last 100 training episodes"
 
 @dataclass(frozen=True)
 class Minibatch:
-    """One minibatch's slice of the batch (``rows``: the intuition's, when it pulls)."""
+    """One minibatch's slice of the batch (``rows``: the intuition's, when it pulls;
+    ``bias``: the guide's on the logits, when it has one)."""
 
     obs: torch.Tensor
     actions: torch.Tensor
@@ -54,17 +56,25 @@ class Minibatch:
     returns: torch.Tensor
     old_values: torch.Tensor | None  # only with value clipping
     rows: torch.Tensor | None
+    bias: torch.Tensor | None = None
 
 
 class PPO:
     """One run's learning state: envs, policy, optimiser, normalisers, rollout storage.
 
-    ``intuition``: the run's intuition step (None: plain PPO)."""
+    ``guide``: the run's guidance (:class:`~shire_dsl.guide.mechanism.Guide`; an
+    :class:`~shire_dsl.guide.step.IntuitionStep` alone is the hinge pull; None: plain PPO).
+    """
 
-    def __init__(self, config: PPOConfig, intuition: IntuitionStep | None = None) -> None:
+    def __init__(self, config: PPOConfig, guide: Guide | IntuitionStep | None = None) -> None:
         torch.set_num_threads(1)  # tiny networks: threads cost more than they give
         self.config = c = config
-        self.intuition = intuition
+        if isinstance(guide, IntuitionStep):
+            from shire_dsl.guide.mechanisms import HingePull
+
+            guide = Guide([HingePull(guide.aux, {}, guide)])
+        self.guide = guide
+        self.intuition = intuition = guide.loss_step if guide is not None else None
         self.envs = make_vec_env(c.env_id, c.num_envs, c.vector_env, c.env_kwargs)
         self.space = space = space_info(self.envs.single_observation_space,
                                         self.envs.single_action_space)
@@ -75,6 +85,8 @@ class PPO:
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
         self.policy = ActorCritic(space, c.hidden_sizes, c.log_std_init)
+        if guide is not None and guide.biases:
+            self.policy.prior = guide.logit_bias
         self.flat_param, self.flat_grad = self.policy.flatten_parameters()
         self._fused = c.fused_update and space.discrete_actions  # the head is Categorical's
         # ... and the networks' backward too (tanh MLPs): no autograd in a step
@@ -93,6 +105,8 @@ class PPO:
                                 np.int64 if space.discrete_actions else np.float32)
         self.rewards = np.zeros((T, N), np.float32)
         self.dones = np.zeros((T, N), np.float32)
+        # which steps the student chose (a guide that takes over chooses the others)
+        self.student = np.ones((T, N), bool)
         self.global_step = self.update_idx = self.episode_count = 0
         window = intuition.schedule.window if intuition is not None else 0  # until_reward's
         self.ep_returns: deque[float] = deque(maxlen=max(RETURN_WINDOW, c.solve_window, window))
@@ -104,6 +118,8 @@ class PPO:
         self.next_obs = self.envs.reset(seed=self.config.seed + 100_003 * self.update_idx)[0].copy()
         self.ep_ret = np.zeros(self.config.num_envs, np.float64)
         self.ep_len = np.zeros(self.config.num_envs, np.int64)
+        self.ep_start = np.ones(self.config.num_envs, bool)  # the next step starts an episode
+        self.ep_guided = np.zeros(self.config.num_envs, bool)  # a guide acted in it
 
     def return_mean(self, window: int = RETURN_WINDOW) -> float | None:
         """Mean return of the last ``window`` finished training episodes (None: none yet)."""
@@ -115,7 +131,8 @@ class PPO:
         (SB3's ``_get_torch_save_params``). The envs are not saved: a resumed run starts
         fresh episodes (``reset_envs``)."""
         step = self.intuition.state_dict() if self.intuition is not None else {}
-        return {
+        guide = {"guide": self.guide.state_dict()} if self.guide is not None else {}
+        return {**guide,
             "update": self.update_idx,
             "global_step": self.global_step,
             "policy": self.policy.state_dict(),
@@ -147,14 +164,18 @@ class PPO:
         if self.intuition is not None:
             self.intuition.load_state_dict({"schedule_latched_off": state["schedule_latched_off"],
                                             "trust": state["trust"]})
+        if self.guide is not None and "guide" in state:
+            self.guide.load_state_dict(state["guide"])
 
     # -- 1. rollout ----------------------------------------------------------------------
     def collect_rollout(self) -> list[tuple[int, int, np.ndarray]]:
         """Step the envs ``num_steps`` times with the current policy. Returns the
         time-limit truncations as ``(t, env, final_obs)`` for bootstrapping."""
-        c, space, rng = self.config, self.space, self.rng
+        c, space, rng, guide = self.config, self.space, self.rng, self.guide
         actor = self.policy.numpy_actor()
         clip_actions = not space.discrete_actions
+        takes_over = guide is not None and guide.takes_over
+        shapes = guide is not None and guide.shapes
         truncations: list[tuple[int, int, np.ndarray]] = []
         obs = self.next_obs
         for t in range(c.num_steps):
@@ -162,22 +183,41 @@ class PPO:
             x = self.raw_obs[t]
             if c.normalize_obs:
                 x = self.obs[t] = self.obs_norm(x, update=True)
-            action = self.actions[t] = actor.sample(x, rng)
+            action = self.actions[t] = actor.sample(x, rng, self.raw_obs[t])
+            if takes_over:  # who acts: the guide's steps are counted, not learnt from
+                taken = guide.take_over(self.raw_obs[t], self.ep_start)
+                self.student[t] = True
+                if taken is not None:
+                    mask, chosen = taken
+                    action[mask] = chosen[mask]
+                    self.actions[t] = action
+                    self.student[t] = ~mask
+                    self.ep_guided |= mask
             obs, reward, term, trunc, info = self.envs.step(
                 np.clip(action, space.act_low, space.act_high) if clip_actions else action)
             done = term | trunc
             self.ep_ret += reward
             self.ep_len += 1
+            if shapes:  # shaping reads the next state: the final one where an episode ended
+                nxt = obs
+                if done.any():
+                    nxt = obs.copy()
+                    for i in np.flatnonzero(done):
+                        nxt[i] = info["final_obs"][i]
+                reward = guide.reward(reward, nxt, done, term, self.global_step)
             self.rewards[t] = self.reward_norm(reward, done)
             self.dones[t] = done
             for i in np.flatnonzero(done):
-                self.ep_returns.append(float(self.ep_ret[i]))
-                self.ep_lengths.append(int(self.ep_len[i]))
+                if not self.ep_guided[i]:  # the training return is the student's own
+                    self.ep_returns.append(float(self.ep_ret[i]))
+                    self.ep_lengths.append(int(self.ep_len[i]))
                 self.episode_count += 1
                 if trunc[i] and not term[i]:
                     truncations.append((t, int(i), np.asarray(info["final_obs"][i])))
             self.ep_ret[done] = 0.0
             self.ep_len[done] = 0
+            self.ep_start = done
+            self.ep_guided[done] = False
         self.next_obs = obs.copy()  # the env may reuse its buffer
         self.global_step += c.rollout_size
         return truncations
@@ -196,23 +236,38 @@ class PPO:
         T, N, B = c.num_steps, c.num_envs, c.rollout_size
         b_obs = torch.from_numpy(np.ascontiguousarray(self.obs.reshape(B, *space.obs_shape)))
         b_act = torch.from_numpy(self.actions.reshape(B, *space.act_shape))
-        out = self.policy.actor_out(b_obs)
+        b_raw = torch.from_numpy(self.raw_obs.reshape(B, *space.obs_shape))
+        bias = self.policy.prior_bias(b_raw)  # once per rollout: fixed per observation
+        out = self.policy.actor_out(b_obs, bias)
         values = self.policy.value(b_obs).numpy().reshape(T, N)
         rewards = self.rewards
+        gamma = c.gamma * (self.guide.discount(self.global_step) if self.guide is not None else 1.0)
         if truncations:
             final = self.policy.value(self._normalized(np.stack([o for _, _, o in truncations])))
             for (t, i, _), v in zip(truncations, final.numpy(), strict=True):
-                rewards[t, i] += c.gamma * v
+                rewards[t, i] += gamma * v
         next_value = self.policy.value(self._normalized(self.next_obs)).numpy()
-        adv = gae(rewards, values, self.dones, next_value, c.gamma, c.gae_lambda)  # float32
-        return {
-            "obs": b_obs, "actions": b_act,
+        adv = gae(rewards, values, self.dones, next_value, gamma, c.gae_lambda)  # float32
+        batch = {
+            "obs": b_obs, "actions": b_act, "raw_obs": b_raw,
             "actor_out": out,  # the rollout policy's output (trust and agreement read it)
             "logprobs": self.policy.log_prob_entropy(out, b_act)[0],
             "advantages": torch.from_numpy(adv.reshape(B)),
             "returns": torch.from_numpy((adv + values).reshape(B)),
             "values": torch.from_numpy(values.reshape(B)),
         }
+        if bias is not None:
+            batch["bias"] = bias
+        student = None
+        if self.guide is not None and self.guide.takes_over:
+            student = torch.from_numpy(self.student.reshape(B).copy())
+        if self.guide is not None:
+            self.guide.observe(b_raw, out, student)
+        if student is not None and not bool(student.all()):
+            # the guide's own steps leave the batch: no surrogate, no value loss on them
+            keep = torch.from_numpy(np.flatnonzero(student.numpy()))
+            batch = {k: v.index_select(0, keep) for k, v in batch.items()}
+        return batch
 
     # -- 3. the intuition's step ---------------------------------------------------------
     def policy_output(self, out: torch.Tensor) -> CategoricalOutput | GaussianOutput:
@@ -223,8 +278,7 @@ class PPO:
 
     def intuition_step(self, batch: dict[str, torch.Tensor]):
         """λ, the rows to train on, agreement and trust of this rollout (see guide.step)."""
-        raw = torch.from_numpy(self.raw_obs.reshape(self.config.rollout_size, *self.space.obs_shape))
-        rollout = Rollout(raw, batch["actions"], batch["advantages"],
+        rollout = Rollout(batch["raw_obs"], batch["actions"], batch["advantages"],
                           lambda: self.policy_output(batch["actor_out"]))
         return self.intuition(rollout, self.global_step,
                               lambda: self.intuition.schedule.recent_mean(self.ep_returns))
@@ -270,12 +324,12 @@ class PPO:
         if c.batch_size >= B:  # one minibatch: order is irrelevant, skip the gathers
             whole = Minibatch(batch["obs"], batch["actions"], batch["logprobs"],
                               neg_normalized(b_adv), batch["returns"],
-                              batch["values"] if value_clip else None, rows)
+                              batch["values"] if value_clip else None, rows, batch.get("bias"))
             for _epoch in range(c.n_epochs):
                 yield whole
             return
         keys = ("obs", "actions", "logprobs", "advantages", "returns") + (
-            ("values",) if value_clip else ())
+            ("values",) if value_clip else ()) + (("bias",) if "bias" in batch else ())
         for _epoch in range(c.n_epochs):
             perm = torch.from_numpy(self.rng.permutation(B))
             # one gather per tensor and epoch; each minibatch is then a slice (a view)
@@ -286,7 +340,8 @@ class PPO:
                 yield Minibatch(s["obs"][mb], s["actions"][mb], s["logprobs"][mb],
                                 neg_normalized(s["advantages"][mb]), s["returns"][mb],
                                 s["values"][mb] if value_clip else None,
-                                None if s_rows is None else s_rows[mb])
+                                None if s_rows is None else s_rows[mb],
+                                s["bias"][mb] if "bias" in s else None)
 
     def _closed_form_layers(self) -> tuple[list[nn.Linear], list[nn.Linear]] | None:
         """The actor's and critic's layers when :mod:`~shire_dsl.ppo.backprop` can run
@@ -306,7 +361,7 @@ class PPO:
         fused = self._fused and (mb.rows is None or hasattr(self.intuition.aux, "loss_grad"))
         if fused and self._layers is not None:
             return self._closed_form_step(mb, clip, coefs, entropy_grad)
-        out, value = policy.actor_out(mb.obs), policy.value(mb.obs)
+        out, value = policy.actor_out(mb.obs, mb.bias), policy.value(mb.obs)
         loss = self._fused_loss if fused else self._autograd_loss
         total, stacked, logratio = loss(mb, out, value, clip, coefs, entropy_grad)
         if self._stop_at_kl(logratio):
@@ -326,6 +381,8 @@ class PPO:
         actor, critic = self._layers
         with torch.no_grad():
             out, actor_acts = backprop.forward(actor, mb.obs)
+            if mb.bias is not None:  # a constant on the logits: the same gradient at them
+                out = out + mb.bias
             value, critic_acts = backprop.forward(critic, mb.obs)
             _, stacked, logratio, d_logits, d_value = head_and_grad(
                 out, value.squeeze(-1), self._head_inputs(mb, clip, coefs, entropy_grad))
@@ -408,12 +465,14 @@ class PPO:
     def iterate(self) -> dict[str, float | None]:
         """One iteration: rollout, advantages, the intuition's step, update; its metrics."""
         batch = self.compute_advantages(self.collect_rollout())
-        guide = self.intuition_step(batch) if self.intuition is not None else None
+        pull = self.intuition_step(batch) if self.intuition is not None else None
         row: dict[str, float | None] = dict(self.update(
-            batch, None if guide is None else guide.rows, 0.0 if guide is None else guide.coef))
+            batch, None if pull is None else pull.rows, 0.0 if pull is None else pull.coef))
         self.update_idx += 1
-        if guide is not None:
-            row.update(guide.log())
+        if pull is not None:
+            row.update(pull.log())
+        if self.guide is not None:
+            row.update(self.guide.log())
         row.update(update=self.update_idx, steps=self.global_step, episodes=self.episode_count,
                    ep_return_mean=self.return_mean(),
                    ep_length_mean=float(np.mean(self.ep_lengths)) if self.ep_lengths else None)

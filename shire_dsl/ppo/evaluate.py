@@ -100,9 +100,9 @@ def evaluate(
         while (done_count < quota).any():
             x = obs if discrete_obs else obs_norm(obs.astype(np.float32))
             if deterministic:
-                act = actor.greedy(x)
+                act = actor.greedy(x, obs)
             else:
-                act = actor.sample(x, rng)
+                act = actor.sample(x, rng, obs)
                 if low is not None:
                     act = np.clip(act, low, high)
             before = obs.copy() if rec else obs  # copy=False envs: step() overwrites obs

@@ -9,6 +9,7 @@ vector is a column of its weight matrix, so it is computed as that lookup
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -56,11 +57,22 @@ class ActorCritic(nn.Module):
         if not space.discrete_actions:
             # State-independent log standard deviation, one per action dimension.
             self.log_std = nn.Parameter(torch.full((space.act_dim,), float(log_std_init)))
+        # A guide's bias on the logits (or the mean) of RAW observations: fixed, not learnt
+        # (guide/prior.py); None: the network alone.
+        self.prior: Callable[[torch.Tensor], torch.Tensor | None] | None = None
 
     # -- torch side (updates, evaluation, the public Agent) ---------------------------
-    def actor_out(self, obs: torch.Tensor) -> torch.Tensor:
-        """Logits ``[B, n]`` (Discrete) or the Gaussian mean ``[B, D]`` (Box)."""
-        return self.actor(obs)
+    def actor_out(self, obs: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits ``[B, n]`` (Discrete) or the Gaussian mean ``[B, D]`` (Box): the network's,
+        plus ``bias`` (:meth:`prior_bias` of the raw observations) where given."""
+        out = self.actor(obs)
+        return out if bias is None else out + bias
+
+    def prior_bias(self, raw_obs: torch.Tensor | np.ndarray) -> torch.Tensor | None:
+        """The guide's bias for RAW observations, or None without one."""
+        if self.prior is None:
+            return None
+        return self.prior(torch.as_tensor(np.asarray(raw_obs)))
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         return self.critic(obs).squeeze(-1)
@@ -165,18 +177,27 @@ class NumpyActor:
         self.discrete_obs = space.discrete_obs
         self.discrete_actions = space.discrete_actions
         self.low, self.high = space.act_low, space.act_high
+        self.prior = policy.prior
 
-    def out(self, obs: np.ndarray) -> np.ndarray:
+    def out(self, obs: np.ndarray, raw: np.ndarray | None = None) -> np.ndarray:
+        """The actor's output for (normalised) ``obs``, plus the guide's bias of the RAW
+        observations ``raw`` where the policy has one."""
         ws, bs = self.weights, self.biases
         first = ws[0][obs] if self.discrete_obs else obs @ ws[0]  # one-hot: a row lookup
         h = np.tanh(first + bs[0])
         for w, b in zip(ws[1:-1], bs[1:-1], strict=True):
             h = np.tanh(h @ w + b)
-        return h @ ws[-1] + bs[-1]
+        out = h @ ws[-1] + bs[-1]
+        if self.prior is not None:
+            bias = self.prior(torch.as_tensor(np.asarray(obs if raw is None else raw)))
+            if bias is not None:
+                out = out + bias.numpy()
+        return out
 
-    def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def sample(self, obs: np.ndarray, rng: np.random.Generator,
+               raw: np.ndarray | None = None) -> np.ndarray:
         """A sampled action per row: int64 ``[N]``, or unclipped float32 ``[N, D]``."""
-        out = self.out(obs)
+        out = self.out(obs, raw)
         if self.discrete_actions:
             # Gumbel-max: argmax(logits + Gumbel noise) is an exact categorical sample.
             u = rng.random(out.shape, dtype=np.float32)
@@ -184,8 +205,8 @@ class NumpyActor:
         noise = rng.standard_normal(out.shape, dtype=np.float32)
         return out + self.std * noise
 
-    def greedy(self, obs: np.ndarray) -> np.ndarray:
-        out = self.out(obs)
+    def greedy(self, obs: np.ndarray, raw: np.ndarray | None = None) -> np.ndarray:
+        out = self.out(obs, raw)
         if self.discrete_actions:
             return np.argmax(out, axis=1)
         return np.clip(out, self.low, self.high)

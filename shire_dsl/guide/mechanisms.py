@@ -1,0 +1,73 @@
+"""The list of guidance mechanisms, and a run's :class:`~shire_dsl.guide.mechanism.Guide`
+built from the guide's text (``prior beta 1 floor 0.1 + rollin share 0.3``).
+
+Adding a mechanism: one module with a :class:`~shire_dsl.guide.mechanism.Mechanism`
+subclass, and its line in :data:`MECHANISMS` (its settings and defaults are the language's
+``GUIDE_KINDS``, so that a file, ``--set guide=...`` and this agree).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from shire_dsl.guide.mechanism import Guide, Mechanism
+
+
+class HingePull(Mechanism):
+    """The intuition loss (the ``loss`` clause's hinge or cross-entropy), λ and trust as
+    before: a per-rollout :class:`~shire_dsl.guide.step.IntuitionStep`."""
+
+    kind = "hinge"
+
+    def __init__(self, intuition: Any, settings: dict[str, float], step: Any = None):
+        super().__init__(intuition, settings)
+        self._step = step
+
+    @property
+    def loss_step(self) -> Any | None:
+        return self._step
+
+
+def _classes() -> dict[str, type[Mechanism]]:
+    from shire_dsl.guide.prior import LogitPrior
+    from shire_dsl.guide.rollin import RollIn
+    from shire_dsl.guide.shaping import Shaping
+
+    return {"hinge": HingePull, "prior": LogitPrior, "rollin": RollIn, "shaping": Shaping}
+
+
+MECHANISMS: tuple[str, ...] = ("hinge", "prior", "rollin", "shaping")
+
+
+def format_parts(parts: Sequence[tuple[str, dict[str, float]]]) -> str:
+    """``prior beta 1 floor 0.1 + rollin share 0.3 continue 0.97``; ``off`` for none."""
+    if not parts:
+        return "off"
+    return " + ".join(" ".join([kind, *(f"{k} {v:g}" for k, v in settings.items())])
+                      for kind, settings in parts)
+
+
+def resolve_parts(text: str) -> list[tuple[str, dict[str, float]]]:
+    """The guide's text as (kind, settings with defaults filled) pairs; ``[]`` for ``off``.
+    Raises ValueError naming the text for bad input (the language's own checker)."""
+    from shire_dsl.lang.guide import parse_guide_text
+
+    spec = parse_guide_text(text)
+    return [(p.kind, dict(p.settings)) for p in spec.parts if p.kind != "off"]
+
+
+def build_guide(parts: Sequence[tuple[str, dict[str, float]]], intuition: Any,
+                loss_step: Any = None) -> Guide | None:
+    """The run's guide: one mechanism per part (the hinge's holds ``loss_step``); None
+    when there are none."""
+    classes = _classes()
+    mechanisms: list[Mechanism] = []
+    for kind, settings in parts:
+        cls = classes[kind]
+        mechanisms.append(HingePull(intuition, settings, loss_step) if cls is HingePull
+                          else cls(intuition, settings))
+    return Guide(mechanisms) if mechanisms else None
+
+
+__all__ = ["MECHANISMS", "HingePull", "build_guide", "format_parts", "resolve_parts"]
