@@ -33,7 +33,7 @@ STEPS = {"sb3-defaults": 16384, "zoo-cartpole": 32768}
 def timed(setting: str, closed: bool, seed: int, steps: int) -> float:
     run = Run(throughput.our_config(setting, steps, seed))
     if not closed:
-        run.ppo._layers = None  # the networks' backward through autograd
+        run.ppo.loss.layers = None  # the networks' backward through autograd
     t = time.perf_counter()
     run.run()
     return time.perf_counter() - t

@@ -45,6 +45,7 @@ if str(REPO) not in sys.path:
 
 from shire_dsl.ppo import PPO, Run, resolve_config  # noqa: E402
 from shire_dsl.ppo.head import head_and_grad  # noqa: E402
+from shire_dsl.ppo.losses import minibatches as make_minibatches  # noqa: E402
 from shire_dsl.ppo.run import intuition_step  # noqa: E402
 
 ENV = "CartPole-v1"
@@ -219,7 +220,7 @@ def breakdown(setting: str, aux) -> dict:
     # whole update's difference also holds how the MLP's own ops cost on the weights the
     # intuition leads to (tanh's backward costs up to 1.6x on some values), which moves
     # either way and is not the intuition's work.
-    mb = next(ppo._minibatches(batch, rows))
+    mb = next(make_minibatches(batch, rows, c, ppo.rng))
     mb_off = dataclasses.replace(mb, rows=None)
     with torch.no_grad():
         out0, value0 = ppo.policy.actor_out(mb.obs), ppo.policy.value(mb.obs)
@@ -227,15 +228,15 @@ def breakdown(setting: str, aux) -> dict:
     base = [1.0, c.vf_coef, -c.ent_coef if ent else 0.0]
 
     def head(m, coefs: torch.Tensor):
-        if ppo._layers is not None:  # the update's path: the head's gradient, no autograd
+        if ppo.loss.layers is not None:  # the update's path: the head's gradient, no autograd
             def closed() -> None:
                 with torch.no_grad():
-                    head_and_grad(out0, value0, ppo._head_inputs(m, c.clip_coef, coefs, ent))
+                    head_and_grad(out0, value0, ppo.loss.head_inputs(m, c.clip_coef, coefs, ent))
             return closed
 
         def run() -> None:
             out, value = out0.detach().requires_grad_(), value0.detach().requires_grad_()
-            total = ppo._fused_loss(m, out, value, c.clip_coef, coefs, ent)[0]
+            total = ppo.loss.fused_loss(m, out, value, c.clip_coef, coefs, ent)[0]
             total.backward()
         return run
 

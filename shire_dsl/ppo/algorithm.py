@@ -5,13 +5,11 @@ transitions into preallocated arrays) -> values and log-probabilities for the wh
 in one batched pass -> GAE with time-limit bootstrapping -> the intuition's once-per-rollout
 step (:mod:`shire_dsl.guide.step`: λ, rows, trust, agreement) -> ``n_epochs`` of shuffled
 minibatch updates of the clipped surrogate, where the intuition loss enters on the current
-policy's distribution. Nothing here reads or writes a file: the run around it (config,
-checkpoints, metrics, the solve protocol) is :mod:`shire_dsl.ppo.run`.
+policy's distribution (the loss and its gradient: :mod:`shire_dsl.ppo.losses`). Nothing
+here reads or writes a file: the run around it (config, checkpoints, metrics, the solve
+protocol) is :mod:`shire_dsl.ppo.run`.
 
 Choices that differ between PPO implementations, and which we take:
-- Value loss is ``mse(V, R)`` times ``vf_coef`` (Stable-Baselines3's scale, so the same
-  ``vf_coef`` means the same thing there and here); optional value clipping is CleanRL's
-  ``max(unclipped, clipped)``.
 - Learning-rate and clip-range annealing are linear, full value at the first update.
 - Target-KL early stop is checked per minibatch before its step, at 1.5x (SB3's rule).
 - Time-limit truncation bootstraps: ``r_t += gamma * V(final_obs)`` (SB3's rule), and the
@@ -22,41 +20,22 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterator
-from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch import nn
 
 from shire_dsl.guide.mechanism import Guide
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.guide.step import IntuitionStep, Rollout
-from shire_dsl.ppo import backprop
 from shire_dsl.ppo.config import PPOConfig
 from shire_dsl.ppo.envs import make_vec_env, space_info
 from shire_dsl.ppo.gae import gae
-from shire_dsl.ppo.head import DiscreteHead, HeadInputs, head_and_grad
+from shire_dsl.ppo.losses import Minibatch, MinibatchLoss, minibatches
 from shire_dsl.ppo.normalize import ObsNormalizer, RewardNormalizer
 from shire_dsl.ppo.optim import FlatAdam, clip_grad_norm_
 from shire_dsl.ppo.policy import ActorCritic
 
 RETURN_WINDOW = 100  # "the mean return of the last 100 training episodes"
-
-
-@dataclass(frozen=True)
-class Minibatch:
-    """One minibatch's slice of the batch (``rows``: the intuition's, when it pulls;
-    ``bias``: the guide's on the logits, when it has one)."""
-
-    obs: torch.Tensor
-    actions: torch.Tensor
-    old_logp: torch.Tensor
-    neg_adv: torch.Tensor  # minus the (normalised) advantages: the surrogate is a loss
-    returns: torch.Tensor
-    old_values: torch.Tensor | None  # only with value clipping
-    rows: torch.Tensor | None
-    bias: torch.Tensor | None = None
 
 
 class PPO:
@@ -88,9 +67,9 @@ class PPO:
         if guide is not None and guide.biases:
             self.policy.prior = guide.logit_bias
         self.flat_param, self.flat_grad = self.policy.flatten_parameters()
-        self._fused = c.fused_update and space.discrete_actions  # the head is Categorical's
-        # ... and the networks' backward too (tanh MLPs): no autograd in a step
-        self._layers = self._closed_form_layers() if self._fused else None
+        # the minibatch loss and its gradient (closed form where the networks allow)
+        self.loss = MinibatchLoss(c, self.policy, self.flat_grad, space.discrete_actions,
+                                  intuition.aux if intuition is not None else None)
         self.optimizer = FlatAdam(self.flat_param, self.flat_grad, c.learning_rate, eps=c.adam_eps)
         self.obs_norm = ObsNormalizer(space.obs_shape, c.normalize_obs, c.obs_clip)
         self.reward_norm = RewardNormalizer(c.num_envs, c.gamma, c.normalize_reward, c.reward_clip)
@@ -301,7 +280,7 @@ class PPO:
                              + ([coef] if use_aux else []))
         losses: list[torch.Tensor] = []  # per minibatch: [policy, value, entropy(, intuition)]
         logratios: list[torch.Tensor] = []
-        for mb in self._minibatches(batch, rows if use_aux else None):
+        for mb in minibatches(batch, rows if use_aux else None, c, self.rng):
             step = self._minibatch_step(mb, clip, coefs, ent_coef > 0.0)
             if step is None:  # target KL reached: stop this update
                 break
@@ -309,139 +288,15 @@ class PPO:
             logratios.append(step[1])
         return self._update_metrics(batch, losses, logratios, clip, lr)
 
-    def _minibatches(self, batch: dict[str, torch.Tensor], rows: torch.Tensor | None
-                     ) -> Iterator[Minibatch]:
-        c = self.config
-        b_adv = batch["advantages"]
-        B = b_adv.shape[0]
-        value_clip = c.value_clip is not None
-
-        def neg_normalized(adv: torch.Tensor) -> torch.Tensor:
-            if c.norm_adv and adv.numel() > 1:  # per-minibatch advantage normalisation
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            return -adv
-
-        if c.batch_size >= B:  # one minibatch: order is irrelevant, skip the gathers
-            whole = Minibatch(batch["obs"], batch["actions"], batch["logprobs"],
-                              neg_normalized(b_adv), batch["returns"],
-                              batch["values"] if value_clip else None, rows, batch.get("bias"))
-            for _epoch in range(c.n_epochs):
-                yield whole
-            return
-        keys = ("obs", "actions", "logprobs", "advantages", "returns") + (
-            ("values",) if value_clip else ()) + (("bias",) if "bias" in batch else ())
-        for _epoch in range(c.n_epochs):
-            perm = torch.from_numpy(self.rng.permutation(B))
-            # one gather per tensor and epoch; each minibatch is then a slice (a view)
-            s = {k: batch[k].index_select(0, perm) for k in keys}
-            s_rows = None if rows is None else rows.index_select(0, perm)
-            for start in range(0, B, c.batch_size):
-                mb = slice(start, start + c.batch_size)
-                yield Minibatch(s["obs"][mb], s["actions"][mb], s["logprobs"][mb],
-                                neg_normalized(s["advantages"][mb]), s["returns"][mb],
-                                s["values"][mb] if value_clip else None,
-                                None if s_rows is None else s_rows[mb],
-                                s["bias"][mb] if "bias" in s else None)
-
-    def _closed_form_layers(self) -> tuple[list[nn.Linear], list[nn.Linear]] | None:
-        """The actor's and critic's layers when :mod:`~shire_dsl.ppo.backprop` can run
-        their backward and they hold every parameter, else None (autograd)."""
-        actor, critic = (backprop.closed_form_layers(net) for net in
-                         (self.policy.actor, self.policy.critic))
-        if actor is None or critic is None:
-            return None
-        covered = {id(p) for layer in actor + critic for p in (layer.weight, layer.bias)}
-        return (actor, critic) if covered == {id(p) for p in self.policy.parameters()} else None
-
     def _minibatch_step(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
                         entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
         """One gradient step; its loss terms and log-ratios (None: stopped at target KL)."""
-        c, policy = self.config, self.policy
-        # an auxiliary loss without a closed-form gradient takes the autograd path
-        fused = self._fused and (mb.rows is None or hasattr(self.intuition.aux, "loss_grad"))
-        if fused and self._layers is not None:
-            return self._closed_form_step(mb, clip, coefs, entropy_grad)
-        out, value = policy.actor_out(mb.obs, mb.bias), policy.value(mb.obs)
-        loss = self._fused_loss if fused else self._autograd_loss
-        total, stacked, logratio = loss(mb, out, value, clip, coefs, entropy_grad)
-        if self._stop_at_kl(logratio):
+        step = self.loss.gradient(mb, clip, coefs, entropy_grad)  # into self.flat_grad
+        if step is None:
             return None
-        self.flat_grad.zero_()
-        total.backward()
-        clip_grad_norm_(self.flat_grad, c.max_grad_norm)
-        self.optimizer.step()
-        return stacked, logratio
-
-    def _closed_form_step(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
-                          entropy_grad: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """:meth:`_minibatch_step` without autograd: the networks' forward keeps what their
-        backward needs, the head gives the gradient at the logits and the value, and
-        :func:`~shire_dsl.ppo.backprop.backward` writes every parameter's gradient (all of
-        them: no zeroing). Autograd's numbers to the last bit."""
-        actor, critic = self._layers
-        with torch.no_grad():
-            out, actor_acts = backprop.forward(actor, mb.obs)
-            if mb.bias is not None:  # a constant on the logits: the same gradient at them
-                out = out + mb.bias
-            value, critic_acts = backprop.forward(critic, mb.obs)
-            _, stacked, logratio, d_logits, d_value = head_and_grad(
-                out, value.squeeze(-1), self._head_inputs(mb, clip, coefs, entropy_grad))
-            if self._stop_at_kl(logratio):
-                return None
-            backprop.backward(actor, actor_acts, d_logits)
-            backprop.backward(critic, critic_acts, d_value.unsqueeze(-1))
         clip_grad_norm_(self.flat_grad, self.config.max_grad_norm)
         self.optimizer.step()
-        return stacked, logratio
-
-    def _stop_at_kl(self, logratio: torch.Tensor) -> bool:
-        """Whether the minibatch's approximate KL passes 1.5 x target_kl (stop the update)."""
-        target = self.config.target_kl
-        if target is None:
-            return False
-        with torch.no_grad():
-            approx_kl = ((logratio.exp() - 1.0) - logratio).mean().item()
-        return approx_kl > 1.5 * target
-
-    def _head_inputs(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
-                     entropy_grad: bool) -> HeadInputs:
-        c = self.config
-        return HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values,
-                          c.value_clip, clip, coefs, entropy_grad, mb.rows,
-                          None if mb.rows is None else self.intuition.aux.loss_grad,
-                          not c.intuition_detach)
-
-    def _fused_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
-                    coefs: torch.Tensor, entropy_grad: bool):
-        """The loss of the policy's ``out`` and ``value`` as one
-        :class:`~shire_dsl.ppo.head.DiscreteHead` (closed-form gradient)."""
-        return DiscreteHead.apply(out, value, self._head_inputs(mb, clip, coefs, entropy_grad))
-
-    def _autograd_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
-                       coefs: torch.Tensor, entropy_grad: bool):
-        """The loss as plain autograd operations: (terms @ coefs, terms, log-ratios)."""
-        c, policy = self.config, self.policy
-        new_logp, entropy, log_probs, probs = policy.log_prob_entropy(
-            out, mb.actions, entropy_grad, want_probs=mb.rows is not None)
-        logratio = new_logp - mb.old_logp
-        ratio = logratio.exp()
-        # the clipped surrogate, as a loss: max(-A r, -A clip(r, 1 - eps, 1 + eps))
-        pg_loss = torch.max(mb.neg_adv * ratio,
-                            mb.neg_adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean()
-        if mb.old_values is not None:
-            v_clipped = mb.old_values + (value - mb.old_values).clamp(-c.value_clip, c.value_clip)
-            v_loss = torch.max((value - mb.returns).square(),
-                               (v_clipped - mb.returns).square()).mean()
-        else:
-            v_loss = (value - mb.returns).square().mean()
-        terms = [pg_loss, v_loss, entropy.mean()]
-        if mb.rows is not None:  # the intuition loss, on the current policy's outputs
-            output = (CategoricalOutput(log_probs, probs) if self.space.discrete_actions
-                      else GaussianOutput(out, policy.log_std.exp()))
-            with torch.set_grad_enabled(not c.intuition_detach):  # detach: same value, no gradient
-                terms.append(self.intuition.aux.loss(mb.rows, output))
-        stacked = torch.stack(terms)
-        return stacked @ coefs, stacked.detach(), logratio.detach()
+        return step
 
     def _update_metrics(self, batch: dict[str, torch.Tensor], losses: list[torch.Tensor],
                         logratios: list[torch.Tensor], clip: float, lr: float) -> dict[str, float]:

@@ -14,7 +14,7 @@ import torch
 import shire_dsl
 from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function, discrete_value_and_grad
 from shire_dsl.ppo import PPO, resolve_config, train
-from shire_dsl.ppo.algorithm import Minibatch
+from shire_dsl.ppo.losses import Minibatch, MinibatchLoss
 from shire_dsl.ppo.policy import OneHotLinear
 
 # (kind, margin, node sizes, env action -> configuration), one per row_kind (tests/guide)
@@ -48,18 +48,13 @@ class SpecLoss:
         return self.k.row_table.index_select(0, evidence)
 
 
-class Holder:  # what PPO reads of its intuition step: .aux
-    def __init__(self, aux):
-        self.aux = aux
-
-
 def _case(name: str | None, value_clip: float | None, detach: bool, n_actions: int = 2):
     cfg = resolve_config("CartPole-v1", overrides=dict(
         value_clip=value_clip, intuition_detach=detach, final_eval_episodes=0))
     aux = SpecLoss(name) if name else None
     n = aux.spec.n_actions if aux else n_actions
     ppo = PPO(cfg)
-    ppo.intuition = Holder(aux) if aux else None
+    loss = MinibatchLoss(cfg, ppo.policy, ppo.flat_grad, True, aux)
     g = torch.Generator().manual_seed(1)
     B = 96
     old_logits = 2 * torch.randn(B, n, generator=g)
@@ -72,10 +67,10 @@ def _case(name: str | None, value_clip: float | None, detach: bool, n_actions: i
     # logits near the old ones, so that some ratios fall inside the clip range and some out
     logits = old_logits + 0.3 * torch.randn(B, n, generator=g)
     value = mb.returns + torch.randn(B, generator=g)
-    return ppo, mb, logits, value
+    return loss, mb, logits, value
 
 
-def _loss_and_grads(fn, ppo, mb, logits, value, coefs, entropy_grad):
+def _loss_and_grads(fn, mb, logits, value, coefs, entropy_grad):
     leaf_l, leaf_v = logits.clone().requires_grad_(True), value.clone().requires_grad_(True)
     total, terms, logratio = fn(mb, leaf_l, leaf_v, 0.2, coefs, entropy_grad)
     (2.5 * total).backward()  # a scale on the incoming gradient reaches both
@@ -87,10 +82,10 @@ def _loss_and_grads(fn, ppo, mb, logits, value, coefs, entropy_grad):
 @pytest.mark.parametrize("name", [None, *FORMS])
 def test_fused_head_matches_autograd(name, value_clip, entropy_grad):
     for detach in ([False, True] if name else [False]):
-        ppo, mb, logits, value = _case(name, value_clip, detach)
+        loss, mb, logits, value = _case(name, value_clip, detach)
         coefs = torch.tensor([1.0, 0.5, -0.01 if entropy_grad else 0.0] + ([0.7] if name else []))
-        fused = _loss_and_grads(ppo._fused_loss, ppo, mb, logits, value, coefs, entropy_grad)
-        eager = _loss_and_grads(ppo._autograd_loss, ppo, mb, logits, value, coefs, entropy_grad)
+        fused = _loss_and_grads(loss.fused_loss, mb, logits, value, coefs, entropy_grad)
+        eager = _loss_and_grads(loss.autograd_loss, mb, logits, value, coefs, entropy_grad)
         for got, want in zip(fused, eager, strict=True):
             torch.testing.assert_close(got, want, rtol=0, atol=1e-6)
         ratio = (mb.old_logp - torch.log_softmax(logits, -1).gather(-1, mb.actions[:, None])[:, 0]).exp()
@@ -101,27 +96,27 @@ def test_fused_head_matches_autograd(name, value_clip, entropy_grad):
 def test_the_intuition_term_alone_matches_its_autograd_gradient():
     """With only the intuition's coefficient, the head's logit gradient is the intuition's."""
     for name in FORMS:
-        ppo, mb, logits, value = _case(name, None, False)
+        loss, mb, logits, value = _case(name, None, False)
         coefs = torch.tensor([0.0, 0.0, 0.0, 1.0])
-        fused = _loss_and_grads(ppo._fused_loss, ppo, mb, logits, value, coefs, False)
-        eager = _loss_and_grads(ppo._autograd_loss, ppo, mb, logits, value, coefs, False)
+        fused = _loss_and_grads(loss.fused_loss, mb, logits, value, coefs, False)
+        eager = _loss_and_grads(loss.autograd_loss, mb, logits, value, coefs, False)
         torch.testing.assert_close(fused[3], eager[3], rtol=0, atol=1e-6)
         assert fused[3].abs().max() > 1e-5, name
 
 
 def test_fused_update_is_the_default_for_discrete_actions_and_off_for_box():
-    assert PPO(resolve_config("CartPole-v1"))._fused
-    assert not PPO(resolve_config("CartPole-v1", overrides=dict(fused_update=False)))._fused
-    assert not PPO(resolve_config("Pendulum-v1"))._fused
+    assert PPO(resolve_config("CartPole-v1")).loss.fused
+    assert not PPO(resolve_config("CartPole-v1", overrides=dict(fused_update=False))).loss.fused
+    assert not PPO(resolve_config("Pendulum-v1")).loss.fused
 
 
 def test_the_networks_backward_runs_without_autograd_only_where_it_can():
     """A Categorical head, on Box or one-hot (Taxi) observations: no autograd in a step. Box
     actions and the autograd path keep autograd."""
-    assert PPO(resolve_config("CartPole-v1"))._layers is not None
-    assert PPO(resolve_config("Taxi-v4"))._layers is not None
-    assert PPO(resolve_config("CartPole-v1", overrides=dict(fused_update=False)))._layers is None
-    assert PPO(resolve_config("Pendulum-v1"))._layers is None
+    assert PPO(resolve_config("CartPole-v1")).loss.layers is not None
+    assert PPO(resolve_config("Taxi-v4")).loss.layers is not None
+    assert PPO(resolve_config("CartPole-v1", overrides=dict(fused_update=False))).loss.layers is None
+    assert PPO(resolve_config("Pendulum-v1")).loss.layers is None
 
 
 def test_a_taxi_training_without_autograd_is_the_autograd_training_bit_for_bit():
