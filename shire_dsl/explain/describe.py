@@ -7,6 +7,7 @@ import re
 
 from shire_dsl.compiler.ir import IntuitionIR
 from shire_dsl.lang.format import expr_text
+from shire_dsl.lang.guidance import format_guide
 from shire_dsl.lang.model import AbstractState, BoxActionMap
 
 
@@ -74,6 +75,7 @@ def graph_text(ir: IntuitionIR) -> str:
     margin = f" margin {_num(loss.margin)}" if loss.kind == "hinge" else ""
     out.append(f"loss: {loss.kind}{margin} weight {weights}, coef {_num(loss.coef)}, "
                f"schedule {schedule}")
+    out.append(f"guide: {format_guide(ck.guide) if ck.guide is not None else '(default)'}")
     out.append(f"sizes: {ir.n_evidence} evidence combinations x {ir.n_configs} action "
                "configurations")
     return "\n".join(out)

@@ -239,6 +239,32 @@ class LossDecl:
     option_spans: tuple[tuple[str, Span], ...] = field(default=(), compare=False, repr=False)
 
 
+@dataclass(frozen=True)
+class GuideOption:
+    """``beta 2``: one setting of a guidance mechanism (a plain number, sign included)."""
+
+    name: Ident
+    value: Number
+    span: Span = _span()
+
+
+@dataclass(frozen=True)
+class GuideTerm:
+    """``prior beta 2 floor 0.1``: a mechanism and the settings written for it."""
+
+    kind: Ident  # checked against lang.model.GUIDE_KINDS
+    options: tuple[GuideOption, ...] = ()
+    span: Span = _span()
+
+
+@dataclass(frozen=True)
+class GuideDecl:
+    """``guide prior beta 2 + rollin``: the mechanisms, joined by ``+``, as written."""
+
+    terms: tuple[GuideTerm, ...]
+    span: Span = _span()
+
+
 Item = (
     Description
     | ObserveIndex
@@ -249,6 +275,7 @@ Item = (
     | ActionsDiscrete
     | ActionsBox
     | LossDecl
+    | GuideDecl
 )
 
 

@@ -8,6 +8,7 @@ an error, so that one run reports all the mistakes the parse allows:
     net     parents, cycles, table sizes (before anything is enumerated), CPTs
     actions the action map
     loss    the loss clause
+    guide   the guide clause
 
 Nothing here evaluates user text as Python: expressions are walked as AST nodes,
 constants folded by ``functions.fold``. The parser has already held every expression to
@@ -24,7 +25,7 @@ from shire_dsl.lang.errors import ShireError
 from shire_dsl.lang.limits import BOM, read_source
 from shire_dsl.lang.model import CheckedIntuition
 from shire_dsl.lang.parser import parse
-from shire_dsl.lang.passes import actions, loss, net, scope, types
+from shire_dsl.lang.passes import actions, guide, loss, net, scope, types
 from shire_dsl.lang.passes.context import Context
 from shire_dsl.lang.passes.net import SUM_TOLERANCE
 
@@ -54,6 +55,7 @@ def _run(ctx: Context) -> CheckedIntuition | None:
         ctx.error("no nodes", tree.end_span,
                   "declare at least one node with a CPT: node NAME {a, b} given STATE { ... }")
     loss_spec = loss.run(ctx, decls.losses[0] if decls.losses else None, action_nodes)
+    guide_spec = guide.run(ctx, decls.guides[0] if decls.guides else None)
     _unused(ctx)
 
     if ctx.has_errors or env is None or action_map is None or nodes is None:
@@ -70,6 +72,7 @@ def _run(ctx: Context) -> CheckedIntuition | None:
         action_nodes=action_nodes,
         action_map=action_map,
         loss=loss_spec,
+        guide=guide_spec,
         file=ctx.file,
         source=ctx.source,
         tree=tree,

@@ -146,7 +146,15 @@ def _item(item: ast.Item) -> list[_Line]:
             parts.append(" ".join([f"trust {item.trust}", *(
                 f"{t.key} {expr_text(t.value)}" for t in item.trust_settings)]))
         return [_Line(at, 1, " ".join(parts))]
+    if isinstance(item, ast.GuideDecl):
+        return [_Line(at, 1, f"guide {guide_text(item)}")]
     raise AssertionError(item)  # pragma: no cover
+
+
+def guide_text(decl: ast.GuideDecl) -> str:
+    """A guide clause after its keyword, as written: ``prior beta 2.0 + rollin``."""
+    return " + ".join(" ".join([t.kind.name, *(f"{o.name.name} {o.value.text}" for o in t.options)])
+                      for t in decl.terms)
 
 
 def _state(item: ast.StateDecl) -> list[_Line]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from shire_dsl.lang import ast, radix
@@ -107,6 +108,90 @@ TRUST_KINDS: tuple[str, ...] = ("off", "advantage", "gated", "critic", "returns"
 
 
 @dataclass(frozen=True)
+class GuideSetting:
+    """One setting of a guidance mechanism: its name, its default and the values it admits
+    (``low`` and ``high`` included unless marked open)."""
+
+    name: str
+    default: float
+    low: float
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    integer: bool = False  # a whole number (a count of env steps)
+
+    def admits(self, value: float) -> bool:
+        if not math.isfinite(value) or (self.integer and not float(value).is_integer()):
+            return False
+        above = value > self.low if self.low_open else value >= self.low
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
+
+    @property
+    def range_text(self) -> str:
+        """The admitted values as the docs write them: ``0 < floor <= 1``."""
+        if math.isinf(self.high):
+            text = f"{self.name} {'>' if self.low_open else '>='} {self.low:g}"
+        else:
+            text = (f"{self.low:g} {'<' if self.low_open else '<='} {self.name} "
+                    f"{'<' if self.high_open else '<='} {self.high:g}")
+        return text + (", a whole number" if self.integer else "")
+
+
+# The guidance mechanisms, the one list: each kind and its settings, in canonical order
+# (the grammar reads a kind and its settings as names, the guide pass checks them against
+# this; docs/language.md says what each does). hinge: the loss clause's pull, nothing of
+# its own; prior: policy = softmax(f(s) + beta log((1 - floor) q + floor / |A|)); rollin:
+# the intuition acts for the first steps of a share of the episodes, each step continuing
+# the roll-in with probability `continue` (JSRL); shaping: the intuition's value as a
+# reward term, mixed by lambda rising to 1 over `rise` env steps (HuRL); off: no guidance.
+GUIDE_OFF = "off"
+GUIDE_KINDS: Mapping[str, tuple[GuideSetting, ...]] = MappingProxyType({
+    "hinge": (),
+    "prior": (GuideSetting("beta", 1.0, 0.0, low_open=True),
+              GuideSetting("floor", 0.1, 0.0, 1.0, low_open=True)),
+    "rollin": (GuideSetting("share", 0.3, 0.0, 1.0, high_open=True),
+               GuideSetting("continue", 0.97, 0.0, 1.0, high_open=True)),
+    "shaping": (GuideSetting("lambda", 0.9, 0.0, 1.0),
+                GuideSetting("rise", 100000.0, 0.0, low_open=True, integer=True)),
+    GUIDE_OFF: (),
+})
+
+
+@dataclass(frozen=True)
+class GuidePart:
+    """One mechanism of a guide clause, with every setting (those not written at their
+    defaults), in ``GUIDE_KINDS[kind]``'s order."""
+
+    kind: str  # one of GUIDE_KINDS
+    settings: tuple[tuple[str, float], ...] = ()
+    span: Span = field(default=NOWHERE, compare=False)
+
+    def setting(self, name: str) -> float:
+        for key, value in self.settings:
+            if key == name:
+                return value
+        raise KeyError(f"guide {self.kind} has no setting {name!r}")
+
+
+@dataclass(frozen=True)
+class GuideSpec:
+    """How the intuition guides training: one or more mechanisms, combined, in
+    ``GUIDE_KINDS``' order (a combination does not depend on the order written)."""
+
+    parts: tuple[GuidePart, ...]
+    span: Span = field(default=NOWHERE, compare=False)
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        return tuple(p.kind for p in self.parts)
+
+    def part(self, kind: str) -> GuidePart | None:
+        """The mechanism ``kind``, or None if the clause does not name it."""
+        return next((p for p in self.parts if p.kind == kind), None)
+
+
+@dataclass(frozen=True)
 class LossSpec:
     kind: str = "hinge"  # "hinge" | "cross_entropy"
     margin: float = 1.0
@@ -134,6 +219,8 @@ class CheckedIntuition:
     action_nodes: tuple[str, ...]  # declaration order; configurations enumerate these
     action_map: DiscreteActionMap | BoxActionMap
     loss: LossSpec
+    # The guide clause; None: the file names none, and the trainer's default applies.
+    guide: GuideSpec | None = None
     file: str = "<input>"
     source: str = field(default="", repr=False, compare=False)
     tree: ast.IntuitionFile | None = field(default=None, repr=False, compare=False)

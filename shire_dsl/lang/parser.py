@@ -45,6 +45,7 @@ def _lark() -> Lark:
     return Lark.open(
         "grammar.lark",
         rel_to=__file__,
+        start=["start", "guide_text"],
         parser="lalr",
         strict=True,
         propagate_positions=True,
@@ -290,6 +291,26 @@ class _ToAst(Transformer_NonRecursive):
     def trust_rate(self, meta, children):
         return ast.TrustSetting("rate", children[0], _meta_span(meta))
 
+    def guide_decl(self, meta, children):
+        return ast.GuideDecl(tuple(children), _meta_span(meta))
+
+    guide_text = guide_decl
+
+    def guide_term(self, meta, children):
+        kind, *options = children
+        return ast.GuideTerm(_ident(kind), tuple(options), _meta_span(meta))
+
+    def guide_option(self, meta, children):
+        name, value = children
+        return ast.GuideOption(_ident(name), value, _meta_span(meta))
+
+    def guide_number(self, meta, children):
+        return _number(children[0])
+
+    def guide_negative(self, meta, children):
+        tok = children[0]
+        return ast.Number(-float(str(tok)), f"-{tok}", _meta_span(meta))
+
     # expressions
     def or_op(self, meta, children):
         return ast.Binary("or", children[0], children[1], _meta_span(meta))
@@ -376,6 +397,16 @@ def parse_with_comments(text: str, file: str = "<input>"
     return tree, tuple(Comment(t.line, t.column, str(t).rstrip()) for t in collected)
 
 
+def parse_guide(text: str, file: str = "<guide>") -> ast.GuideDecl:
+    """Parse the text of a guide clause after the keyword, ``prior beta 2 + rollin``
+    (as ``--set guide=...`` gives it); columns in errors count in ``text``."""
+    try:
+        tree = _lark().parse(text, start="guide_text")
+    except UnexpectedInput as exc:
+        raise ShireError([syntax_diagnostic(exc, text, _lark().terminals).with_file(file, text)]) from None
+    return _ToAst().transform(tree)
+
+
 def parse(text: str, file: str = "<input>") -> ast.IntuitionFile:
     """Parse ``text``; raise ``ShireError`` (with file, line and column) on any syntax error.
 
@@ -392,7 +423,7 @@ def parse(text: str, file: str = "<input>") -> ast.IntuitionFile:
             'an .intuit file holds one block: intuition NAME for "Env-v1" { ... }',
             file=file, source=text)])
     try:
-        tree = _lark().parse(text)
+        tree = _lark().parse(text, start="start")
     except UnexpectedInput as exc:
         raise ShireError([syntax_diagnostic(exc, text, _lark().terminals).with_file(file, text)]) from None
     try:

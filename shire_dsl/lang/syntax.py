@@ -82,6 +82,8 @@ def _syntax_hint(exc: UnexpectedToken) -> str | None:
         return "a CPT row is written `(state, ...): p1, p2, ...`"
     if (str(tok) == "=" and "COMP_OP" in expected) or (str(tok) == "=" and "RPAR" in expected):
         return "use '==' to compare"
+    if expected == {"NUMBER", "MINUS"}:  # only a guide setting's value is a bare number
+        return "a guide setting is a name and a number, such as `beta 2` (no '=')"
     if tok.type == "NUMBER" and "NAME" in expected:
         return "a name is expected here; names start with a letter or '_'"
     return None

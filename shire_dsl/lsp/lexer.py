@@ -38,9 +38,10 @@ class IntuitLexer(RegexLexer):
             (rf"(intuition|state|node)(\s+)({_NAME})", bygroups(Keyword.Declaration, Whitespace, Name.Class)),
             (rf"(let)(\s+)({_NAME})", bygroups(Keyword.Declaration, Whitespace, Name.Variable)),
             (r"observe\b", Keyword.Declaration),
+            # a call before the keywords: `floor(x)` is the function, `floor 0.1` a guide setting
+            (words(_FUNCTIONS, suffix=r"\b(?=\s*\()"), Name.Builtin),
             (words(_KEYWORDS, suffix=r"\b"), Keyword),
             (r"obs\b", Name.Builtin.Pseudo),
-            (words(_FUNCTIONS, suffix=r"\b(?=\s*\()"), Name.Builtin),
             (words(_CONSTANTS, suffix=r"\b"), Name.Constant),
             (_NAME, Name),
             (r"([0-9]+\.[0-9]*|\.[0-9]+|[0-9]+[eE][+-]?[0-9]+)([eE][+-]?[0-9]+)?", Number.Float),

@@ -1,7 +1,8 @@
 """The words an editor highlights, read from the language's own definitions.
 
 Keywords are the quoted literals of ``lang/grammar.lark`` (``"state"``, ``"threshold"``,
-the loss, schedule and trust kinds ...), functions and constants are those of
+the loss, schedule and trust kinds ...) and the guide clause's words (``lang/model.py``
+``GUIDE_KINDS``), functions and constants are those of
 ``lang/functions.py``; the Pygments lexer uses these sets, and a test holds the TextMate
 grammar of ``editors/vscode`` to them.
 """
@@ -20,10 +21,19 @@ OBS = "obs"  # the raw observation
 
 @functools.cache
 def keywords() -> frozenset[str]:
-    """Every word the grammar spells out (``obs`` aside)."""
+    """Every word the grammar spells out (``obs`` aside), and the guide clause's words."""
     text = resources.files("shire_dsl.lang").joinpath("grammar.lark").read_text(encoding="utf-8")
     code = "\n".join(line.split("//", 1)[0] for line in text.splitlines())  # comments out
-    return frozenset(re.findall(r'"([A-Za-z_]+)"', code)) - {OBS}
+    return (frozenset(re.findall(r'"([A-Za-z_]+)"', code)) - {OBS}) | guide_words()
+
+
+@functools.cache
+def guide_words() -> frozenset[str]:
+    """The guide clause's mechanisms and settings: names to the grammar, words to a reader
+    (``floor`` is a function too: followed by ``(`` it is highlighted as one)."""
+    from shire_dsl.lang.model import GUIDE_KINDS
+
+    return frozenset(GUIDE_KINDS) | {s.name for settings in GUIDE_KINDS.values() for s in settings}
 
 
 @functools.cache

@@ -18,7 +18,7 @@ def _parse_all(lark) -> list:
         comments: list = []
         token = parser._COMMENTS.set(comments)
         try:
-            tree = lark.parse(path.read_text(encoding="utf-8"))
+            tree = lark.parse(path.read_text(encoding="utf-8"), start="start")
         finally:
             parser._COMMENTS.reset(token)
         out.append((tree, [(c.line, c.column, str(c)) for c in comments]))

@@ -52,6 +52,18 @@ def test_keywords_are_the_grammar_s_words():
     assert "obs" not in words.keywords()
 
 
+def test_the_guide_clause_s_words_are_keywords_and_floor_stays_a_function():
+    from shire_dsl.lang.model import GUIDE_KINDS
+
+    assert {"guide", *GUIDE_KINDS, "beta", "floor", "share", "continue", "lambda", "rise"} <= (
+        words.keywords())
+    src = "let f = floor(x)\nguide prior beta 2 floor 0.1 + rollin share 0.3\n"
+    tokens = [(t, v) for t, v in IntuitLexer().get_tokens(src) if v.strip()]
+    assert tokens[3] == (Name.Builtin, "floor")
+    assert [v for t, v in tokens[7:] if t is Keyword] == [
+        "guide", "prior", "beta", "floor", "rollin", "share"]
+
+
 def test_the_entry_point_names_the_lexer():
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
     assert pyproject["project"]["entry-points"]["pygments.lexers"] == {

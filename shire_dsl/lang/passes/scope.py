@@ -31,6 +31,7 @@ class Declarations:
     nodes: list[ast.NodeDecl] = field(default_factory=list)
     actions: list[ast.ActionsDiscrete | ast.ActionsBox] = field(default_factory=list)
     losses: list[ast.LossDecl] = field(default_factory=list)
+    guides: list[ast.GuideDecl] = field(default_factory=list)
     declared: set[int] = field(default_factory=set)  # id() of lets/states declared once
     state_names: dict[int, tuple[str, ...]] = field(default_factory=dict)  # id(StateDecl)
 
@@ -73,10 +74,15 @@ def run(ctx: Context) -> Declarations:
             out.actions.append(item)
         elif isinstance(item, ast.LossDecl):
             out.losses.append(item)
+        elif isinstance(item, ast.GuideDecl):
+            out.guides.append(item)
     for extra in out.actions[1:]:
         ctx.error("a second actions block", extra.span, "an intuition has one actions block")
     for extra in out.losses[1:]:
         ctx.error("a second loss clause", extra.span, "an intuition has one loss clause")
+    for extra in out.guides[1:]:
+        ctx.error("a second guide clause", extra.span,
+                  "an intuition has one guide clause; combine mechanisms in it with '+'")
     return out
 
 
