@@ -38,6 +38,19 @@ def _classes() -> dict[str, type[Mechanism]]:
 
 
 MECHANISMS: tuple[str, ...] = ("hinge", "prior", "rollin", "shaping")
+# What a run guides with when neither --set guide=... nor the file's guide clause says.
+DEFAULT_GUIDE = "hinge"
+
+
+def guide_text(config_guide: str | None, intuition: Any) -> str:
+    """The run's guide: the config's (``--set guide=...``), else the file's guide clause,
+    else :data:`DEFAULT_GUIDE`; in canonical text."""
+    from shire_dsl.lang.guidance import format_guide, parse_guide_text
+
+    if config_guide is not None:
+        return format_guide(parse_guide_text(config_guide, "guide"))
+    spec = getattr(getattr(intuition, "checked", None), "guide", None)
+    return format_guide(spec) if spec is not None else DEFAULT_GUIDE
 
 
 def format_parts(parts: Sequence[tuple[str, dict[str, float]]]) -> str:
@@ -51,7 +64,7 @@ def format_parts(parts: Sequence[tuple[str, dict[str, float]]]) -> str:
 def resolve_parts(text: str) -> list[tuple[str, dict[str, float]]]:
     """The guide's text as (kind, settings with defaults filled) pairs; ``[]`` for ``off``.
     Raises ValueError naming the text for bad input (the language's own checker)."""
-    from shire_dsl.lang.guide import parse_guide_text
+    from shire_dsl.lang.guidance import parse_guide_text
 
     spec = parse_guide_text(text)
     return [(p.kind, dict(p.settings)) for p in spec.parts if p.kind != "off"]

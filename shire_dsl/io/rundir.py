@@ -25,6 +25,7 @@ METRICS_FILE = "metrics.csv"
 TRUST_FILE = "trust.csv"  # per update: the trust of every evidence row (runs with trust)
 RESULT_FILE = "result.json"
 CHECKPOINT_FILE = "checkpoint.pt"
+BEST_FILE = "best.pt"  # the best confirmed greedy policy (ppo/solve.py's GreedyCheck)
 PACKED_SUFFIX = ".gz"  # metrics.csv / trust.csv as a packed grid keeps them
 
 

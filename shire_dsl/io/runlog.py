@@ -20,7 +20,7 @@ from typing import Any
 
 import torch
 
-from shire_dsl.io.fsio import AppendFile, write_atomic
+from shire_dsl.io.fsio import AppendFile, DamagedFile, write_atomic
 from shire_dsl.io.rundir import (  # noqa: F401 - re-exported: the trainer writes these files
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -38,6 +38,8 @@ METRICS_COLUMNS = (
     "policy_loss", "value_loss", "entropy", "intuition_loss", "intuition_coef",
     "agreement", "trust_mean", "intuition_return", "random_return", "approx_kl", "clip_frac",
     "explained_var", "learning_rate", "sps",
+    # the greedy check's mean where one ran; the guide's mechanisms (guide/mechanism.py)
+    "greedy_return", "prior_overruled", "rollin_share", "shaping_lambda",
 )
 # Columns that depend on the clock; everything else is a function of seed and config.
 TIMING_COLUMNS = ("wall_s", "sps")
@@ -71,8 +73,23 @@ def save_checkpoint(path: Path, state: dict) -> None:
 
 
 def load_checkpoint(path: Path) -> dict:
-    # weights_only: a checkpoint holds tensors and plain Python values, never code.
-    return torch.load(path, map_location="cpu", weights_only=True)
+    """A checkpoint written by :func:`save_checkpoint`; every reader of one comes here, so
+    that a checkpoint cut short (a killed copy) is said once, in the same words, as
+    :class:`~shire_dsl.io.fsio.DamagedFile`. An absent one is FileNotFoundError: the callers
+    say "no checkpoint yet" themselves."""
+    import pickle
+
+    try:
+        # weights_only: a checkpoint holds tensors and plain Python values, never code.
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise
+    except (OSError, RuntimeError, EOFError, pickle.UnpicklingError, ValueError):
+        state = None  # torch says "[Errno 22]" or "failed finding central directory": not news
+    if not isinstance(state, dict):
+        raise DamagedFile(path, "a torch checkpoint", "copy it again from where the run trained, "
+                          "or train the run again")
+    return state
 
 
 class MetricsWriter:

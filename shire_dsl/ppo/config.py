@@ -103,6 +103,11 @@ class PPOConfig(BaseModel):
     # return to the solved return (0: any teacher clearly better than random)
     intuition_trust_competence: float | None = Field(None, ge=0)
 
+    # Guidance: how the intuition acts on training (None: the file's guide clause, else the
+    # default), as the language writes it: "hinge", "prior beta 1 floor 0.1", "rollin share
+    # 0.3", "shaping", "prior + rollin", "off" (guide/mechanisms.py, docs/language.md)
+    guide: str | None = None
+
     # Solved-state protocol
     solved_reward: float | None = Field(
         None, description="None: the SSR table's value, else the env spec's reward_threshold")
@@ -114,6 +119,17 @@ class PPOConfig(BaseModel):
         10, ge=1, description="new training episodes before re-checking after a failed check"
     )
     stop_on_solve: bool = False
+    # The greedy check (the paper's "solved": the greedy policy averages the solved return over
+    # solve_eval_episodes evaluation episodes): every greedy_every env steps, greedy_episodes
+    # greedy episodes on their own envs; a pass is confirmed on solve_eval_episodes. Its steps
+    # are not training steps (as in the RL Zoo's EvalCallback); result.json reports them.
+    greedy_every: int | None = Field(
+        None, ge=0, description="env steps between greedy checks; None: about 2% of the "
+        "budget in whole rollouts; 0: no greedy checks")
+    greedy_episodes: int = Field(5, ge=1)
+    solve_stop: Literal["both", "greedy", "trigger"] = Field(
+        "both", description="with stop_on_solve, which solves end the run: both protocols' "
+        "(so that both columns are known), the greedy check's, or the trigger's")
     eval_deterministic: bool = True
     final_eval_episodes: int = Field(100, ge=0)
 
@@ -134,6 +150,21 @@ class PPOConfig(BaseModel):
     def _positive_layers(cls, v: tuple[int, ...]) -> tuple[int, ...]:
         if any(h < 1 for h in v):
             raise ValueError("every layer size must be >= 1")
+        return v
+
+    @field_validator("guide")
+    @classmethod
+    def _guide(cls, v: str | None) -> str | None:
+        if v is not None:
+            from shire_dsl.lang.errors import ShireError
+            from shire_dsl.lang.guidance import format_guide, parse_guide_text
+
+            try:
+                return format_guide(parse_guide_text(v, "guide"))
+            except ShireError as exc:
+                d = exc.diagnostics[0]
+                hint = f" ({d.hint})" if getattr(d, "hint", None) else ""
+                raise ValueError(f"{d.message} at column {d.span.column}{hint}") from None
         return v
 
     @field_validator("intuition_schedule")
@@ -173,6 +204,17 @@ class PPOConfig(BaseModel):
             return None
         return (f"{self.total_steps:,} steps \u2192 {self.steps_run:,}: whole rollouts of "
                 f"{self.num_envs} \u00d7 {self.num_steps:,}")
+
+    @property
+    def greedy_interval(self) -> int:
+        """Env steps between greedy checks (0: none): ``greedy_every``, or about 2 % of the
+        budget, in whole rollouts."""
+        every = self.greedy_every
+        if every is None:
+            every = self.steps_run // 50
+        if every == 0:
+            return 0
+        return max(1, round(every / self.rollout_size)) * self.rollout_size
 
     @property
     def resolved_solved_reward(self) -> float | None:

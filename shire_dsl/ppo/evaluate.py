@@ -61,6 +61,7 @@ class EvalResult:
     episodes: int
     returns: tuple[float, ...]
     recorded: tuple[Episode, ...] = ()  # the episodes, with record=True
+    steps: int = 0  # env steps the envs took (every env, its quota's episodes and beyond)
 
     def as_dict(self) -> dict:
         return {"mean": self.mean, "std": self.std, "episodes": self.episodes}
@@ -97,6 +98,7 @@ def evaluate(
         done_count = np.zeros(n, np.int64)
         ep_ret = np.zeros(n, np.float64)
         returns: list[list[float]] = [[] for _ in range(n)]
+        steps = 0
         while (done_count < quota).any():
             x = obs if discrete_obs else obs_norm(obs.astype(np.float32))
             if deterministic:
@@ -107,6 +109,7 @@ def evaluate(
                     act = np.clip(act, low, high)
             before = obs.copy() if rec else obs  # copy=False envs: step() overwrites obs
             obs, reward, term, trunc, info = envs.step(act)
+            steps += n
             ep_ret += reward
             for i in range(n) if rec else ():
                 if done_count[i] < quota[i]:
@@ -123,4 +126,4 @@ def evaluate(
     flat = tuple(r for env_returns in returns for r in env_returns)
     arr = np.asarray(flat)
     return EvalResult(float(arr.mean()), float(arr.std()), len(flat), flat,
-                      rec.episodes() if rec else ())
+                      rec.episodes() if rec else (), steps)

@@ -22,19 +22,22 @@ from shire_dsl.guide.auxiliary import (
     format_schedule,
     parse_schedule,
 )
+from shire_dsl.guide.mechanism import Guide, StartContext
 from shire_dsl.guide.probe import probe_seed
 from shire_dsl.guide.step import IntuitionStep
 from shire_dsl.io import runlog
+from shire_dsl.io.rundir import BEST_FILE
 from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import PPOConfig, config_to_toml
 from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
-from shire_dsl.ppo.solve import Solve
+from shire_dsl.ppo.solve import GreedyCheck, Solve
 
 CHECKPOINT_FORMAT = 1
 
-__all__ = ["Run", "TrainOutput", "eval_seed", "intuition_step", "resolve_intuition", "train"]
+__all__ = ["Run", "TrainOutput", "eval_seed", "intuition_step", "resolve_intuition", "run_guide",
+           "train"]
 
 
 def resolve_intuition(config: PPOConfig, aux: AuxiliaryLoss | None) -> tuple[PPOConfig, CoefSchedule | None]:
@@ -92,6 +95,26 @@ def intuition_step(config: PPOConfig, aux: AuxiliaryLoss | None
     return config, IntuitionStep(aux, schedule, trust)
 
 
+def run_guide(config: PPOConfig, aux: AuxiliaryLoss | None) -> tuple[PPOConfig, Guide | None]:
+    """The run's guide (None without aux, or for ``guide off``) and the config that says what
+    ran: the guide's canonical text, and the hinge's coefficient, schedule and trust where the
+    guide pulls (a guide without the hinge builds no trust)."""
+    if aux is None:
+        config, _ = resolve_intuition(config, aux)
+        return config, None
+    from shire_dsl.guide.mechanisms import build_guide, guide_text, resolve_parts
+
+    text = guide_text(config.guide, aux)
+    parts = resolve_parts(text)
+    config = config.model_copy(update={"guide": text})
+    if any(kind == "hinge" for kind, _ in parts):
+        config, step = intuition_step(config, aux)
+    else:
+        config, _ = resolve_intuition(config, aux)
+        config, step = config.model_copy(update={"intuition_trust": "off"}), None
+    return config, build_guide(parts, aux, step)
+
+
 @dataclass
 class TrainOutput:
     """What :func:`train` returns: the result (as in result.json), the metrics rows, and
@@ -111,17 +134,27 @@ class Run:
     ``algorithm``: the PPO class the run drives (a subclass may change a part of it)."""
 
     algorithm: type[PPO] = PPO
+    # Set by request_stop(): the update in progress finishes, checkpoints, and run() raises
+    # KeyboardInterrupt (the CLI's first Ctrl-C). loggers: more mirrors of the metrics rows
+    # (runlog.WandbLog), which their owner opens, finishes and closes.
+    stop_requested = False
+    loggers: tuple[Any, ...] = ()
+
+    def request_stop(self) -> None:
+        """Stop after the update in progress, with a checkpoint, so the run resumes there."""
+        self.stop_requested = True
 
     def __init__(self, config: PPOConfig, aux: AuxiliaryLoss | None = None,
                  run_dir: str | Path | None = None, resume: bool = False,
                  progress: bool = False, stream=None) -> None:
-        config, step = intuition_step(config, aux)
+        config, guide = run_guide(config, aux)
         self.config = config
         self.aux = aux
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.progress = runlog.Progress(config.steps_run, progress, stream)
-        self.ppo = self.algorithm(config, step)
+        self.ppo = self.algorithm(config, guide)
         self.solve = Solve(config)
+        self.greedy = GreedyCheck(config)
         self.metrics: list[dict[str, Any]] = []
         self.wall_offset = 0.0
         self.writer = self.tb = self.trust_writer = None
@@ -169,13 +202,16 @@ class Run:
         """Everything needed to continue: the algorithm's state, the solve protocol's, the
         wall time so far."""
         return {"format": CHECKPOINT_FORMAT, "wall_s": self._wall(),
-                "solve": self.solve.state_dict(), **self.ppo.state_dict()}
+                "solve": self.solve.state_dict(), "greedy": self.greedy.state_dict(),
+                **self.ppo.state_dict()}
 
     def _restore(self, state: dict) -> None:
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"unsupported checkpoint format {state.get('format')!r}")
         self.ppo.load_state_dict(state)
         self.solve.load_state_dict(state["solve"])
+        if "greedy" in state:
+            self.greedy.load_state_dict(state["greedy"])
         self.wall_offset = float(state["wall_s"])
 
     def _save_checkpoint(self) -> None:
@@ -193,10 +229,14 @@ class Run:
         """Before the first update, a trust that judges the intuition as a policy measures it
         on separately seeded envs; those steps count, in the run's steps and its budget."""
         c, p = self.config, self.ppo
-        if p.intuition is None or p.update_idx:
+        if p.guide is None or p.update_idx:
             return
-        steps = p.intuition.measure(probe_seed(c.seed), c.steps_run, c.env_kwargs,
-                                    c.resolved_solved_reward)
+        steps = 0
+        if p.intuition is not None:
+            steps += p.intuition.measure(probe_seed(c.seed), c.steps_run, c.env_kwargs,
+                                         c.resolved_solved_reward)
+        steps += p.guide.start(StartContext(c.seed, c.steps_run, c.env_id, dict(c.env_kwargs),
+                                            c.gamma, c.resolved_solved_reward))
         if steps:
             p.global_step += steps
             self.progress.message(f"measured the intuition in {steps:,} env steps (counted)")
@@ -216,21 +256,25 @@ class Run:
         self._measure_intuition()
         session_start_step = p.global_step
         try:  # the budget counts every env step, the intuition's measurement included
-            while p.update_idx < c.num_updates and not self.solve.stop and self._room():
+            while p.update_idx < c.num_updates and not self._solved_stop() and self._room():
                 row = p.iterate()
                 row.update(wall_s=self._wall(), sps=(p.global_step - session_start_step)
                            / max(1e-9, time.perf_counter() - self._t0))
                 if p.intuition is None:
                     row.update(intuition_coef=None, trust_mean=None, intuition_return=None,
                                random_return=None)
+                greedy_note, row["greedy_return"] = self.greedy.check(p, self._wall())
                 self._log(row)
-                note = self.solve.check(p, self._wall())
-                if note:
-                    self.progress.message(note)
+                for note in (greedy_note, self.solve.check(p, self._wall())):
+                    if note:
+                        self.progress.message(note)
                 self.progress.update(p.global_step, row["sps"], row["ep_return_mean"])
-                last = p.update_idx >= c.num_updates or self.solve.stop or not self._room()
+                last = p.update_idx >= c.num_updates or self._solved_stop() or not self._room()
                 if last or (c.checkpoint_every and p.update_idx % c.checkpoint_every == 0):
                     self._save_checkpoint()
+                if self.stop_requested:  # this update is whole: keep it, then stop
+                    self._save_checkpoint()
+                    raise KeyboardInterrupt
             result = self._finish()
         finally:
             self.progress.close()
@@ -239,6 +283,18 @@ class Run:
                 if log is not None:
                     log.close()
         return TrainOutput(result, self.metrics, p.policy, p.obs_norm, c, self.run_dir)
+
+    def _solved_stop(self) -> bool:
+        """Whether ``stop_on_solve`` ends the run here: once the protocols ``solve_stop``
+        names have solved (a protocol that cannot run, such as a greedy check turned off,
+        is not waited for)."""
+        c = self.config
+        if not c.stop_on_solve:
+            return False
+        trigger = self.solve.state.solved
+        greedy = self.greedy.state.solved or not self.greedy.enabled
+        return {"both": trigger and greedy, "greedy": greedy if self.greedy.enabled else trigger,
+                "trigger": trigger}[c.solve_stop]
 
     def _log(self, row: dict[str, Any]) -> None:
         self.metrics.append(row)
@@ -249,6 +305,8 @@ class Run:
             self.trust_writer.write({"update": row["update"], "steps": row["steps"], **values})
         if self.tb is not None:
             self.tb.write(row)
+        for log in self.loggers:
+            log.write(row)
 
     def _finish(self) -> dict[str, Any]:
         c, p = self.config, self.ppo
@@ -265,7 +323,10 @@ class Run:
             "intuition_coef": c.intuition_coef if guided else None,
             "intuition_schedule": c.intuition_schedule if guided else None,
             "intuition_detach": c.intuition_detach if guided else None,
+            "guide": c.guide if guided else None,
+            "guide_report": p.guide.report() if p.guide is not None else None,
             **self.solve.result(),
+            **self.greedy.result(),
             "total_steps": p.global_step,
             "updates": p.update_idx,
             "wall_s": self._wall(),
@@ -273,6 +334,8 @@ class Run:
             "intuition_trust": (p.intuition.report() if p.intuition is not None else None),
         }
         if self.run_dir is not None:
+            if self.greedy.best is not None:  # the best confirmed greedy policy
+                runlog.save_checkpoint(self.run_dir / BEST_FILE, self.greedy.best)
             runlog.write_json(self.run_dir / runlog.RESULT_FILE, result)
         return result
 

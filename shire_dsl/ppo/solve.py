@@ -1,7 +1,16 @@
-"""The solved-state protocol as one object: what SB3 keeps in ``EvalCallback`` +
+"""The solved-state protocols: what SB3 keeps in ``EvalCallback`` +
 ``StopTrainingOnRewardThreshold``.
 
-A check is triggered only once ``solve_window`` training episodes have finished and the
+**The greedy check** (:class:`GreedyCheck`, the protocol of record: the paper's "solved"):
+every ``greedy_interval`` env steps, ``greedy_episodes`` greedy episodes on their own envs;
+when they average the Solved State Reward, ``solve_eval_episodes`` greedy episodes confirm
+it. The first confirmed check is the run's greedy steps to solve. Checks go on after it, so
+that a greedy competence that training erodes is seen (``held``: the share of later checks
+that still pass), and the best confirmed policy is kept. Its env steps are not training steps
+(the RL Zoo's rule) and are reported beside them.
+
+**The trigger** (:class:`Solve`, the earlier protocol, kept as a second column): a check is
+triggered only once ``solve_window`` training episodes have finished and the
 mean return of the last ``solve_window`` of them reaches the Solved State Reward: a window
 not yet full never triggers (the mean of a few lucky early episodes is not "100
 consecutive episodes"). ``solve_eval_episodes`` evaluation episodes on separately seeded
@@ -11,12 +20,15 @@ more training episodes. The run stops at a confirmed solve if ``stop_on_solve`` 
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import PPOConfig
 from shire_dsl.ppo.evaluate import eval_seed, evaluate
+
+GREEDY_SEED_OFFSET = 3_000_000  # greedy check k's envs: seed + offset + 1_000 k (+ 500 to confirm)
 
 
 @dataclass
@@ -87,3 +99,105 @@ class Solve:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.state = SolveState(**state)
+
+
+def greedy_seed(seed: int, check_index: int, confirm: bool = False) -> int:
+    """Seed of greedy check ``check_index``'s envs (its confirmation's with ``confirm``),
+    apart from the trigger's (:func:`~shire_dsl.ppo.evaluate.eval_seed`)."""
+    return (seed + GREEDY_SEED_OFFSET + 1_000 * check_index + (500 if confirm else 0)) % 2**31
+
+
+@dataclass
+class GreedyState:
+    """What the greedy check has seen (checkpointed as a dict of these fields)."""
+
+    solved: bool = False
+    steps: int | None = None  # env steps at the first confirmed check
+    seconds: float | None = None
+    eval: dict | None = None  # the confirmation that solved
+    checks: int = 0
+    eval_steps: int = 0  # env steps the checks and confirmations took (not training steps)
+    next_at: int = 0
+    history: list = field(default_factory=list)  # per check: [steps, mean, confirmed mean]
+    best_mean: float | None = None
+    best_steps: int | None = None
+
+
+class GreedyCheck:
+    """The greedy protocol of one run (see the module docstring); ``check`` after every
+    update. ``best``: the best confirmed policy so far (state dicts), or None."""
+
+    def __init__(self, config: PPOConfig) -> None:
+        self.config = config
+        self.state = GreedyState(next_at=config.greedy_interval)
+        self.best: dict | None = None
+
+    @property
+    def enabled(self) -> bool:
+        return self.config.greedy_interval > 0 and self.config.resolved_solved_reward is not None
+
+    def _eval(self, ppo: PPO, episodes: int, seed: int):
+        c = self.config
+        res = evaluate(ppo.policy, ppo.obs_norm, c.env_id, episodes, seed=seed,
+                       deterministic=True, env_kwargs=c.env_kwargs)
+        self.state.eval_steps += res.steps
+        return res
+
+    def check(self, ppo: PPO, wall_s: float) -> tuple[str, float | None]:
+        """Run a check if one is due: a line for the progress log ("" if none ran, or
+        nothing to say) and the greedy mean for the metrics row (None if none ran)."""
+        c, s = self.config, self.state
+        if not self.enabled or ppo.global_step < s.next_at:
+            return "", None
+        interval = c.greedy_interval
+        s.next_at = (ppo.global_step // interval + 1) * interval
+        ssr = c.resolved_solved_reward
+        res = self._eval(ppo, c.greedy_episodes, greedy_seed(c.seed, s.checks))
+        steps = ppo.global_step
+        entry = [steps, res.mean, None]
+        s.history.append(entry)
+        s.checks += 1
+        if res.mean < ssr or (s.solved and res.mean <= (s.best_mean or 0.0)):
+            return "", res.mean  # after a solve, confirm only what may beat the best kept
+        conf = self._eval(ppo, c.solve_eval_episodes, greedy_seed(c.seed, s.checks - 1, True))
+        entry[2] = conf.mean
+        if s.best_mean is None or conf.mean > s.best_mean:
+            s.best_mean, s.best_steps = conf.mean, steps
+            self.best = {"policy": copy.deepcopy(ppo.policy.state_dict()),
+                         "obs_norm": copy.deepcopy(ppo.obs_norm.state_dict()),
+                         "global_step": steps, "eval": conf.as_dict()}
+        if conf.mean < ssr or s.solved:
+            return "", res.mean
+        s.solved, s.steps, s.seconds, s.eval = True, steps, wall_s, conf.as_dict()
+        return (f"GREEDY SOLVED at {steps:,} steps: {c.solve_eval_episodes} greedy episodes "
+                f"average {conf.mean:.2f} >= {ssr:g}"), res.mean
+
+    def held(self) -> float | None:
+        """After the first solve, the share of later checks whose greedy mean still reaches
+        the solved return (None before a solve or without later checks)."""
+        s, ssr = self.state, self.config.resolved_solved_reward
+        if not s.solved:
+            return None
+        later = [m for steps, m, _ in s.history if steps > s.steps]
+        return sum(m >= ssr for m in later) / len(later) if later else None
+
+    def result(self) -> dict[str, Any]:
+        """The greedy protocol's part of result.json."""
+        s = self.state
+        return {"greedy_solved": s.solved if self.enabled else None,
+                "greedy_steps_to_solve": s.steps, "greedy_seconds_to_solve": s.seconds,
+                "greedy_solve_eval": s.eval, "greedy_checks": s.checks,
+                "greedy_interval": self.config.greedy_interval if self.enabled else 0,
+                "greedy_episodes": self.config.greedy_episodes,
+                "greedy_eval_steps": s.eval_steps, "greedy_held": self.held(),
+                "greedy_best": ({"steps": s.best_steps, "mean": s.best_mean}
+                                if s.best_steps is not None else None),
+                "greedy_history": s.history}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**asdict(self.state), "best": self.best}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        self.best = state.pop("best", None)
+        self.state = GreedyState(**state)

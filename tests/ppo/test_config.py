@@ -78,6 +78,8 @@ EVERY_FIELD: dict[str, object] = {
     "solved_reward": -110.0, "solve_window": 10, "solve_eval_episodes": 3,
     "solve_recheck_episodes": 4, "stop_on_solve": True, "eval_deterministic": False,
     "final_eval_episodes": 0, "checkpoint_every": 0, "tensorboard": True,
+    "guide": "prior beta 2 floor 0.2", "greedy_every": 4096, "greedy_episodes": 3,
+    "solve_stop": "greedy",
 }
 if "env_kwargs" in FIELDS:  # added for custom envs: a table, with awkward keys and values
     EVERY_FIELD["env_kwargs"] = {"gravity": -9.81, "title": AWKWARD, "key with \"quote\"": [1, 2]}

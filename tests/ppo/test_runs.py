@@ -122,7 +122,8 @@ def test_the_solve_check_waits_for_a_full_window_of_episodes(monkeypatch):
     monkeypatch.setattr("shire_dsl.ppo.solve.evaluate", passing_eval)
     # Any return crosses -1e9, so only the window decides when the check fires.
     cfg = resolve_config("CartPole-v1", overrides=dict(
-        total_steps=4096, solved_reward=-1e9, solve_window=50, final_eval_episodes=0))
+        total_steps=4096, solved_reward=-1e9, solve_window=50, final_eval_episodes=0,
+        greedy_every=0))  # the trigger alone: the greedy check evaluates through the same call
     out = train(cfg)
     episodes = [r["episodes"] for r in out.metrics]
     first_full = next(i for i, n in enumerate(episodes) if n >= 50)
