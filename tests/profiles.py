@@ -11,8 +11,11 @@ from hypothesis import settings
 DEV_EXAMPLES = 50
 PROFILES = ("dev", "ci")
 
-settings.register_profile("dev", max_examples=DEV_EXAMPLES)
-settings.register_profile("ci", max_examples=100)  # Hypothesis's own default, for tests naming none
+# print_blob: a failure prints the @reproduce_failure(...) line that replays it exactly
+# (docs/install.md, "Reproducing a Hypothesis failure").
+settings.register_profile("dev", max_examples=DEV_EXAMPLES, print_blob=True)
+settings.register_profile("ci", max_examples=100,  # Hypothesis's own default, for tests naming none
+                          print_blob=True)
 
 PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "dev")
 if PROFILE not in PROFILES:
