@@ -130,6 +130,48 @@ def test_no_import_cycles():
 
 LAZY = ("shire_dsl.bench", "shire_dsl.compiler", "shire_dsl.explain", "shire_dsl.guide")
 
+# What prints for a person: the CLI, and explain's renderer (its tables, charts and the text of
+# --suggest). Only they import it; what computes (explain's analysis included) words nothing
+# through them, so a helper both need lives below both (explain/wording.py).
+PRINTING = ("shire_dsl.cli", "shire_dsl.explain.render")
+
+
+def _prints(module: str) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in PRINTING)
+
+
+def _printing_imports(path: Path) -> list[tuple[int, str]]:
+    """(line, module) of each printing module that ``path`` imports, directly or by a name a
+    lazy package (``LAZY``) re-exports from one."""
+    out = [(line, m) for m, line in _module_imports(path).items() if _prints(m)]
+    for node in _import_nodes(path):
+        if isinstance(node, ast.ImportFrom) and node.module in LAZY and node.level == 0:
+            where = importlib.import_module(node.module)._WHERE
+            out += [(node.lineno, f"{node.module}{where[a.name]}") for a in node.names
+                    if a.name in where and _prints(f"{node.module}{where[a.name]}")]
+    return out
+
+
+def test_nothing_that_computes_imports_what_prints():
+    bad = [f"{path.relative_to(PKG)}:{line}: imports {module}"
+           for name, path in sorted(MODULES.items())
+           if not _prints(name) and name != "shire_dsl.__main__"
+           for line, module in _printing_imports(path)]
+    assert not bad, ("a computing module imports a printing one (move what both need below "
+                     "both):\n" + "\n".join(bad))
+
+
+def test_the_printing_check_sees_the_arrow_it_forbids(tmp_path):
+    """The check above finds a direct import, a module import and a lazy re-export."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("from shire_dsl.explain.render import _fmt\n"
+                     "from shire_dsl.explain import render\n"
+                     "def f():\n    from shire_dsl.explain import render_suggestions\n"
+                     "from shire_dsl.explain.wording import share_of\n")
+    assert _printing_imports(probe) == [(1, "shire_dsl.explain.render"),
+                                        (4, "shire_dsl.explain.render")]
+
+
 
 @pytest.mark.parametrize("package", LAZY)
 def test_a_lazy_package_exports_every_name_it_lists_and_no_other(package: str):

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shire_dsl.explain.provenance import DISTRUSTED
+from shire_dsl.explain.wording import share_of
 from shire_dsl.io.fsio import save_figure
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -133,10 +134,6 @@ def plot(explanations: list[Explanation], out: Path) -> Path:
     save_figure(fig, out, dpi=110)
     plt.close(fig)
     return out
-
-
-def share_of(share: float, n: int) -> str:
-    return f"{round(share * n)} of {n}"
 
 
 def _side_line(name: str, op: str, t: float, s: Side) -> str:

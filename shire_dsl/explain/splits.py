@@ -15,8 +15,8 @@ from scipy.stats import binomtest
 
 from shire_dsl.compiler import reference, runtime
 from shire_dsl.explain.provenance import DISTRUSTED
-from shire_dsl.explain.render import share_of
 from shire_dsl.explain.rollout import Rollout
+from shire_dsl.explain.wording import share_of
 from shire_dsl.guide import preference
 
 # A side of a split holds at least this many samples, and this share of the row's.
