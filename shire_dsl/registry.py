@@ -38,6 +38,10 @@ SOLVED_REWARD: dict[str, float] = {
     "Swimmer-v5": 110.0,
     "Taxi-v4": 8.1,
 }
+# The highest return one episode can earn, where it is known (CartPole: +1 a step up to the
+# 500-step limit): a confirmation of the greedy check stops as soon as its mean can no longer
+# reach the solved return (ppo/solve.py); elsewhere it plays all its episodes.
+MAX_RETURN: dict[str, float] = {"CartPole-v1": 500.0}
 
 
 @dataclass(frozen=True)
@@ -106,8 +110,10 @@ def intuition_path(name: str) -> Path:
     """A shipped intuition as a file path (``shire_dsl.load`` and run configs take paths).
 
     Package data installed from a wheel is a plain directory, so the path is real; a
-    zipped install is not supported (setuptools installs unzipped)."""
-    path = Path(str(intuitions_dir() / name))
+    zipped install is not supported (setuptools installs unzipped). The path is resolved:
+    in a checkout ``shire_dsl/intuitions`` links to ``intuitions/``, and one file is printed
+    under one name, whichever way it was found."""
+    path = Path(str(intuitions_dir() / name)).resolve()
     if not path.is_file():
         raise FileNotFoundError(f"no shipped intuition {name!r} (shipped: {', '.join(shipped())})")
     return path
@@ -148,5 +154,6 @@ def resolve_intuition(value: str | Path, env_id: str | None = None) -> Path:
                       "or 'default')")
 
 
-__all__ = ["ALL_ROWS", "CONTROL_ROWS", "DEFAULT_INTUITIONS", "PAPER_ROWS", "SOLVED_REWARD", "Row",
+__all__ = ["ALL_ROWS", "CONTROL_ROWS", "DEFAULT_INTUITIONS", "MAX_RETURN", "PAPER_ROWS",
+           "SOLVED_REWARD", "Row",
            "default_intuition", "intuition_path", "intuitions_dir", "resolve_intuition", "shipped"]

@@ -24,10 +24,13 @@ import copy
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numpy as np
+
 from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import PPOConfig
-from shire_dsl.ppo.evaluate import eval_seed, evaluate
+from shire_dsl.ppo.evaluate import EvalResult, eval_seed, evaluate
 
+CONFIRM_CHUNK = 10  # a confirmation's episodes per call (one episode per env)
 GREEDY_SEED_OFFSET = 3_000_000  # greedy check k's envs: seed + offset + 1_000 k (+ 500 to confirm)
 
 
@@ -143,6 +146,24 @@ class GreedyCheck:
         self.state.eval_steps += res.steps
         return res
 
+    def _confirm(self, ppo: PPO, seed: int):
+        """``solve_eval_episodes`` greedy episodes, in chunks of CONFIRM_CHUNK (chunk j on
+        seeds from ``seed + CONFIRM_CHUNK * j``); where the env's highest return is known
+        (``registry.MAX_RETURN``), stopped once the mean can no longer reach the solved return:
+        the same verdict, sooner. A stopped confirmation's mean is over the episodes played."""
+        from shire_dsl.registry import MAX_RETURN
+
+        c = self.config
+        n, ssr, top = c.solve_eval_episodes, c.resolved_solved_reward, MAX_RETURN.get(c.env_id)
+        returns: list[float] = []
+        while len(returns) < n:
+            k = min(CONFIRM_CHUNK, n - len(returns))
+            returns += self._eval(ppo, k, seed + len(returns)).returns
+            if top is not None and sum(returns) + (n - len(returns)) * top < ssr * n:
+                break
+        arr = np.asarray(returns)
+        return EvalResult(float(arr.mean()), float(arr.std()), len(returns), tuple(returns))
+
     def check(self, ppo: PPO, wall_s: float) -> tuple[str, float | None]:
         """Run a check if one is due: a line for the progress log ("" if none ran, or
         nothing to say) and the greedy mean for the metrics row (None if none ran)."""
@@ -159,7 +180,7 @@ class GreedyCheck:
         s.checks += 1
         if res.mean < ssr or (s.solved and res.mean <= (s.best_mean or 0.0)):
             return "", res.mean  # after a solve, confirm only what may beat the best kept
-        conf = self._eval(ppo, c.solve_eval_episodes, greedy_seed(c.seed, s.checks - 1, True))
+        conf = self._confirm(ppo, greedy_seed(c.seed, s.checks - 1, True))
         entry[2] = conf.mean
         if s.best_mean is None or conf.mean > s.best_mean:
             s.best_mean, s.best_steps = conf.mean, steps
