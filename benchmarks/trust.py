@@ -1,8 +1,8 @@
 """What trust buys, from a benchmark grid: the cost of wrong intuitions and the gain of right ones.
 
-    python benchmarks/trust.py [--grid benchmarks/results/grid] [--variant shire] [--seeds 0-9]
+    python benchmarks/trust.py [--grid benchmarks/results/grid_trust] [--variant shire] [--seeds 0-9]
 
-Reads the grid's runs.jsonl (``shire bench`` writes it; see benchmarks/results/grid/COMMANDS.md)
+Reads the grid's runs.jsonl (``shire bench`` writes it; see benchmarks/results/grid_trust/COMMANDS.md)
 and prints, per row, the median steps to solve of vanilla and of the variant, the gain with
 its stratified-bootstrap BCa 95 % interval, and the probability of improvement; then, as
 its last line,
@@ -55,7 +55,7 @@ def parse_seeds(items: list[str]) -> set[int]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--grid", default=str(Path(__file__).parent / "results" / "grid"))
+    ap.add_argument("--grid", default=str(Path(__file__).parent / "results" / "grid_trust"))
     ap.add_argument("--variant", default="shire", help="the variant against vanilla (default shire)")
     ap.add_argument("--seeds", nargs="+", metavar="A-B", default=None,
                     help="only these seeds: ranges A-B and single seeds (default: all)")

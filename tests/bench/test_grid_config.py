@@ -24,7 +24,7 @@ from shire_dsl.registry import DEFAULT_INTUITIONS, intuitions_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 CONTROLS = ROOT / "benchmarks" / "controls"
-# The packed grid under the current defaults (the older one, gated/, planned the same PPO).
+# The packed grid under the current defaults (the older one, archive/grid_trust/gated/, planned the same PPO).
 RECORDED = ROOT / "benchmarks" / "results" / "grid_trust"
 
 # What the grid may add to the plain command, and nothing else.
