@@ -12,7 +12,9 @@ A *mechanism* acts on training through any of five hooks, each a no-op by defaul
   ``discount(step)``, a factor on gamma for GAE;
 - ``loss_step``: the per-rollout loss term (an :class:`~shire_dsl.guide.step.IntuitionStep`:
   rows and λ), or None;
-- ``log()``: what it adds to the metrics row of an update.
+- ``log()``: what it adds to the metrics row of an update; and optionally ``labels`` with
+  ``values()``, columns of its own per update (per evidence row, say) that the run writes
+  to guide.csv, as a trust's go to trust.csv.
 
 ``start(context)`` runs before the first update and returns the env steps it spent (counted
 in the run's steps and budget). The trainer (``ppo/``) and the SB3 adapter call :class:`Guide`,
@@ -84,6 +86,15 @@ class Mechanism:
 
     def log(self) -> dict[str, float | None]:
         return {}
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The guide.csv columns this mechanism fills each update (none by default)."""
+        return ()
+
+    def values(self) -> list[float | None]:
+        """This update's values of ``labels``, in their order."""
+        return []
 
     def report(self) -> dict[str, Any]:
         """What result.json records of this mechanism."""
@@ -171,6 +182,14 @@ class Guide:
         for m in self.mechanisms:
             row.update(m.log())
         return row
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Every mechanism's guide.csv columns, in order."""
+        return tuple(label for m in self.mechanisms for label in m.labels)
+
+    def values(self) -> list[float | None]:
+        return [v for m in self.mechanisms for v in m.values()]
 
     def report(self) -> list[dict[str, Any]]:
         return [m.report() for m in self.mechanisms]

@@ -12,6 +12,11 @@ t = 2 P(positive) − 1 the node's lean (:func:`~shire_dsl.guide.preference.lean
 
 Hard evidence reads one precomputed bias row per evidence row (a gather); soft evidence mixes
 q by the memberships first, as ``prepare`` does.
+
+What it logs: ``prior_overruled`` per update (metrics.csv), and per evidence row (guide.csv,
+``labels``/``values``) the student's samples in the row (hard evidence by index, soft by
+membership weight) and the share of them whose greedy choice is not the row's own: how often
+the student overruled that row, which ``shire explain`` reads early and late.
 """
 
 from __future__ import annotations
@@ -40,7 +45,18 @@ class LogitPrior(Mechanism):
         self.discrete = bool(intuition.spec.discrete_actions)
         self.n_actions = int(intuition.spec.n_actions)
         self.row_bias = self.bias_of_q(self._k.table).float()  # [E, n]
-        self._disagree: list[float] = []
+        # per row, what the prior alone chooses: an action (Discrete), signs [E, n] (Box)
+        if self.discrete:
+            self._pref = self.row_bias.argmax(-1)
+            self._leans = (self.row_bias.max(-1).values - self.row_bias.min(-1).values) > 1e-6
+        else:
+            self._pref = torch.sign(self.row_bias)
+            self._leans = (self._pref != 0).any(-1)
+        names = [intuition.ir.evidence_label(e) for e in range(intuition.ir.n_evidence)]
+        self._labels = (*(f"prior_overruled[{n}]" for n in names),
+                        *(f"prior_visits[{n}]" for n in names))
+        self._overruled: float | None = None
+        self._rows: tuple[torch.Tensor, torch.Tensor] | None = None  # visits, overrules [E]
 
     def bias_of_q(self, q: torch.Tensor) -> torch.Tensor:
         """The bias [B, n] for intuitive distributions q [B, n_configs] (float64)."""
@@ -58,24 +74,66 @@ class LogitPrior(Mechanism):
             return self.bias_of_q(e @ self._k.table).float()
         return self.row_bias.index_select(0, e.reshape(-1))
 
+    def _overrules(self, policy_out: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+        """Whether the policy's greedy choice differs from a row's own: per sample at its row
+        ``rows`` [B], or at every row [B, E] (``rows`` None)."""
+        pref = self._pref if rows is None else self._pref[rows]
+        if self.discrete:
+            greedy = policy_out.argmax(-1)
+            return greedy[:, None] != pref[None] if rows is None else greedy != pref
+        sign = torch.sign(policy_out.float())
+        if rows is None:
+            sign, pref = sign[:, None], pref[None]
+        return ((pref != 0) & (sign != pref)).any(-1)
+
     def observe(self, raw_obs: torch.Tensor, policy_out: torch.Tensor,
                 student: torch.Tensor | None) -> None:
-        """How often the policy's greedy action is not the prior's own, on the rows where the
-        intuition leans clearly: the share the student overrules."""
+        """How often the policy's greedy action is not the prior's own, on the student's
+        samples: over the samples where the prior leans clearly (``prior_overruled``,
+        Discrete), and per evidence row (``values``)."""
+        policy_out = policy_out.detach()
+        chose = (torch.ones(policy_out.shape[0], dtype=torch.float64) if student is None
+                 else student.to(torch.float64))
+        e = self.intuition.encode(raw_obs, torch.float64)
+        E = self.row_bias.shape[0]
+        if e.is_floating_point():  # soft: each sample counts in every row by its membership
+            weight = e * chose[:, None]
+            visits = weight.sum(0)
+            over = (weight * self._overrules(policy_out, None)).sum(0)
+        else:
+            e = e.reshape(-1)
+            visits = torch.zeros(E, dtype=torch.float64).index_add_(0, e, chose)
+            over = torch.zeros(E, dtype=torch.float64).index_add_(
+                0, e, chose * self._overrules(policy_out, e))
+        self._rows = visits, over
         if not self.discrete:
             return
         bias = self.logit_bias(raw_obs)
         clear = (bias.max(-1).values - bias.min(-1).values) > 1e-6
         if student is not None:
             clear = clear & student
+        self._overruled = math.nan
         if bool(clear.any()):
             differs = policy_out.argmax(-1) != bias.argmax(-1)
-            self._disagree.append(float(differs[clear].float().mean()))
-        else:
-            self._disagree.append(math.nan)
+            self._overruled = float(differs[clear].float().mean())
 
     def log(self) -> dict[str, float | None]:
-        return {"prior_overruled": self._disagree[-1] if self._disagree else None}
+        return {"prior_overruled": self._overruled}
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    def values(self) -> list[float | None]:
+        """This rollout's share overruled per evidence row (None where the student made no
+        sample there, or the row leans nowhere), then the student's samples per row."""
+        if self._rows is None:
+            return [None] * len(self._labels)
+        visits, over = self._rows
+        share = [float(o / v) if v > 1e-9 and bool(lean) else None
+                 for v, o, lean in zip(visits.tolist(), over.tolist(), self._leans.tolist(),
+                                       strict=True)]
+        return [*share, *visits.tolist()]
 
 
 __all__ = ["LogitPrior"]

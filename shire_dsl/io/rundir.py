@@ -6,6 +6,7 @@ Layout::
     RUN/config.toml      the resolved config (re-run it with --config)
     RUN/metrics.csv      one row per update
     RUN/trust.csv        per update, the trust of every evidence row (runs with trust)
+    RUN/guide.csv        per update, the guide's own columns (guide/mechanism.py ``labels``)
     RUN/result.json      solved or not, steps and seconds to solve, final evaluation
     RUN/checkpoint.pt    the latest checkpoint, replaced atomically
     RUN/tb/              TensorBoard logs, when enabled
@@ -23,6 +24,7 @@ from pathlib import Path
 CONFIG_FILE = "config.toml"
 METRICS_FILE = "metrics.csv"
 TRUST_FILE = "trust.csv"  # per update: the trust of every evidence row (runs with trust)
+GUIDE_FILE = "guide.csv"  # per update: the guide's mechanisms' columns (e.g. per-row overrules)
 RESULT_FILE = "result.json"
 CHECKPOINT_FILE = "checkpoint.pt"
 BEST_FILE = "best.pt"  # the best confirmed greedy policy (ppo/solve.py's GreedyCheck)

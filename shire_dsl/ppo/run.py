@@ -4,7 +4,7 @@ protocol (:mod:`shire_dsl.ppo.solve`), result.json.
 :func:`train` (or :class:`Run` and its :meth:`Run.run`) builds the intuition's step from the
 config and the auxiliary loss, the :class:`~shire_dsl.ppo.algorithm.PPO` that learns, and a
 run directory (``shire_dsl.io.runlog``), then per iteration: the algorithm's metrics row,
-the timing columns, the writers (metrics.csv, trust.csv, TensorBoard), the solve check, a
+the timing columns, the writers (metrics.csv, trust.csv, guide.csv, TensorBoard), the solve check, a
 checkpoint.
 """
 
@@ -26,7 +26,7 @@ from shire_dsl.guide.mechanism import Guide, StartContext
 from shire_dsl.guide.probe import probe_seed
 from shire_dsl.guide.step import IntuitionStep
 from shire_dsl.io import runlog
-from shire_dsl.io.rundir import BEST_FILE
+from shire_dsl.io.rundir import BEST_FILE, GUIDE_FILE
 from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import PPOConfig, config_to_toml
 from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed, evaluate
@@ -157,7 +157,7 @@ class Run:
         self.greedy = GreedyCheck(config)
         self.metrics: list[dict[str, Any]] = []
         self.wall_offset = 0.0
-        self.writer = self.tb = self.trust_writer = None
+        self.writer = self.tb = self.trust_writer = self.guide_writer = None
         try:
             self._open_run_dir(resume)
         except BaseException:
@@ -195,6 +195,9 @@ class Run:
         if self.trust is not None:
             self.trust_writer = runlog.MetricsWriter(d / runlog.TRUST_FILE, kept,
                                                      ("update", "steps", *self.trust.labels))
+        if self.ppo.guide is not None and self.ppo.guide.labels:
+            self.guide_writer = runlog.MetricsWriter(d / GUIDE_FILE, kept,
+                                                     ("update", "steps", *self.ppo.guide.labels))
         if self.config.tensorboard:
             self.tb = runlog.TensorBoardLog(d / "tb")
 
@@ -216,7 +219,7 @@ class Run:
 
     def _save_checkpoint(self) -> None:
         if self.run_dir is not None:
-            for log in (self.writer, self.trust_writer):  # the rows it claims, durable first
+            for log in (self.writer, self.trust_writer, self.guide_writer):  # durable first
                 if log is not None:
                     log.sync()
             runlog.save_checkpoint(self.run_dir / runlog.CHECKPOINT_FILE, self.checkpoint_state())
@@ -279,7 +282,7 @@ class Run:
         finally:
             self.progress.close()
             p.envs.close()
-            for log in (self.writer, self.trust_writer, self.tb):
+            for log in (self.writer, self.trust_writer, self.guide_writer, self.tb):
                 if log is not None:
                     log.close()
         return TrainOutput(result, self.metrics, p.policy, p.obs_norm, c, self.run_dir)
@@ -303,6 +306,10 @@ class Run:
         if self.trust_writer is not None:
             values = dict(zip(self.trust.labels, self.trust.values().tolist(), strict=True))
             self.trust_writer.write({"update": row["update"], "steps": row["steps"], **values})
+        if self.guide_writer is not None:
+            guide = self.ppo.guide
+            self.guide_writer.write({"update": row["update"], "steps": row["steps"],
+                                     **dict(zip(guide.labels, guide.values(), strict=True))})
         if self.tb is not None:
             self.tb.write(row)
         for log in self.loggers:
