@@ -27,12 +27,25 @@ import secrets
 from pathlib import Path
 from typing import Any
 
-__all__ = ["AppendFile", "append_durable", "fsync_dir", "fsync_file", "save_figure",
+__all__ = ["AppendFile", "DamagedFile", "append_durable", "fsync_dir", "fsync_file", "save_figure",
            "write_atomic"]
 
 # Filesystems that cannot fsync a directory say so with one of these; nothing is lost
 # by skipping it there (the rename is as durable as that filesystem makes it).
 _DIR_FSYNC_UNSUPPORTED = {errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EBADF}
+
+
+class DamagedFile(ValueError):
+    """A file shire wrote that cannot be read back: cut short (a killed copy, a full disk)
+    or overwritten by something else. Its message is one line that names the file and says
+    what to do; the CLI reports it with exit 2, whichever command read the file."""
+
+    def __init__(self, path: str | os.PathLike[str], what: str, remedy: str) -> None:
+        path = Path(path)
+        size = path.stat().st_size if path.exists() else 0
+        super().__init__(f"{path}: damaged or incomplete ({size:,} bytes that are not a whole "
+                         f"{what}); {remedy}")
+        self.path = path
 
 
 def _as_bytes(data: bytes | str) -> bytes:
