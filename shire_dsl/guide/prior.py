@@ -13,6 +13,12 @@ t = 2 P(positive) − 1 the node's lean (:func:`~shire_dsl.guide.preference.lean
 Hard evidence reads one precomputed bias row per evidence row (a gather); soft evidence mixes
 q by the memberships first, as ``prepare`` does.
 
+``ablate 1`` gates the prior per row: before training, the intuition acts greedily on its own
+envs (the probe's seeds, :func:`~shire_dsl.guide.probe.probe`), then with each well-visited
+row dropped in turn; every row whose removal raises the return by more than two standard
+errors is made uniform (no bias) if the file without them earns more. The probe's steps
+count in the run's steps and budget.
+
 What it logs: ``prior_overruled`` per update (metrics.csv), and per evidence row (guide.csv,
 ``labels``/``values``) the student's samples in the row (hard evidence by index, soft by
 membership weight) and the share of them whose greedy choice is not the row's own: how often
@@ -27,7 +33,7 @@ from typing import Any
 import torch
 
 from shire_dsl.guide import preference
-from shire_dsl.guide.mechanism import Mechanism
+from shire_dsl.guide.mechanism import Mechanism, StartContext
 
 
 class LogitPrior(Mechanism):
@@ -41,10 +47,22 @@ class LogitPrior(Mechanism):
             raise ValueError(f"guide prior: beta must be > 0 (got {self.beta!r})")
         if not 0 < self.floor <= 1:
             raise ValueError(f"guide prior: floor must be in (0, 1] (got {self.floor!r})")
+        self.ablate = bool(settings.get("ablate", 0.0))
         self._k = intuition.constants(torch.device("cpu"), torch.float64)
         self.discrete = bool(intuition.spec.discrete_actions)
         self.n_actions = int(intuition.spec.n_actions)
-        self.row_bias = self.bias_of_q(self._k.table).float()  # [E, n]
+        self.dropped: tuple[int, ...] = ()
+        self.probe_report: dict[str, Any] | None = None
+        self._set_table(self._k.table)
+        names = [intuition.ir.evidence_label(e) for e in range(intuition.ir.n_evidence)]
+        self._labels = (*(f"prior_overruled[{n}]" for n in names),
+                        *(f"prior_visits[{n}]" for n in names))
+        self._overruled: float | None = None
+        self._rows: tuple[torch.Tensor, torch.Tensor] | None = None  # visits, overrules [E]
+
+    def _set_table(self, table: torch.Tensor) -> None:
+        self.table = table  # [E, n_configs]: the intuition's, with the dropped rows uniform
+        self.row_bias = self.bias_of_q(table).float()  # [E, n]
         # per row, what the prior alone chooses: an action (Discrete), signs [E, n] (Box)
         if self.discrete:
             self._pref = self.row_bias.argmax(-1)
@@ -52,11 +70,44 @@ class LogitPrior(Mechanism):
         else:
             self._pref = torch.sign(self.row_bias)
             self._leans = (self._pref != 0).any(-1)
-        names = [intuition.ir.evidence_label(e) for e in range(intuition.ir.n_evidence)]
-        self._labels = (*(f"prior_overruled[{n}]" for n in names),
-                        *(f"prior_visits[{n}]" for n in names))
-        self._overruled: float | None = None
-        self._rows: tuple[torch.Tensor, torch.Tensor] | None = None  # visits, overrules [E]
+
+    def drop_rows(self, rows: tuple[int, ...]) -> None:
+        """Make ``rows`` uniform: the prior has no opinion there."""
+        self.dropped = tuple(sorted(set(int(e) for e in rows)))
+        table = self._k.table.clone()
+        if self.dropped:
+            table[list(self.dropped)] = 1.0 / table.shape[1]
+        self._set_table(table)
+
+    def start(self, context: StartContext) -> int:
+        """With ``ablate 1``: the row-ablation probe (its env steps, counted)."""
+        if not self.ablate or self.probe_report is not None:
+            return 0
+        from shire_dsl.guide.probe import ProbeSettings, probe, probe_seed
+
+        ir = self.intuition.ir
+        labels = tuple(ir.evidence_label(e) for e in range(ir.n_evidence))
+        p = probe(self.intuition, probe_seed(context.seed),
+                  ProbeSettings(ablate=True, ablate_always=True), context.env_kwargs, labels)
+        self.drop_rows(p.rows_dropped)
+        self.probe_report = p.as_dict()
+        return p.steps
+
+    def report(self) -> dict[str, Any]:
+        out = super().report()
+        if self.ablate:
+            ir = self.intuition.ir
+            out.update(rows_dropped=[ir.evidence_label(e) for e in self.dropped],
+                       probe=self.probe_report)
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"dropped": list(self.dropped), "probe": self.probe_report}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("probe") is not None:
+            self.probe_report = state["probe"]
+            self.drop_rows(tuple(state.get("dropped", ())))
 
     def bias_of_q(self, q: torch.Tensor) -> torch.Tensor:
         """The bias [B, n] for intuitive distributions q [B, n_configs] (float64)."""
@@ -71,7 +122,7 @@ class LogitPrior(Mechanism):
     def logit_bias(self, raw_obs: torch.Tensor) -> torch.Tensor:
         e = self.intuition.encode(raw_obs, torch.float64)
         if e.is_floating_point():  # soft evidence: the memberships mix the table's rows
-            return self.bias_of_q(e @ self._k.table).float()
+            return self.bias_of_q(e @ self.table).float()
         return self.row_bias.index_select(0, e.reshape(-1))
 
     def _overrules(self, policy_out: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:

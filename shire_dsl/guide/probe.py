@@ -141,6 +141,7 @@ class ProbeSettings:
     rel_se: float = 0.05
     z: float = 2.0  # a difference counts when it exceeds z standard errors
     ablate: bool = False  # drop rows whose removal raises the return
+    ablate_always: bool = False  # ablate even a teacher no better than random (a row gate)
     ablate_share: float = 0.01  # only rows holding at least this share of the teacher's steps
     max_ablations: int = 8
     # competence: the teacher must earn this share of the way from random to ``solved`` (the
@@ -303,9 +304,11 @@ def _probe(env: Any, intuition: Any, seed: int, s: ProbeSettings,
             break
     out = Probe(seed, Returns(tuple(t_ret), t_steps), Returns(tuple(r_ret), r_steps),
                 labels=labels, competence=s.competence, solved=s.solved)
-    if not s.ablate or not out.useful(s.z):
+    if not s.ablate or not (s.ablate_always or out.useful(s.z)):
         return out
-    scale = abs(out.teacher.mean - out.random.mean)
+    # the scale of a return difference: teacher against random, or (a teacher no better
+    # than random, ablated anyway) the spread of their returns
+    scale = abs(out.teacher.mean - out.random.mean) or float(np.std([*t_ret, *r_ret])) or 1.0
     for e in _rows_to_ablate(intuition, teacher.visits, s):
         dropped = Teacher(intuition, env.action_space, drop=(e,), rng=rng)
         out.ablations[e] = _measure(env, dropped.act, seed, len(t_ret),

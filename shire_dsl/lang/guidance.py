@@ -37,7 +37,9 @@ def format_guide(spec: GuideSpec) -> str:
 
 
 def _part(part: GuidePart) -> str:
-    return " ".join([part.kind, *(f"{name} {number_text(v)}" for name, v in part.settings)])
+    switches = {g.name for g in GUIDE_KINDS[part.kind] if g.switch}
+    return " ".join([part.kind, *(f"{name} {number_text(v)}" for name, v in part.settings
+                                  if not (name in switches and v == 0))])
 
 
 def number_text(value: float) -> str:

@@ -119,6 +119,7 @@ class GuideSetting:
     low_open: bool = False
     high_open: bool = False
     integer: bool = False  # a whole number (a count of env steps)
+    switch: bool = False  # 0 or 1, off by default, and written only where it is on
 
     def admits(self, value: float) -> bool:
         if not math.isfinite(value) or (self.integer and not float(value).is_integer()):
@@ -149,7 +150,10 @@ GUIDE_OFF = "off"
 GUIDE_KINDS: Mapping[str, tuple[GuideSetting, ...]] = MappingProxyType({
     "hinge": (),
     "prior": (GuideSetting("beta", 1.0, 0.0, low_open=True),
-              GuideSetting("floor", 0.1, 0.0, 1.0, low_open=True)),
+              GuideSetting("floor", 0.1, 0.0, 1.0, low_open=True),
+              # 1: before training, drop (make uniform) every row whose removal raises the
+              # intuition's greedy return, by a row-ablation probe whose steps count
+              GuideSetting("ablate", 0.0, 0.0, 1.0, integer=True, switch=True)),
     "rollin": (GuideSetting("share", 0.3, 0.0, 1.0, high_open=True),
                GuideSetting("continue", 0.97, 0.0, 1.0, high_open=True)),
     "shaping": (GuideSetting("lambda", 0.9, 0.0, 1.0),

@@ -51,7 +51,7 @@ def test_the_kinds_and_their_settings():
     assert tuple(GUIDE_KINDS) == ("hinge", "prior", "rollin", "shaping", "off")
     assert {k: _defaults(k) for k in GUIDE_KINDS} == {
         "hinge": (), "off": (),
-        "prior": (("beta", 1.0), ("floor", 0.1)),
+        "prior": (("beta", 1.0), ("floor", 0.1), ("ablate", 0.0)),
         "rollin": (("share", 0.3), ("continue", 0.97)),
         "shaping": (("lambda", 0.9), ("rise", 100000.0)),
     }
@@ -66,6 +66,7 @@ def test_the_kinds_and_their_settings():
     ("rollin", "continue", [0, 0.97], [1, 1.5]),
     ("shaping", "lambda", [0, 0.9, 1], [-0.01, 1.01]),
     ("shaping", "rise", [1, 100000, 1e7], [0, -5, 2.5]),
+    ("prior", "ablate", [0, 1], [0.5, 2, -1]),
 ])
 def test_each_setting_admits_its_range(kind, name, inside, outside):
     setting = next(s for s in GUIDE_KINDS[kind] if s.name == name)
@@ -93,7 +94,7 @@ def test_a_file_without_a_guide_clause_leaves_it_to_the_trainer():
 
 def test_the_checked_clause_fills_every_setting_in_canonical_order():
     spec = check_file(GUIDED).guide
-    assert spec == GuideSpec((GuidePart("prior", (("beta", 2.0), ("floor", 0.05))),
+    assert spec == GuideSpec((GuidePart("prior", (("beta", 2.0), ("floor", 0.05), ("ablate", 0.0))),
                               GuidePart("rollin", (("share", 0.3), ("continue", 0.97)))))
     assert spec.kinds == ("prior", "rollin") and spec.part("shaping") is None
     assert spec.part("rollin").setting("continue") == 0.97
@@ -210,7 +211,8 @@ def test_parse_guide_text_errors_name_the_column(text, column, message, hint):
 
 def _spec_texts():
     """Random valid guide texts: a set of mechanisms, some settings written, in any order."""
-    values = {s.name: (st.integers(1, 10**7).map(float) if s.integer else st.floats(
+    values = {s.name: (st.integers(int(s.low), 1).map(float) if s.switch else
+                       st.integers(1, 10**7).map(float) if s.integer else st.floats(
         s.low, min(s.high, 1e6), allow_nan=False).filter(s.admits)) for ks in GUIDE_KINDS.values()
         for s in ks}
 
