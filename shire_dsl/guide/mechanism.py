@@ -25,6 +25,7 @@ mechanism is one module with a class and one line in :data:`MECHANISMS`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -128,8 +129,6 @@ class Guide:
     @property
     def text(self) -> str:
         """The canonical text of the guide (``prior beta 1 floor 0.1 + rollin ...``)."""
-        from shire_dsl.guide.mechanisms import format_parts
-
         return format_parts([(m.kind, m.settings) for m in self.mechanisms])
 
     @property
@@ -203,4 +202,12 @@ class Guide:
                 m.load_state_dict(state[m.kind])
 
 
-__all__ = ["Guide", "Mechanism", "StartContext"]
+def format_parts(parts: Sequence[tuple[str, dict[str, float]]]) -> str:
+    """``prior beta 1 floor 0.1 + rollin share 0.3 continue 0.97``; ``off`` for none."""
+    if not parts:
+        return "off"
+    return " + ".join(" ".join([kind, *(f"{k} {v:g}" for k, v in settings.items())])
+                      for kind, settings in parts)
+
+
+__all__ = ["Guide", "Mechanism", "StartContext", "format_parts"]

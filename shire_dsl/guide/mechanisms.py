@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from shire_dsl.guide.mechanism import Guide, Mechanism
+from shire_dsl.guide.mechanism import Guide, Mechanism, format_parts
 
 
 class HingePull(Mechanism):
@@ -51,14 +51,6 @@ def guide_text(config_guide: str | None, intuition: Any) -> str:
         return format_guide(parse_guide_text(config_guide, "guide"))
     spec = getattr(getattr(intuition, "checked", None), "guide", None)
     return format_guide(spec) if spec is not None else DEFAULT_GUIDE
-
-
-def format_parts(parts: Sequence[tuple[str, dict[str, float]]]) -> str:
-    """``prior beta 1 floor 0.1 + rollin share 0.3 continue 0.97``; ``off`` for none."""
-    if not parts:
-        return "off"
-    return " + ".join(" ".join([kind, *(f"{k} {v:g}" for k, v in settings.items())])
-                      for kind, settings in parts)
 
 
 def resolve_parts(text: str) -> list[tuple[str, dict[str, float]]]:

@@ -43,11 +43,12 @@ class RollIn(Mechanism):
     def start(self, context: StartContext) -> int:
         self.rng = np.random.default_rng([ROLLIN_SEED_TAG, context.seed])
         if not self.discrete:
-            from shire_dsl.ppo.envs import env_space_info
+            import gymnasium as gym
 
-            space = env_space_info(context.env_id, context.env_kwargs)
-            self._mid = (space.act_high + space.act_low) / 2
-            self._half = (space.act_high - space.act_low) / 2
+            env = gym.make(context.env_id, **dict(context.env_kwargs))
+            low, high = env.action_space.low, env.action_space.high
+            env.close()
+            self._mid, self._half = (high + low) / 2, (high - low) / 2
         return 0
 
     def take_over(self, raw_obs: np.ndarray, starts: np.ndarray
