@@ -3,7 +3,8 @@
 A SHIRE run is scored against the intuition it trained with; a vanilla run against the
 other run's, or the env's shipped default; ``--intuition`` replaces all of them. Only a
 run scored against its own intuition has trust to show: trust.csv's rows are that
-intuition's rows.
+intuition's rows. And only a per-row trust kind's numbers are a verdict on a row: under
+``returns`` trust.csv holds the whole file's gate, under a guide without the hinge nothing.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ from shire_dsl.io import runlog
 # Below this final trust (trust.csv) a row counts as distrusted: explain says the policy
 # overruled the intuition there, and --suggest looks for the split that explains why.
 DISTRUSTED = 0.5
+# The trust kinds whose trust.csv judges each row (guide/trust.py, guide/critic.py); ``returns``
+# judges the whole file by its return, and its per-row numbers are the gate's factor.
+ROW_VERDICT_KINDS = ("advantage", "gated", "critic")
 
 
 class Provenance(Enum):
@@ -86,9 +90,22 @@ def scoring_intuitions(run_dirs: list[str | Path], override: str | Path | None =
     return [Scoring(path, Provenance.SHIPPED, env_id) for _ in configs]
 
 
+def row_verdicts(run_dir: str | Path) -> bool:
+    """Whether the run's trust judged rows (a kind in :data:`ROW_VERDICT_KINDS`, with the
+    hinge pull it gates)."""
+    from shire_dsl.guide.mechanisms import resolve_parts
+    from shire_dsl.ppo.config import load_saved_config
+
+    config = load_saved_config(Path(run_dir) / runlog.CONFIG_FILE)
+    if config.intuition_trust not in ROW_VERDICT_KINDS:
+        return False
+    return config.guide is None or any(k == "hinge" for k, _ in resolve_parts(config.guide))
+
+
 def own_trust(run_dir: str | Path, scoring: Scoring, n_evidence: int) -> list[float] | None:
     """The run's final trust in each row of the intuition it is scored against, where that
-    is the one it trained with (None otherwise, or where it had no trust)."""
-    if scoring.provenance is not Provenance.OWN:
+    is the one it trained with and its trust judged rows (None otherwise, or where it had
+    no trust)."""
+    if scoring.provenance is not Provenance.OWN or not row_verdicts(run_dir):
         return None
     return runlog.final_trust(run_dir, n_evidence)

@@ -24,14 +24,27 @@ TRUST_KIND_NOTES = {
     "advantage": "per row",
     "gated": "per row, significance-gated",
     "critic": "per sample, the row's mean over the last rollout",
-    "returns": "the pull's factor, judged by the intuition's return",
+    "returns": "the whole file, judged by its return; no row is judged",
 }
 
 
+def _gate_words(gate: dict[str, Any]) -> str:
+    """What ``trust returns`` decided for the whole file, in words."""
+    if not gate["guided"]:
+        return f"it did not guide: {gate['reason']}"
+    if gate["withdrawn"] is None:
+        return "it guided, and never withdrew the pull"
+    return f"it guided, then withdrew the pull at {gate['withdrawn']:,} steps ({gate['reason']})"
+
+
 def _measured_line(m: dict[str, Any]) -> str:
-    """One line: the intuition's greedy return beside random's, and when the pull let go."""
-    p = m["probe"]
-    line = (f"  the intuition as a policy: greedy return {p['intuition_return']:.1f} against "
+    """One line: what the file-level gate decided and why: the intuition's greedy return
+    beside random's, the competence bar, and when the pull let go."""
+    from shire_dsl.explain.guidance import gate_decision
+
+    p, gate = m["probe"], gate_decision(m)
+    line = (f"  the gate (trust returns) judges the whole file, not its rows: {_gate_words(gate)}."
+            f" The intuition as a policy: greedy return {p['intuition_return']:.1f} against "
             f"random {p['random_return']:.1f} over {p['intuition']['episodes']} episodes "
             f"({p['steps']:,} env steps, counted)")
     if p.get("rows_dropped"):
@@ -41,12 +54,11 @@ def _measured_line(m: dict[str, Any]) -> str:
         line += (f"; competence bar {c['bar']:.1f} (random + {c['share']:g} x (solved "
                  f"{c['solved']:g} - random)): {'met' if c['met'] else 'not met'}, the "
                  f"teacher's lower bound {c['teacher_lower']:.1f}")
+    if gate["halvings"]:
+        line += f"; the pull halved {gate['halvings']} times"
     w = m.get("withdrawn")
-    if w:
-        entropy = "" if w.get("entropy") is None else f", policy entropy {w['entropy']:.2f}"
-        line += f"; pull withdrawn at {w['steps']:,} steps ({w['reason']}{entropy})"
-    else:
-        line += "; the pull was never withdrawn"
+    if w and gate["guided"] and w.get("entropy") is not None:
+        line += f"; policy entropy {w['entropy']:.2f} when withdrawn"
     return line
 
 
@@ -91,11 +103,105 @@ def render_explanations(explanations: list[Explanation]) -> str:
                      f"  {_fmt_dist(c.greedy):<{6 * len(first.labels)}}")
             if ex.has_trust:
                 line += f"  {'–' if c.trust is None else f'{c.trust:.2f}':>9}"
-                # returns: the column is the pull's factor, which says nothing about one row
-                if c.trust is not None and c.trust < DISTRUSTED and ex.trust_kind != "returns":
+                if c.trust is not None and c.trust < DISTRUSTED:
                     line += "  (the policy overruled the intuition here)"
         lines.append(line)
+    for ex in explanations:
+        if ex.guide is not None:
+            lines += guide_lines(ex)
     return "\n".join(lines)
+
+
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{v:.0%}"
+
+
+def _num(v: float | None, digits: int = 2) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"
+
+
+def _mechanism_line(m: dict[str, Any]) -> str:
+    kind = m["kind"]
+    if kind == "prior":
+        o = m["overruled"]
+        line = (f"  prior: the student overruled the prior on {_pct(o['early'])} of its "
+                f"clearly-leaning samples early, {_pct(o['late'])} late")
+        probe = m["settings"].get("probe")
+        if probe:
+            dropped = ", ".join(m["settings"].get("rows_dropped") or ()) or "none"
+            line += (f"; rows made uniform by its row-ablation probe: {dropped} "
+                     f"({probe['steps']:,} env steps, counted)")
+        return line
+    if kind == "rollin":
+        r = m["rollin_share"]
+        return (f"  rollin: the intuition acted {_pct(r['early'])} of the env steps early, "
+                f"{_pct(r['middle'])} in the middle, {_pct(r['late'])} late")
+    if kind == "shaping":
+        lam, at = m["lambda"], m["lambda_one_at"]
+        teacher = m["settings"].get("teacher_return")
+        return (f"  shaping: λ {_num(lam['first'])} at the start, {_num(lam['last'])} at the end"
+                + (f" (1 from {at:,} steps)" if at is not None else "")
+                + (f"; h from the intuition's episodes (return {teacher:.1f})"
+                   if teacher is not None else ""))
+    if kind == "hinge":
+        c, a, trust = m["coef"], m["agreement"], m["trust"]
+        return (f"  hinge: λ {_num(c['early'])} early, {_num(c['late'])} late; agreement with "
+                f"the intuition {_pct(a['early'])} early, {_pct(a['late'])} late; trust "
+                f"{trust or 'off'}")
+    return f"  {kind}"
+
+
+def _greedy_line(g: dict[str, Any] | None) -> str:
+    if g is None:
+        return "  greedy check: none ran"
+    c = g["curve"]
+    every = f" every {g['interval']:,} steps" if g.get("interval") else ""
+    cost = (f", {g['eval_steps']:,} env steps, not counted" if g.get("eval_steps") is not None
+            else "")
+    solve = ("first solve: none" if g["steps_to_solve"] is None
+             else f"first solve at {g['steps_to_solve']:,} steps")
+    held = "" if g["held"] is None else f", held in {g['held']:.0%} of the later checks"
+    best = g["best_confirmed"]
+    best_text = (f"best confirmed {best['mean']:.1f} at {best['steps']:,} steps" if best
+                 else f"best check {g['best_check']['mean']:.1f} at "
+                      f"{g['best_check']['steps']:,} steps (none confirmed)")
+    checks = f"{g['checks']} check" + ("s" if g["checks"] != 1 else "")
+    return (f"  greedy check: {checks}{every}{cost}; mean {_num(c['early'], 1)} early, "
+            f"{_num(c['middle'], 1)} middle, {_num(c['late'], 1)} late; {solve}{held}; "
+            f"{best_text}")
+
+
+def guide_lines(ex: Explanation) -> list[str]:
+    """What the run's guide did: its text, a line per mechanism, the entropy trace, the
+    greedy check, and per row how often the student overruled the intuition."""
+    from shire_dsl.explain.guidance import PHASE_SHARE
+
+    g = ex.guide
+    share = f"{PHASE_SHARE:.0%}"
+    updates = f"{g.updates} update" + ("s" if g.updates != 1 else "")
+    out = ["", f"guide of {ex.run_dir}: {g.text} ({updates}; early, middle and late: "
+               f"the first, central and last {share} of them)"]
+    out += [_mechanism_line(m) for m in g.mechanisms]
+    e = g.entropy
+    out.append(f"  entropy: {_num(e.early)} early, {_num(e.middle)} middle, {_num(e.late)} late")
+    out.append(_greedy_line(g.greedy))
+    if not g.rows:
+        return out
+    out.append("  per row, how often the student overruled the intuition (its greedy action "
+               "not the row's own, share of its training samples in the row):")
+    names = [", ".join(c.names) for c in ex.combos]
+    w = max(len("abstract states"), *(len(n) for n in names))
+    out.append(f"  {'abstract states':<{w}}  {'early':>16}  {'late':>16}")
+
+    def cell(share: float | None, n: float) -> str:
+        return "–" if share is None else f"{share:.0%} of {n:,.0f}"
+
+    for r in g.rows:
+        if r.early_samples or r.late_samples:
+            out.append(f"  {names[r.e]:<{w}}  {cell(r.early, r.early_samples):>16}  "
+                       f"{cell(r.late, r.late_samples):>16}"
+                       + ("  (made uniform by the probe)" if r.dropped else ""))
+    return out
 
 
 def plot(explanations: list[Explanation], out: Path) -> Path:
@@ -150,7 +256,7 @@ def _fmt(v: float, digits: int | None = None) -> str:
 
 
 def _row_lines(r: RowSuggestion, s: Suggestions) -> list[str]:
-    trust = "no trust recorded" if r.trust is None else (
+    trust = "no per-row trust recorded" if r.trust is None else (
         f"trust {r.trust:.2f}" + (" (distrusted)" if r.distrusted else ""))
     out = [f"row {r.label}: {trust}; {r.samples} samples, following the intuition: D {r.gap:+.2f}"]
     if r.value is None:
@@ -197,11 +303,14 @@ def render_suggestions(s: Suggestions) -> str:
            f"advantages: GAE with the run's value function (gamma {s.gamma:g}, lambda "
            f"{s.gae_lambda:g}), normalised; D is the advantage of following the intuition in "
            "units of their std (the trust's estimator), > 0 where following helped", ""]
+    judged = any(r.trust is not None for r in (*s.rows, *s.quiet))  # a per-row trust's verdict
     if not s.rows:
-        out.append("no row was distrusted and no row's verdict flips convincingly inside it")
+        out.append("no row was distrusted and no row's verdict flips convincingly inside it"
+                   if judged else "no row's verdict flips convincingly inside it")
     for r in s.rows:
         out += _row_lines(r, s)
     if s.quiet:
-        out.append("trusted rows with no convincing flip:")
+        out.append("trusted rows with no convincing flip:" if judged
+                   else "rows with no convincing flip:")
         out += [_quiet_line(r) for r in s.quiet]
     return "\n".join(out).rstrip("\n")

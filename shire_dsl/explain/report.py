@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from shire_dsl.explain.guidance import GuideSummary, gate_decision, guide_summary
 from shire_dsl.explain.provenance import Provenance, Scoring, own_trust, scoring_intuitions
 from shire_dsl.explain.rollout import greedy_episodes
 from shire_dsl.guide import preference
@@ -53,6 +54,12 @@ class Explanation:
     trust_kind: str | None = None  # the run's trust kind (config), where it is shown
     # trust returns: what the run measured of the intuition and when it let go (result.json)
     measured: dict[str, Any] | None = None
+    guide: GuideSummary | None = None  # what the run's guide did (explain/guidance.py)
+
+    @property
+    def gate(self) -> dict[str, Any] | None:
+        """Under trust returns, what the gate decided for the whole file, else None."""
+        return gate_decision(self.measured) if self.measured else None
 
     @property
     def has_trust(self) -> bool:
@@ -68,7 +75,9 @@ class Explanation:
         return {
             "run_dir": self.run_dir, "env_id": self.env_id, "intuition": self.intuition_file,
             "scored_against": self.scored_against, "trust_kind": self.trust_kind,
-            "intuition_measured": self.measured,
+            "intuition_measured": self.measured, "gate": self.gate,
+            "guide": None if self.guide is None else self.guide.as_dict(
+                [list(c.names) for c in self.combos]),
             "episodes": self.episodes, "steps": self.steps, "mean_return": self.mean_return,
             "agreement": None if math.isnan(self.agreement) else self.agreement,
             "labels": list(self.labels),
@@ -194,10 +203,13 @@ def explain_run(run_dir: str | Path, episodes: int = 10, seed: int | None = None
     ex = Explanation(str(run_dir), config.env_id, str(path), episodes,
                      float(np.mean([ep.total for ep in rolled])), action_labels(intuition), combos,
                      sum(len(ep.obs) for ep in rolled), scoring.why)
-    if ex.has_trust:
-        ex.trust_kind = getattr(config, "intuition_trust", None)
-    if scoring.why == Provenance.OWN.value:
+    own = scoring.why == Provenance.OWN.value
+    if own:
         ex.measured = measured_intuition(run_dir)
+    if ex.has_trust or ex.measured:
+        ex.trust_kind = getattr(config, "intuition_trust", None)
+    labels = [intuition.ir.evidence_label(e) for e in range(len(combos))] if own else None
+    ex.guide = guide_summary(run_dir, config, labels)
     return ex
 
 
