@@ -79,10 +79,14 @@ class RunSpec:
     steps: int
     overrides: tuple[str, ...] = ()  # extra --set KEY=VALUE for train
     rows: tuple[str, ...] = ()  # the table rows this run counts for
+    # train flags that change no result (W&B tracking: --wandb ...), on every command; not
+    # recorded in runs.jsonl
+    tracking: tuple[str, ...] = ()
 
     def command(self, run_dir: Path, resume: bool = False) -> list[str]:
         if resume:
-            return [sys.executable, "-m", "shire_dsl", "train", "--resume", str(run_dir), "-q"]
+            return [sys.executable, "-m", "shire_dsl", "train", "--resume", str(run_dir), "-q",
+                    *self.tracking]
         cmd = [sys.executable, "-m", "shire_dsl", "train", "--env", self.env_id,
                "--seed", str(self.seed), "--stop-on-solve", "--out", str(run_dir), "-q"]
         if self.steps != preset_steps(self.env_id):
@@ -95,7 +99,7 @@ class RunSpec:
             cmd += ["--intuition-detach"]
         for kv in (*VARIANT_OVERRIDES.get(self.variant, ()), *self.overrides):
             cmd += ["--set", kv]
-        return cmd
+        return cmd + list(self.tracking)
 
 
 @dataclass
@@ -192,7 +196,7 @@ def record_from_result(spec: RunSpec, run_dir: Path, result: dict[str, Any],
         with contextlib.suppress(ValueError):
             run_dir = Path(run_dir).resolve().relative_to(Path(out).resolve())
     return {
-        **{k: v for k, v in asdict(spec).items() if k != "overrides"},
+        **{k: v for k, v in asdict(spec).items() if k not in ("overrides", "tracking")},
         "intuition": checkout_relative(spec.intuition),
         "overrides": list(spec.overrides),
         "rows": list(spec.rows),

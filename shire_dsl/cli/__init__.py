@@ -13,7 +13,7 @@ import os
 import sys
 
 from shire_dsl.cli.errors import UsageError
-from shire_dsl.cli.vocab import HelpFormatter
+from shire_dsl.cli.vocab import HelpFormatter, check_seeds
 
 # Order is the order shown in ``shire --help``.
 COMMAND_MODULES = (
@@ -73,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
+        check_seeds(args)  # one rule for every command's seeds, before any of them runs
         return int(args.func(args) or 0)
     except UsageError as exc:
         print(f"shire {args.command}: error: {exc}", file=sys.stderr)
@@ -85,8 +86,12 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())  # so that the exit's flush cannot fail again
         return 141
     except Exception as exc:
+        from shire_dsl.io.fsio import DamagedFile
         from shire_dsl.lang.errors import ShireError
 
+        if isinstance(exc, DamagedFile):  # a file of ours cut short, wherever it was read
+            print(f"shire {args.command}: error: {exc}", file=sys.stderr)
+            return 2
         if isinstance(exc, ShireError):  # bad user input that reached a command unhandled
             print(exc.render(), file=sys.stderr)
             return 1

@@ -6,10 +6,11 @@ import argparse
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from shire_dsl.cli.errors import UsageError
-from shire_dsl.cli.vocab import add_out
+from shire_dsl.cli.vocab import add_out, add_wandb, out_folder, wandb_flags
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--overhead", metavar="FILE",
                    help="overhead JSON from python -m shire_dsl.bench.overhead --json "
                         "(default: OUT/overhead.json, measured if missing)")
+    add_wandb(b, grid=True)
     b.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     b.add_argument("--pack", action="store_true",
                    help="after the tables: prepare OUT for committing (each recorded run keeps "
@@ -73,10 +75,11 @@ def _parse_steps(items: list[str]) -> dict[str, int]:
     return out
 
 
-def _parse_overrides(items: list[str]) -> dict[str, tuple[str, ...]]:
-    """--set ENV:KEY=VALUE items per env, each checked here as `shire train --set` checks it
-    (known key, a valid value: no NaN), so a bad one stops the grid before any run starts."""
-    from shire_dsl.ppo.config import ConfigError, parse_override
+def _parse_overrides(items: list[str], rows: list | None = None) -> dict[str, tuple[str, ...]]:
+    """--set ENV:KEY=VALUE items per env, checked here as `shire train --set` checks them (a
+    known key, a value the key takes: the env's preset config with all of the env's items
+    validates, as train's does), so a bad one stops the grid before any run starts."""
+    from shire_dsl.ppo.config import ConfigError, parse_override, resolve_config
 
     out: dict[str, tuple[str, ...]] = {}
     for item in items:
@@ -88,6 +91,14 @@ def _parse_overrides(items: list[str]) -> dict[str, tuple[str, ...]]:
         except ConfigError as exc:
             raise UsageError(f"--set {item!r}: {exc}") from None
         out[env] = (*out.get(env, ()), kv)
+    for env, items in out.items():  # together: a batch_size may fit only with its num_envs
+        values = dict(parse_override(kv) for kv in items)
+        for env_id in {r.env_id for r in rows or () if env in (r.env_id, r.label)}:
+            try:
+                resolve_config(env_id, overrides=values)
+            except ConfigError as exc:
+                said = " ".join(f"{env}:{kv}" for kv in items)
+                raise UsageError(f"--set {said!r}: {exc}") from None
     return out
 
 
@@ -115,15 +126,29 @@ def _plan(args: argparse.Namespace):
         if env not in known:
             raise UsageError(f"--steps/--set: {env!r} is not an env of the chosen rows "
                              f"({', '.join(sorted({r.env_id for r in rows}))})")
-    return plan_grid(Path(args.out), rows, args.variants, seeds, steps, Path(str(intuitions_dir())),
-                     _parse_overrides(args.overrides), controls_dir)
+    plan = plan_grid(Path(args.out), rows, args.variants, seeds, steps, Path(str(intuitions_dir())),
+                     _parse_overrides(args.overrides, rows), controls_dir)
+    if args.wandb:
+        plan.runs = [replace(spec, tracking=_tracking(args, spec)) for spec in plan.runs]
+    return plan
+
+
+def _tracking(args: argparse.Namespace, spec) -> tuple[str, ...]:
+    """A grid run's W&B flags: grouped by its row (a vanilla run that several rows share, by
+    the first of them)."""
+    from shire_dsl.bench.grid import ROW_KEYS
+
+    keys = {label: key for key, label in ROW_KEYS.items()}
+    group = keys.get(spec.rows[0], spec.rows[0]) if spec.rows else spec.env_id
+    return ("--wandb", "--wandb-project", args.wandb_project, "--wandb-group", group)
 
 
 def run_bench(args: argparse.Namespace) -> int:
     from shire_dsl.bench.executors import make_executor
     from shire_dsl.bench.runner import load_overhead, run_grid, write_outputs
 
-    out = Path(args.out)
+    wandb_flags(args)
+    out = out_folder(args.out, "-o")  # before any run
     plan = _plan(args)
     if args.dry_run:
         for spec in plan.runs:

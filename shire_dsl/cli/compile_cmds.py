@@ -14,7 +14,7 @@ from pathlib import Path
 from shire_dsl.cli import env_kwargs
 from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS, expand_paths
-from shire_dsl.cli.vocab import add_out, add_quiet
+from shire_dsl.cli.vocab import add_out, add_quiet, out_folder
 from shire_dsl.io.fsio import fsync_dir, fsync_file, write_atomic
 
 
@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "directory beside DIR, then moved into place, so a failed compile leaves "
                     "nothing half-written. Exit 1 if a file has errors (then nothing is written).")
     c.add_argument("paths", nargs="+", metavar="FILE|DIR|NAME", help=INTUITION_PATHS)
-    add_out(c, "DIR", "output directory (required)", old=("--output",))
+    add_out(c, "DIR", "output directory (required)", old=("--output",), required=True)
     add_quiet(c)
     c.set_defaults(func=run_compile)
 
@@ -66,11 +66,7 @@ def run_compile(args: argparse.Namespace) -> int:
     from shire_dsl.guide import load
     from shire_dsl.lang import ShireError
 
-    if args.out is None:
-        raise UsageError("-o/--out DIR is required: the directory to write into")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a directory")
+    out = out_folder(args.out, "-o")  # before any file is compiled
     paths = expand_paths(args.paths)
     stems: dict[str, Path] = {}
     for p in paths:
@@ -91,8 +87,8 @@ def run_compile(args: argparse.Namespace) -> int:
         return 1
     try:
         written = write_outputs(out, compiled)
-    except OSError as exc:  # nothing was moved into place: see write_outputs
-        print(f"shire compile: error: cannot write {out}: {exc}", file=sys.stderr)
+    except OSError as exc:  # nothing was moved into place (see write_outputs): a full disk
+        print(f"shire compile: error: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
         return 1
     if not args.quiet:
         for (p, _stem, intuition), names in zip(compiled, written, strict=True):

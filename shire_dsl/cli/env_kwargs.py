@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from typing import Any
 
 from shire_dsl.cli.errors import UsageError
@@ -65,3 +66,23 @@ def parse(items: list[str] | str | None) -> dict[str, Any]:
             key, value = _key_value(item)
             out[key] = value
     return out
+
+
+def check_env(env_id: str, kwargs: dict[str, Any], where: str = "--env-kwargs") -> None:
+    """One diagnostic, for every command, for env kwargs the env rejects: the env is made
+    with them as ``shire check`` makes it (``lang.envs.env_spaces``, cached), and a failure
+    is one line (exit 2) naming the env, the kwargs and where they came from. Without
+    kwargs there is nothing of the user's to diagnose here."""
+    if not kwargs:
+        return
+    from shire_dsl.lang.envs import UnknownEnv, env_spaces
+
+    try:
+        env_spaces(env_id, kwargs)
+    except UnknownEnv as exc:
+        if not exc.reason or exc.reason.startswith(("observation space", "action space")):
+            return  # an unknown id, or spaces PPO cannot learn: the command's own check says it
+        # gymnasium repeats the env and the kwargs after the reason; they are said already
+        reason = re.sub(r" was raised from the environment creator for .*$", "", exc.reason)
+        raise UsageError(f"{where}: environment {env_id!r} cannot be made with env kwargs "
+                         f"{kwargs}: {reason}; drop or fix them") from None

@@ -10,8 +10,16 @@ from pathlib import Path
 from shire_dsl.cli import env_kwargs
 from shire_dsl.cli.errors import UsageError
 from shire_dsl.cli.lang_cmds import INTUITION_PATHS
-from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_format, add_out, add_quiet, writable
-from shire_dsl.io import rundir
+from shire_dsl.cli.runs import read_run
+from shire_dsl.cli.vocab import (
+    RUN_SEED_DEFAULT,
+    add_force,
+    add_format,
+    add_out,
+    add_quiet,
+    figure_path,
+    writable,
+)
 from shire_dsl.io.fsio import write_atomic
 
 
@@ -106,15 +114,6 @@ def _guide_line(d: dict) -> str:
             f"{'at or above' if d['competent'] else 'below'} it")
 
 
-def _run_env(run_dir: str) -> str:
-    from shire_dsl.ppo.config import ConfigError, load_saved_config
-
-    try:
-        return load_saved_config(Path(run_dir) / rundir.CONFIG_FILE).env_id
-    except ConfigError as exc:
-        raise UsageError(f"{run_dir}: {exc}") from None
-
-
 def run_explain(args: argparse.Namespace) -> int:
     from shire_dsl.cli.train_cmds import resolve_intuition_path
     from shire_dsl.explain import explain_run, plot, render_explanations, scoring_intuitions
@@ -126,18 +125,15 @@ def run_explain(args: argparse.Namespace) -> int:
         raise UsageError("--suggest takes one run directory and no --plot")
     if len(args.run_dirs) > 2:
         raise UsageError("explain takes one or two run directories")
-    for d in args.run_dirs:
-        if not (Path(d) / rundir.CONFIG_FILE).is_file():
-            raise UsageError(f"{d}: not a run directory (no config.toml)")
-        if not (Path(d) / rundir.CHECKPOINT_FILE).is_file():
-            raise UsageError(f"{d}: the run has no checkpoint yet")
-    envs = {d: _run_env(d) for d in args.run_dirs}
+    kwargs = env_kwargs.parse(args.env_kwargs)
+    envs = {d: read_run(d, kwargs).env_id for d in args.run_dirs}
     if len(set(envs.values())) > 1:
         raise UsageError("the runs trained different environments: "
                          + ", ".join(f"{d}: {e}" for d, e in envs.items()))
-    for flag, path in (("--plot", args.plot), ("-o", args.out)):  # before the long analysis
-        if path is not None:
-            writable(path, args.force, flag)
+    if args.plot is not None:  # before the long analysis
+        figure_path(args.plot, args.force, "--plot")
+    if args.out is not None:
+        writable(args.out, args.force, "-o")
     override = None
     if args.intuition:
         override = resolve_intuition_path(args.intuition, next(iter(envs.values())))
@@ -145,7 +141,6 @@ def run_explain(args: argparse.Namespace) -> int:
         return _run_suggest(args, override)
     try:
         chosen = scoring_intuitions(args.run_dirs, override)
-        kwargs = env_kwargs.parse(args.env_kwargs)
         explanations = [explain_run(d, args.episodes or 10, args.seed, scoring=s, env_kwargs=kwargs)
                         for d, s in zip(args.run_dirs, chosen, strict=True)]
     except ValueError as exc:

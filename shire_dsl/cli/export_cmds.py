@@ -13,8 +13,8 @@ from pathlib import Path
 
 from shire_dsl.cli import env_kwargs
 from shire_dsl.cli.errors import UsageError
+from shire_dsl.cli.runs import read_run
 from shire_dsl.cli.vocab import add_force, add_quiet, alias, make_folder, writable
-from shire_dsl.io import rundir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "deterministic action (argmax, or the Gaussian mean clipped to the action "
                     "bounds). The batch dimension is dynamic.",
     )
-    x.add_argument("run_dir", metavar="RUN_DIR")
+    x.add_argument("run_dir", metavar="RUN_DIR",
+                   help="the run directory whose policy is exported (shire train --out)")
     x.add_argument("-o", "--out", dest="targets", action="append", type=Path, default=[],
                    metavar="PATH",
                    help="write here, the format by the name (repeatable): FILE.onnx (ONNX, "
@@ -64,6 +65,8 @@ def run_export(args: argparse.Namespace) -> int:
     if not targets:
         raise UsageError("nothing to export: give -o FILE.onnx, -o FILE.pt2, -o FILE.pt and/or "
                          "-o DIR (an SB3 model)")
+    kwargs = env_kwargs.parse(args.env_kwargs)
+    read_run(args.run_dir, kwargs)  # a run, its env and its checkpoint, before any folder is made
     for kind, path in targets:  # before the policy is loaded: refuse in one line, or make the folder
         _check_target(kind, path, args.force)
     from shire_dsl.export import (
@@ -76,10 +79,8 @@ def run_export(args: argparse.Namespace) -> int:
     )
     from shire_dsl.ppo.config import ConfigError
 
-    if not (Path(args.run_dir) / rundir.CONFIG_FILE).is_file():
-        raise UsageError(f"{args.run_dir}: not a run directory (no config.toml)")
     try:
-        agent = load_agent(args.run_dir, env_kwargs.parse(args.env_kwargs))
+        agent = load_agent(args.run_dir, kwargs)
     except (FileNotFoundError, ConfigError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     policy = DeployedPolicy(agent)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from shire_dsl.cli import env_kwargs
 from shire_dsl.cli.errors import UsageError
+from shire_dsl.cli.runs import read_run
 from shire_dsl.cli.vocab import RUN_SEED_DEFAULT, add_force, add_out, add_quiet, backup, note, writable
 from shire_dsl.io.fsio import write_atomic
 
@@ -36,7 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "has hidden nodes, soft states by their membership weights. Prints (or "
                     "writes to OUT) the formatted file with only the CPT rows changed, each with "
                     "a comment giving its sample count; a row with no data keeps the prior.")
-    f.add_argument("intuit", metavar="INTUIT")
+    f.add_argument("intuit", metavar="INTUIT",
+                   help="the .intuit file whose CPTs are fitted, or a shipped intuition by name "
+                        "(e.g. cartpole; then the fitted copy goes to stdout or -o, never over it)")
     src = f.add_mutually_exclusive_group(required=True)
     src.add_argument("--run", metavar="RUN", help="roll out this run directory's greedy policy")
     src.add_argument("--dataset", metavar="NAME", help="a local Minari dataset id")
@@ -94,8 +97,9 @@ def run_fit(args: argparse.Namespace) -> int:
     if not 1 <= args.digits <= 15:
         raise UsageError("--digits must be between 1 and 15")
     kwargs = env_kwargs.parse(args.env_kwargs)
-    if args.run is not None:
-        kwargs = {**_run_env_kwargs(args.run), **kwargs}
+    if args.run is not None:  # the run, its env and its checkpoint, before any work
+        kwargs = {**read_run(args.run, kwargs, "--run").env_kwargs, **kwargs}
+    args.intuit = str(_intuit_path(args))
     intuition = _load(args.intuit, kwargs)
     out = _fit_out(args)  # before the data: a rollout can take a while
     try:
@@ -151,27 +155,28 @@ def _fit_out(args: argparse.Namespace) -> Path | None:
     return writable(args.out, args.force)
 
 
-def _run_env_kwargs(run_dir: str) -> dict:
-    """The env_kwargs a run recorded in its config.toml ({} where it has none to read: the
-    data source reports a directory that is not a run)."""
-    from shire_dsl.io.rundir import CONFIG_FILE
-    from shire_dsl.ppo.config import ConfigError, load_saved_config
+def _intuit_path(args: argparse.Namespace) -> Path:
+    """INTUIT as every command takes an intuition: a file, or a shipped one by name. A
+    shipped one is read, never written over: --in-place (or -o onto it) is refused."""
+    from shire_dsl import registry
 
-    path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        return {}
+    if Path(args.intuit).is_file():
+        return Path(args.intuit)
     try:
-        return dict(load_saved_config(path).env_kwargs)
-    except ConfigError as exc:
-        raise UsageError(f"--run {run_dir}: {exc}") from None
+        path = registry.resolve_intuition(args.intuit)
+    except LookupError as exc:
+        raise UsageError(str(exc)) from None
+    onto = args.out is not None and Path(args.out).exists() and Path(args.out).resolve() == path
+    if args.in_place or onto:
+        raise UsageError(f"{args.intuit}: a shipped intuition is not written over; write the "
+                         f"fitted copy with -o FILE")
+    return path
 
 
 def _load(path: str, kwargs: dict):
     import shire_dsl
     from shire_dsl.lang import ShireError
 
-    if not Path(path).is_file():
-        raise UsageError(f"{path}: no such file")
     try:
         return shire_dsl.load(path, env_kwargs=kwargs)
     except ShireError as exc:

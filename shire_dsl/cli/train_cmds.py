@@ -3,17 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from shire_dsl.cli import env_kwargs
 from shire_dsl.cli.errors import UsageError
-from shire_dsl.cli.vocab import add_format, add_out, add_quiet
+from shire_dsl.cli.runs import read_run
+from shire_dsl.cli.vocab import add_format, add_out, add_quiet, add_wandb, note, out_folder, wandb_flags
 from shire_dsl.io import rundir
 
-# Flags that --resume takes besides itself: every other one would change the saved config.
-_RESUME_TAKES = frozenset({"help", "resume", "quiet"})
+# Flags that --resume takes besides itself: every other one would change the saved config
+# (W&B tracking is not config: a resumed run goes on logging to the same W&B run).
+_RESUME_TAKES = frozenset({"help", "resume", "quiet", "wandb", "wandb_project", "wandb_group"})
+# Flags that mean something only with an intuition: refused without one, since a run the
+# user takes for the gradient-free control (--intuition-detach) would be plain PPO.
+_INTUITION_ONLY = {"intuition_coef": "--intuition-coef", "intuition_schedule": "--intuition-schedule",
+                   "intuition_detach": "--intuition-detach"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -89,6 +100,7 @@ def _run_flags(t: argparse.ArgumentParser) -> None:
                    help="override the Solved State Reward")
     t.add_argument("--tensorboard", action="store_true", default=None,
                    help="also write TensorBoard logs to RUN/tb")
+    add_wandb(t)
     add_out(t, "DIR", "run directory (default: runs/<env>-<tag>-s<seed>-<time>)")
     t.add_argument("--resume", metavar="DIR", help="continue a killed run from its checkpoint")
     t.add_argument("--print-config", action="store_true",
@@ -105,7 +117,8 @@ def _eval_parser(sub: argparse._SubParsersAction) -> None:
                                    "(result.json's final_eval): the same episodes, the same "
                                    "seed (the run's seed + 500,000), greedy unless the run "
                                    "evaluated stochastically.")
-    e.add_argument("run_dir", metavar="DIR")
+    e.add_argument("run_dir", metavar="DIR",
+                   help="the run directory whose policy is evaluated (shire train --out)")
     e.add_argument("--episodes", type=int, metavar="N",
                    help="evaluation episodes (default: the run's final_eval_episodes, or 100 "
                         "if it had none)")
@@ -167,9 +180,15 @@ def run_train(args: argparse.Namespace) -> int:
     from shire_dsl.ppo.config import config_to_toml
     from shire_dsl.ppo.plan import default_run_dir
 
+    wandb_flags(args)
     if args.resume:
         return _resume(args)
     config, aux = plan_train(args)
+    given = [flag for dest, flag in _INTUITION_ONLY.items() if getattr(args, dest) is not None]
+    if aux is None and given:
+        raise UsageError(f"{given[0]} needs an intuition: give --intuition FILE|NAME (or "
+                         "intuition in --config); without one the run is plain PPO")
+    env_kwargs.check_env(config.env_id, config.env_kwargs, _kwargs_source(args))
     if args.print_config:
         sys.stdout.write(config_to_toml(config))
         return 0
@@ -177,33 +196,47 @@ def run_train(args: argparse.Namespace) -> int:
         raise UsageError(f"--stop-on-solve: {config.env_id} has no Solved State Reward (neither "
                          "the paper nor its spec gives one), so nothing would stop the run; give "
                          "--solved-reward R")
-    run_dir = Path(args.out) if args.out else default_run_dir(config)
+    run_dir = out_folder(args.out or default_run_dir(config), "--out")  # before any work
     if (run_dir / rundir.METRICS_FILE).exists():
         raise UsageError(f"--out {run_dir}: already holds a run (use --resume {run_dir})")
-    return _train(config, aux, run_dir, resume=False, quiet=args.quiet)
+    return _train(config, aux, run_dir, resume=False, args=args)
+
+
+def _kwargs_source(args: argparse.Namespace) -> str:
+    """Where a train's env kwargs came from, for the message that refuses them."""
+    if args.env_kwargs:
+        return "--env-kwargs"
+    if any(item.partition("=")[0].strip() == "env_kwargs" for item in args.overrides):
+        return "--set env_kwargs"
+    return f"--config {args.config}: env_kwargs" if args.config else "env_kwargs"
 
 
 def _resume(args: argparse.Namespace) -> int:
-    from shire_dsl.ppo.config import ConfigError, load_saved_config
+    from shire_dsl.io.runlog import load_checkpoint
 
     given = [flag for dest, flag in args.resume_conflicts.items()
              if getattr(args, dest) not in (None, [], False)]
     if given:
         raise UsageError(f"--resume continues with the run's saved config; drop {', '.join(given)}")
     run_dir = Path(args.resume)
-    if not (run_dir / rundir.CONFIG_FILE).is_file():
-        raise UsageError(f"--resume {run_dir}: not a run directory (no config.toml)")
-    try:
-        config = load_saved_config(run_dir / rundir.CONFIG_FILE)
-    except ConfigError as exc:
-        raise UsageError(f"config: {exc}") from None
+    config = read_run(run_dir, flag="--resume", checkpoint=False)
+    if (run_dir / rundir.RESULT_FILE).is_file():
+        raise UsageError(f"--resume {run_dir}: the run is finished ({rundir.RESULT_FILE} is "
+                         "written), so there is nothing to resume; to train longer, start a new "
+                         f"run from its config: shire train --config {run_dir / rundir.CONFIG_FILE} "
+                         "--steps N --out NEW")
+    if (run_dir / rundir.CHECKPOINT_FILE).is_file():
+        load_checkpoint(run_dir / rundir.CHECKPOINT_FILE)  # whole, before the envs are made
+    else:
+        note(args, f"--resume {run_dir}: no checkpoint yet (the run stopped before its first), "
+                   "so it starts from step 0 with its saved config")
     from shire_dsl.ppo.plan import PlanError, load_intuition
 
     try:
         aux = load_intuition(config.intuition, config.env_kwargs) if config.intuition else None
     except PlanError as exc:
         raise UsageError(str(exc)) from None
-    return _train(config, aux, run_dir, resume=True, quiet=args.quiet)
+    return _train(config, aux, run_dir, resume=True, args=args)
 
 
 def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -219,18 +252,116 @@ def plan_train(args: argparse.Namespace) -> tuple[Any, Any]:
         raise UsageError(str(exc)) from None
 
 
-def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
+def _train(config, aux, run_dir: Path, resume: bool, args: argparse.Namespace) -> int:
     from shire_dsl.ppo import Run
 
-    note = config.rounding_note()
-    if note and not quiet and not resume:
-        print(note, file=sys.stderr)
+    rounding = config.rounding_note()
+    if rounding and not resume:
+        note(args, rounding)
+    existed = run_dir.exists()
     try:  # bad combinations of config and env surface here, before any training
-        run = Run(config, aux=aux, run_dir=run_dir, resume=resume, progress=not quiet)
+        run = Run(config, aux=aux, run_dir=run_dir, resume=resume, progress=not args.quiet)
     except (ValueError, FileExistsError) as exc:
         raise UsageError(str(exc)) from None
-    out = run.run()
-    r = out.result
+    try:
+        run.loggers = _loggers(run, args)
+    except BaseException:
+        run.ppo.envs.close()
+        if not resume:  # nothing trained: leave no run behind that --out would refuse
+            _unmake(run, existed)
+        raise
+    try:
+        with _stop_after_update(run):
+            out = run.run()
+    except KeyboardInterrupt:
+        for log in run.loggers:
+            log.close(interrupted=True)
+        _say_where_it_stopped(run)
+        return 130
+    except BaseException:
+        for log in run.loggers:
+            log.close(interrupted=False)
+        raise
+    for log in run.loggers:
+        log.finish(out.result)
+    _print_result(run_dir, out.result)
+    return 0
+
+
+def _unmake(run, existed: bool) -> None:
+    """Take back what a new run wrote before its first update: its folder if it made it,
+    else the logs that mark the folder as holding a run."""
+    import shutil
+
+    for log in (run.writer, run.trust_writer, run.tb):
+        if log is not None:
+            log.close()
+    if not existed:
+        shutil.rmtree(run.run_dir, ignore_errors=True)
+        return
+    for name in (rundir.METRICS_FILE, rundir.TRUST_FILE):
+        (run.run_dir / name).unlink(missing_ok=True)
+
+
+def _loggers(run, args: argparse.Namespace) -> tuple:
+    """The run's W&B log with --wandb (its config: the run's, and the intuition's text)."""
+    if not args.wandb:
+        return ()
+    from shire_dsl.io.runlog import WandbLog
+
+    c = run.config
+    text = Path(c.intuition).read_text(encoding="utf-8") if c.intuition else None
+    try:
+        return (WandbLog(run.run_dir, {**c.model_dump(mode="json"), "intuition_text": text},
+                         args.wandb_project, group=args.wandb_group, quiet=args.quiet),)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+@contextlib.contextmanager
+def _stop_after_update(run) -> Iterator[None]:
+    """The first Ctrl-C asks the run to stop once the update in progress is whole (it
+    checkpoints there); a second one stops at once. Signals reach the main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def first(signum, frame) -> None:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        run.request_stop()
+        text = "\nshire train: stopping after this update, with a checkpoint (Ctrl-C again stops at once)\n"
+        try:  # os.write: a signal handler must not re-enter the buffered stream the loop writes
+            os.write(sys.stderr.fileno(), text.encode())
+        except (AttributeError, OSError, ValueError):  # not a file (a test's capture)
+            sys.stderr.write(text)
+
+    previous = signal.signal(signal.SIGINT, first)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _say_where_it_stopped(run) -> None:
+    """After a Ctrl-C: the update the checkpoint holds, and the command that continues."""
+    from shire_dsl.io.fsio import DamagedFile
+    from shire_dsl.io.runlog import load_checkpoint
+
+    d = run.run_dir
+    ckpt = d / rundir.CHECKPOINT_FILE
+    try:
+        state = load_checkpoint(ckpt)
+    except (FileNotFoundError, DamagedFile):
+        print(f"shire train: stopped before the first checkpoint; start it again with: "
+              f"shire train --resume {d} (from step 0)", file=sys.stderr)
+        return
+    lost = run.ppo.update_idx - int(state["update"])
+    print(f"shire train: stopped at update {state['update']} ({state['global_step']:,} steps), "
+          f"saved in {ckpt}" + (f" ({lost} later update(s) lost)" if lost > 0 else "")
+          + f"; continue with: shire train --resume {d}", file=sys.stderr)
+
+
+def _print_result(run_dir: Path, r: dict) -> None:
     print(f"run: {run_dir}")
     if r["solved_reward"] is None:
         print("solved: not checked: this env has no Solved State Reward (give --solved-reward R)")
@@ -242,10 +373,20 @@ def _train(config, aux, run_dir: Path, resume: bool, quiet: bool) -> int:
     else:
         print(f"solved: no (SSR {r['solved_reward']:g}, {r['solve_checks']} checks) "
               f"after {r['total_steps']:,} steps")
+    if r.get("greedy_solved") is not None:  # the greedy check: the paper's "solved"
+        if r["greedy_solved"]:
+            ev, held = r["greedy_solve_eval"], r.get("greedy_held")
+            print(f"greedy: solved at {r['greedy_steps_to_solve']:,} steps; "
+                  f"{ev['episodes']} greedy episodes {ev['mean']:.2f} >= {r['solved_reward']:g}"
+                  + ("" if held is None else f"; held in {held:.0%} of the later checks")
+                  + f" ({r['greedy_checks']} checks, {r['greedy_eval_steps']:,} eval steps, "
+                  "not counted)")
+        else:
+            print(f"greedy: not solved in {r['greedy_checks']} checks "
+                  f"({r['greedy_eval_steps']:,} eval steps, not counted)")
     if r["final_eval"]:
         fe = r["final_eval"]
         print(f"final eval: {fe['mean']:.2f} +/- {fe['std']:.2f} over {fe['episodes']} episodes")
-    return 0
 
 
 def run_eval(args: argparse.Namespace) -> int:
@@ -256,10 +397,10 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise UsageError("--episodes must be >= 1")
     run_dir = Path(args.run_dir)
-    if not (run_dir / rundir.CONFIG_FILE).is_file():
-        raise UsageError(f"{run_dir}: not a run directory (no config.toml)")
+    kwargs = env_kwargs.parse(args.env_kwargs)
+    read_run(run_dir, kwargs)
     try:
-        agent = load_agent(run_dir, env_kwargs.parse(args.env_kwargs))
+        agent = load_agent(run_dir, kwargs)
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     plan = plan_eval(agent.config, args.episodes, args.seed, False if args.stochastic else None)

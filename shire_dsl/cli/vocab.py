@@ -51,17 +51,21 @@ class Deprecated(argparse.Action):
         setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
 
 
-def alias(parser: argparse.ArgumentParser, old: str, new: str, dest: str, **kwargs: Any) -> None:
+def alias(parser: argparse.ArgumentParser | argparse._MutuallyExclusiveGroup, old: str, new: str,
+          dest: str, **kwargs: Any) -> None:
     """Keep ``old`` working for one release as a hidden, warning alias of ``new``."""
     parser.add_argument(old, dest=dest, action=Deprecated, new=new, **kwargs)
 
 
 def add_out(parser: argparse.ArgumentParser, metavar: str, help: str,
-            old: tuple[str, ...] = (), **kwargs: Any) -> None:
-    """``-o/--out PATH``, every writer's flag (``old`` spellings kept as aliases)."""
-    parser.add_argument("-o", "--out", dest="out", metavar=metavar, help=help, **kwargs)
+            old: tuple[str, ...] = (), required: bool = False, **kwargs: Any) -> None:
+    """``-o/--out PATH``, every writer's flag (``old`` spellings kept as aliases). A
+    ``required`` one is, with its aliases, a required group: the usage shows ``-o PATH``
+    unbracketed, and an old spelling still satisfies it."""
+    where = parser.add_mutually_exclusive_group(required=True) if required else parser
+    where.add_argument("-o", "--out", dest="out", metavar=metavar, help=help, **kwargs)
     for spelling in old:
-        alias(parser, spelling, "-o/--out", "out", metavar=metavar)
+        alias(where, spelling, "-o/--out", "out", metavar=metavar)
 
 
 def add_format(parser: argparse.ArgumentParser, json_help: str) -> None:
@@ -74,6 +78,37 @@ def add_format(parser: argparse.ArgumentParser, json_help: str) -> None:
 # The default seed of every command that rolls out a run's policy (ppo.evaluate.default_rollout_seed).
 RUN_SEED_DEFAULT = ("(default: the seed of the run's final evaluation, its seed + 500,000, where "
                     "shire eval starts)")
+
+
+def add_wandb(parser: argparse.ArgumentParser, grid: bool = False) -> None:
+    """``--wandb``, ``--wandb-project`` (and for one run, ``--wandb-group``): W&B tracking."""
+    each = ("each grid run to Weights & Biases, one W&B run each, grouped by row (a vanilla "
+            "run that rows share: by the first)" if grid else "the run to Weights & Biases")
+    parser.add_argument("--wandb", action="store_true",
+                        help=f"also log {each}: the scalars --tensorboard writes, the config, the "
+                             "intuition's text and the result (needs pip install "
+                             "'shire-dsl[wandb]'; WANDB_MODE=offline logs to disk only)")
+    parser.add_argument("--wandb-project", metavar="P", default="shire-dsl",
+                        help="the W&B project, with --wandb")
+    if not grid:
+        parser.add_argument("--wandb-group", metavar="G",
+                            help="the W&B group, with --wandb (shire bench: the row)")
+
+
+def wandb_flags(args: argparse.Namespace) -> None:
+    """Refuse --wandb-project/--wandb-group without --wandb, and --wandb without the package,
+    before any work."""
+    import importlib.util
+
+    if not args.wandb:
+        given = [f for f, v in (("--wandb-project", args.wandb_project != "shire-dsl"),
+                                ("--wandb-group", getattr(args, "wandb_group", None))) if v]
+        if given:
+            raise UsageError(f"{given[0]} names where W&B logs; it needs --wandb")
+        return
+    if importlib.util.find_spec("wandb") is None:
+        raise UsageError("--wandb: the wandb package is not installed "
+                         "(pip install 'shire-dsl[wandb]')")
 
 
 def add_quiet(parser: argparse.ArgumentParser) -> None:
@@ -89,6 +124,53 @@ def note(args: argparse.Namespace, text: str) -> None:
 
 def add_force(parser: argparse.ArgumentParser, what: str = "OUT") -> None:
     parser.add_argument("--force", action="store_true", help=f"overwrite {what} if it exists")
+
+
+# A seed is what the run config takes (PPOConfig.seed: 0 <= seed < 2**31), in every command.
+SEED_MAX = 2**31 - 1
+# Every flag that takes a seed (by its dest), checked by one rule before any command runs.
+SEED_FLAGS = {"seed": "--seed", "seed_list": "--seed-list"}
+
+
+def check_seeds(args: argparse.Namespace) -> None:
+    """Refuse a seed outside 0..SEED_MAX in one line (exit 2), whichever command took it."""
+    for dest, flag in SEED_FLAGS.items():
+        value = getattr(args, dest, None)
+        for seed in value if isinstance(value, list) else [] if value is None else [value]:
+            if not 0 <= seed <= SEED_MAX:
+                raise UsageError(f"{flag} {seed}: a seed is an integer from 0 to {SEED_MAX} "
+                                 f"(2**31 - 1)")
+
+
+def out_folder(path: str | Path, flag: str) -> Path:
+    """A folder a command will make (or write into), checked before any work and without
+    making it: refused in one line (exit 2) if it or a folder above it is a file, or if the
+    nearest existing folder cannot be written in."""
+    path = Path(path)
+    for where in (path, *path.absolute().parents):
+        if not where.exists():
+            continue
+        if not where.is_dir():
+            said = "" if where == path else f" {where}"
+            raise UsageError(f"{flag} {path}:{said} is a file, not a folder; name a folder")
+        if not os.access(where, os.W_OK | os.X_OK):
+            raise UsageError(f"{flag} {path}: cannot write in the folder {where}")
+        break
+    return path
+
+
+def figure_path(path: str | Path, force: bool, flag: str) -> Path:
+    """Where a command will save a figure: :func:`writable`, and a format matplotlib writes
+    (by the suffix; none is a PNG), checked before the work that draws it."""
+    from matplotlib.backend_bases import FigureCanvasBase  # what this matplotlib writes
+
+    path = Path(path)
+    suffix = path.suffix.lstrip(".").lower()
+    formats = sorted(FigureCanvasBase.get_supported_filetypes())
+    if suffix and suffix not in formats:
+        raise UsageError(f"{flag} {path}: matplotlib cannot write .{suffix} files; name a .png, "
+                         f".pdf or .svg file (or one of .{', .'.join(formats)})")
+    return writable(path, force, flag)
 
 
 def make_folder(path: Path, flag: str) -> None:

@@ -13,6 +13,8 @@ import csv
 import io
 import json
 import math
+import os
+import secrets
 import sys
 import time
 from pathlib import Path
@@ -199,16 +201,70 @@ class TensorBoardLog:
 
     def write(self, row: dict[str, Any]) -> None:
         step = int(row["steps"])
-        for key, value in row.items():
-            if key in ("update", "steps") or value is None:
-                continue
-            if isinstance(value, float) and math.isnan(value):
-                continue
-            tag, sign = tb_tag(key)
-            self._writer.add_scalar(tag, sign * float(value), step)
+        for tag, value in tagged_scalars(row).items():
+            self._writer.add_scalar(tag, value, step)
 
     def close(self) -> None:
         self._writer.close()
+
+
+def tagged_scalars(row: dict[str, Any]) -> dict[str, float]:
+    """A metrics row as the scalars a tracker logs, by tag (:func:`tb_tag`, signed): every
+    column with a value but the update and the step, which is the x axis. TensorBoard and
+    W&B log exactly these."""
+    out = {}
+    for key, value in row.items():
+        if key in ("update", "steps") or value is None:
+            continue
+        if isinstance(value, float) and math.isnan(value):
+            continue
+        tag, sign = tb_tag(key)
+        out[tag] = sign * float(value)
+    return out
+
+
+# RUN/wandb-id: the W&B run a run directory logs to, so that --resume goes on logging there.
+WANDB_ID_FILE = "wandb-id"
+
+
+class WandbLog:
+    """Mirror of the metrics rows into Weights & Biases (optional dependency: the ``wandb``
+    extra): the scalars :class:`TensorBoardLog` writes, under the same tags, against the
+    env step (``global_step``); ``config`` (the run's, and what else describes it) as the W&B
+    run's config; the result as its summary (:meth:`finish`). Files go under ``WANDB_DIR``,
+    else the run directory; ``WANDB_MODE=offline`` keeps them there, to sync later."""
+
+    def __init__(self, run_dir: Path, config: dict[str, Any], project: str | None = None,
+                 group: str | None = None, quiet: bool = False) -> None:
+        try:
+            import wandb
+        except ImportError:
+            raise ValueError("--wandb: the wandb package is not installed "
+                             "(pip install 'shire-dsl[wandb]')") from None
+        run_dir = Path(run_dir)
+        id_path = run_dir / WANDB_ID_FILE
+        run_id = id_path.read_text().strip() if id_path.is_file() else secrets.token_hex(4)
+        settings = wandb.Settings(console="off", silent=quiet, quiet=quiet)
+        self._run = wandb.init(project=project, group=group, name=run_dir.name, id=run_id,
+                               resume="allow", config=config, settings=settings,
+                               dir=os.environ.get("WANDB_DIR") or str(run_dir))
+        if not id_path.is_file():
+            write_atomic(id_path, run_id + "\n")
+        self._run.define_metric("global_step")
+        self._run.define_metric("*", step_metric="global_step")
+        self.dir = Path(self._run.dir).parent  # the W&B run's own folder (files/, the .wandb log)
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._run.log({"global_step": int(row["steps"]), **tagged_scalars(row)})
+
+    def finish(self, result: dict[str, Any]) -> None:
+        """The result (result.json's fields) as the W&B run's summary, then close it."""
+        self._run.summary.update({"result": result})
+        self._run.finish()
+
+    def close(self, interrupted: bool = False) -> None:
+        """Close without a result: a run that stopped (1), or was stopped to resume (130)."""
+        self._run.finish(exit_code=130 if interrupted else 1)
 
 
 class Progress:

@@ -125,7 +125,7 @@ def test_compile_usage_errors(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     assert main(["compile", str(SHIPPED[0]), "-o", str(f)]) == 2
-    assert "not a directory" in capsys.readouterr().err
+    assert "is a file, not a folder" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
