@@ -270,3 +270,27 @@ def test_docs_cli_md_is_what_the_parsers_print():
 
     text = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
     assert clidoc.update(text) == text, "docs/cli.md is out of date: python -m shire_dsl.cli.clidoc"
+
+
+DOC_PATH = re.compile(r"^(?!/)[\w.-]+(?:/[\w.-]+)+\.(?:intuit|yml|yaml|toml|npz|json|py)$")
+
+
+def missing_files(path: Path) -> list[str]:
+    """The checkout files the commands of ``path`` name (``dir/name.ext``) that are not there
+    and that no earlier command of the page writes (its -o/--out)."""
+    made, out = set(), []
+    for line, command in commands(path):
+        words = _tokens(command)
+        for i, word in enumerate(words):
+            value = word.split("=", 1)[-1]
+            if words[i - 1] in ("-o", "--out") or word.startswith(("-o=", "--out=")):
+                made.add(value)
+            elif DOC_PATH.match(value) and not (ROOT / value).exists() and not any(
+                    value == m or value.startswith(m.rstrip("/") + "/") for m in made):
+                out.append(f"{path.relative_to(ROOT)}:{line}: {value}")
+    return out
+
+
+def test_the_files_documented_commands_name_are_in_the_checkout():
+    assert missing_files(ROOT / "docs" / "configuration.md") == []
+    assert not [m for p in MANUAL for m in missing_files(p)]
