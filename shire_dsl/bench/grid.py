@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,8 @@ from shire_dsl.registry import ALL_ROWS, CONTROL_ROWS, PAPER_ROWS, Row  # noqa: 
 # shire-detached: the same loss value with its gradient cut, the gradient-free control.
 VARIANTS = ("vanilla", "shire", "shire-notrust", "shire-detached")
 VARIANT_OVERRIDES: dict[str, tuple[str, ...]] = {"shire-notrust": ("intuition_trust=off",)}
+# The variant whose runs a grid's --guide TEXT arms run under ``--set guide=TEXT``.
+GUIDED_VARIANT = "shire"
 
 
 # The paper's rows, the controls and the intuition each uses: the registry's.
@@ -79,6 +82,7 @@ class RunSpec:
     steps: int
     overrides: tuple[str, ...] = ()  # extra --set KEY=VALUE for train
     rows: tuple[str, ...] = ()  # the table rows this run counts for
+    guide_arm: str | None = None  # the grid's --guide text (canonical); None: the file's own
     # train flags that change no result (W&B tracking: --wandb ...), on every command; not
     # recorded in runs.jsonl
     tracking: tuple[str, ...] = ()
@@ -99,6 +103,8 @@ class RunSpec:
             cmd += ["--intuition-detach"]
         for kv in (*VARIANT_OVERRIDES.get(self.variant, ()), *self.overrides):
             cmd += ["--set", kv]
+        if self.guide_arm is not None:
+            cmd += ["--set", f"guide={self.guide_arm}"]
         return cmd + list(self.tracking)
 
 
@@ -117,34 +123,63 @@ class GridPlan:
         return self.out / "runs.jsonl"
 
 
+def canonical_guide(text: str) -> str:
+    """``text`` as ``--set guide=...`` reads it, in ``format_guide``'s canonical form
+    (``prior`` -> ``prior beta 1 floor 0.1``), so that two spellings of one guide name the
+    same runs; ValueError, with the column, where it does not read."""
+    from shire_dsl.lang.errors import ShireError
+    from shire_dsl.lang.guidance import format_guide, parse_guide_text
+
+    try:
+        return format_guide(parse_guide_text(text, "--guide"))
+    except ShireError as exc:
+        d = exc.diagnostics[0]
+        hint = f" ({d.hint})" if getattr(d, "hint", None) else ""
+        raise ValueError(f"{d.message} at column {d.span.column}{hint}") from None
+
+
+def guide_slug(guide: str) -> str:
+    """A canonical guide text as part of a run's key (its folder's name):
+    ``prior beta 1 floor 0.3 + rollin share 0.3`` -> ``prior-beta-1-floor-0.3+rollin-share-0.3``."""
+    return "+".join("-".join(part.split()) for part in guide.split("+"))
+
+
 def plan_grid(out: Path, rows: list[Row], variants: list[str], seeds: list[int],
               steps: dict[str, int], intuitions_dir: Path,
               overrides: dict[str, tuple[str, ...]] | None = None,
-              controls_dir: Path | None = None) -> GridPlan:
+              controls_dir: Path | None = None,
+              guides: Sequence[str] = ()) -> GridPlan:
     """The runs for ``rows × variants × seeds``. Vanilla runs are shared between rows of
     the same environment (both LunarLander rows, and the env's control rows, compare
     against the same vanilla seeds). Control rows read their intuition from
-    ``controls_dir``."""
+    ``controls_dir``. With ``guides`` (canonical texts, :func:`canonical_guide`), the
+    ``shire`` variant runs once per guide, under ``--set guide=TEXT``, instead of under the
+    file's own guide; the guide is part of the run's key, so no two guides share a run."""
     overrides = overrides or {}
+    # (variant, guide arm): the guided variant once per guide; None, the file's own guide
+    arms = [(v, arm) for v in variants
+            for arm in (guides if guides and v == GUIDED_VARIANT else (None,))]
     runs: dict[str, RunSpec] = {}
     for row in rows:
         budget = steps.get(row.env_id) or steps.get(row.label) or preset_steps(row.env_id)
         extra = GRID_OVERRIDES.get(row.env_id, ()) + overrides.get(row.env_id, ())
-        for variant in variants:
+        for variant, arm in arms:
             for seed in seeds:
                 if variant == "vanilla":
                     key = f"{row.env_id}__vanilla__s{seed}"
                     intuition = None
                 else:
                     stem = Path(row.intuition).stem
-                    key = f"{row.env_id}__{variant}__{stem}__s{seed}"
+                    tag = f"__{guide_slug(arm)}" if arm is not None else ""
+                    key = f"{row.env_id}__{variant}__{stem}{tag}__s{seed}"
                     if row.control and controls_dir is None:
                         raise ValueError(f"row {row.label!r} is a control: give controls_dir")
                     where = controls_dir if row.control else intuitions_dir
                     intuition = str((where / row.intuition).resolve())
                 prev = runs.get(key)
                 labels = (prev.rows if prev else ()) + (row.label,)
-                runs[key] = RunSpec(key, row.env_id, variant, intuition, seed, budget, extra, labels)
+                runs[key] = RunSpec(key, row.env_id, variant, intuition, seed, budget, extra,
+                                    labels, arm)
     return GridPlan(out, list(runs.values()), rows)
 
 
@@ -207,4 +242,14 @@ def record_from_result(spec: RunSpec, run_dir: Path, result: dict[str, Any],
         "total_steps": result.get("total_steps"),
         "wall_s": result.get("wall_s"),
         "solved_reward": result.get("solved_reward"),
+        # the greedy check's solve (the protocol of record) beside the trigger's above; a
+        # record from before it has none of these (tables read it under the trigger)
+        **{k: result.get(k) for k in GREEDY_FIELDS},
+        "guide": result.get("guide"),
     }
+
+
+# The greedy check's fields of result.json that a record carries (greedy_history, the
+# curve, stays in the run's result.json).
+GREEDY_FIELDS = ("greedy_solved", "greedy_steps_to_solve", "greedy_seconds_to_solve",
+                 "greedy_held", "greedy_eval_steps", "greedy_checks", "greedy_interval")

@@ -108,6 +108,9 @@ def run_grid(plan: GridPlan, executor: LocalExecutor | RayExecutor,
             r = outcome.result
             what = (f"solved at {r.get('steps_to_solve')} steps" if r.get("solved")
                     else f"not solved in {r.get('total_steps')} steps")
+            if r.get("greedy_solved") is not None:  # the greedy check, the protocol of record
+                what += (f"; greedy check solved at {r.get('greedy_steps_to_solve')}"
+                         if r["greedy_solved"] else "; greedy check not solved")
             event = f"done {outcome.spec.key}: {what} ({_duration(outcome.seconds)})"
         else:
             failures += 1

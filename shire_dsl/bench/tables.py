@@ -3,6 +3,11 @@
 Steps to solve of a seed that did not solve within its budget count as the budget: a lower
 bound on what that seed would have needed, so medians and gains that include such seeds
 are marked with ``≥``/``≤`` where that matters and the share of solved seeds is shown.
+
+Two protocols say when a run solved. The greedy check (the paper's: the greedy policy
+averages the solved return over 100 evaluation episodes, checked periodically) is the
+protocol of record where the records carry it; the trigger (the training episodes' mean
+first, then the 100 greedy episodes) is the only one older records carry.
 """
 
 from __future__ import annotations
@@ -16,6 +21,34 @@ from typing import Any
 import numpy as np
 
 from shire_dsl.bench.grid import Row
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """Which solve a record's steps to solve are read from: its fields in runs.jsonl."""
+
+    name: str
+    solved: str
+    steps: str
+    seconds: str
+
+
+TRIGGER = Protocol("trigger", "solved", "steps_to_solve", "seconds_to_solve")
+GREEDY = Protocol("greedy", "greedy_solved", "greedy_steps_to_solve", "greedy_seconds_to_solve")
+PROTOCOLS = {p.name: p for p in (GREEDY, TRIGGER)}
+
+
+def carries(record: dict[str, Any], protocol: Protocol) -> bool:
+    """Whether ``record`` says if it solved under ``protocol`` (a record from before the
+    greedy check, or of a run without one, has no greedy verdict)."""
+    return record.get(protocol.solved) is not None
+
+
+def protocol_of(*groups: list[dict[str, Any]]) -> Protocol:
+    """The protocol of record for comparing ``groups``: the greedy check's where every one
+    of their records carries it, else the trigger's."""
+    recs = [r for g in groups for r in g]
+    return GREEDY if recs and all(carries(r, GREEDY) for r in recs) else TRIGGER
 
 
 @dataclass(frozen=True)
@@ -41,11 +74,14 @@ def median(values: Sequence[float]) -> float:
     return _quantile(values, 0.5)
 
 
-def summarize(records: list[dict[str, Any]], field: str) -> Summary | None:
+def summarize(records: list[dict[str, Any]], field: str,
+              protocol: Protocol = TRIGGER) -> Summary | None:
+    """Median and quartiles of ``field`` ("steps_to_solve" or "seconds_to_solve", read under
+    ``protocol``) over ``records``."""
     if not records:
         return None
-    values = _values(records, field)
-    solved = sum(1 for r in records if r["solved"])
+    values = _values(records, field, protocol)
+    solved = n_solved(records, protocol)
     return Summary(len(values), solved, median(values), _quantile(values, 0.25),
                    _quantile(values, 0.75), solved < len(values))
 
@@ -69,15 +105,17 @@ def _gain_of_medians(base, new, axis=-1):
 
 
 def bootstrap_gain(base: list[float], new: list[float], n_boot: int = 5000,
-                   seed: int = 0) -> tuple[float, float]:
+                   seed: int = 0, paired: bool = False) -> tuple[float, float]:
     """95 % interval of the gain of medians (vanilla -> SHIRE, in %).
 
     A stratified bootstrap (seeds resampled within each variant, ``paired=False``) with
     bias-corrected and accelerated (BCa) intervals, by ``scipy.stats.bootstrap``; where
     BCa is undefined (a degenerate resample distribution, as when every seed of a variant
     is censored at the same budget) the percentile interval of the same resamples.
+    ``paired=True``: ``base[i]`` and ``new[i]`` are one seed's, and seeds are resampled
+    together (see :func:`paired_values`).
     """
-    if len(base) < 2 or len(new) < 2:
+    if len(base) < 2 or len(new) < 2 or (paired and len(base) != len(new)):
         return math.nan, math.nan
     import warnings
 
@@ -88,7 +126,7 @@ def bootstrap_gain(base: list[float], new: list[float], n_boot: int = 5000,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = stats.bootstrap(data, _gain_of_medians, method=method, n_resamples=n_boot,
-                                  paired=False, vectorized=True, rng=np.random.default_rng(seed))
+                                  paired=paired, vectorized=True, rng=np.random.default_rng(seed))
         lo, hi = (float(v) for v in (res.confidence_interval.low, res.confidence_interval.high))
         if math.isfinite(lo) and math.isfinite(hi):
             return lo, hi
@@ -105,13 +143,20 @@ def probability_of_improvement(base: Sequence[float], new: Sequence[float]) -> f
     return float(((n < b) + 0.5 * (n == b)).mean())
 
 
-def _values(records: list[dict[str, Any]], field: str) -> list[float]:
-    """Per-seed values; an unsolved seed gives its budget (steps) or the time it ran."""
+def n_solved(records: list[dict[str, Any]], protocol: Protocol = TRIGGER) -> int:
+    return sum(1 for r in records if r.get(protocol.solved))
+
+
+def _values(records: list[dict[str, Any]], field: str, protocol: Protocol = TRIGGER) -> list[float]:
+    """Per-seed values of ``field`` ("steps_to_solve" or "seconds_to_solve") under
+    ``protocol``; an unsolved seed gives its budget (steps) or the time it ran."""
+    steps = field == "steps_to_solve"
+    key = protocol.steps if steps else protocol.seconds
     out = []
     for r in records:
-        if r["solved"] and r.get(field) is not None:
-            out.append(float(r[field]))
-        elif field == "steps_to_solve":
+        if r.get(protocol.solved) and r.get(key) is not None:
+            out.append(float(r[key]))
+        elif steps:
             out.append(float(r.get("total_steps") or r["steps"]))
         else:
             out.append(float(r.get("wall_s") or math.nan))
@@ -140,20 +185,51 @@ def _pct(v: float) -> str:
     return "–" if not math.isfinite(v) else f"{v:+.1f}"
 
 
-def records_for(records: list[dict[str, Any]], row: Row, variant: str) -> list[dict[str, Any]]:
+def records_for(records: list[dict[str, Any]], row: Row, variant: str,
+                guide_arm: str | None = None) -> list[dict[str, Any]]:
+    """The records of ``row``'s ``variant`` by seed; of a guided variant, those of the grid's
+    ``--guide`` arm ``guide_arm`` (None: the runs under each file's own guide)."""
     out = []
     for r in records:
         if r["env_id"] != row.env_id or r["variant"] != variant:
             continue
         if variant != "vanilla" and Path(str(r.get("intuition") or "")).name != row.intuition:
             continue
+        if variant != "vanilla" and r.get("guide_arm") != guide_arm:
+            continue
         out.append(r)
     return sorted(out, key=lambda r: r["seed"])
 
 
-def steps_values(records: list[dict[str, Any]]) -> list[float]:
+def guide_arms(records: list[dict[str, Any]], row: Row, variant: str = "shire") -> list[str | None]:
+    """The ``--guide`` arms ``row``'s ``variant`` has records of: None (each file's own
+    guide) first where there are such runs, then the texts in order."""
+    arms = {r.get("guide_arm") for r in records if r["env_id"] == row.env_id
+            and r["variant"] == variant
+            and Path(str(r.get("intuition") or "")).name == row.intuition}
+    return sorted(arms, key=lambda a: (a is not None, a or ""))
+
+
+def steps_values(records: list[dict[str, Any]], protocol: Protocol = TRIGGER) -> list[float]:
     """Steps to solve per seed, an unsolved seed counting as its step budget."""
-    return _values(records, "steps_to_solve")
+    return _values(records, "steps_to_solve", protocol)
+
+
+def paired_values(base: list[dict[str, Any]], new: list[dict[str, Any]],
+                  protocol: Protocol = TRIGGER) -> tuple[list[float], list[float]]:
+    """Steps to solve of the seeds both groups ran, aligned by seed: the input of the paired
+    bootstrap (``bootstrap_gain(..., paired=True)``)."""
+    by_seed = {r["seed"]: r for r in new}
+    shared = [r for r in base if r["seed"] in by_seed]
+    return (steps_values(shared, protocol),
+            steps_values([by_seed[r["seed"]] for r in shared], protocol))
+
+
+def median_held(records: list[dict[str, Any]]) -> float:
+    """The median over seeds of ``greedy_held``, the share of greedy checks after the solve
+    that still reached the solved return (nan where no seed has one)."""
+    held = [float(r["greedy_held"]) for r in records if r.get("greedy_held") is not None]
+    return median(held) if held else math.nan
 
 
 def _stat_cell(values: list[float], censored: bool, solved: int) -> str:
@@ -163,69 +239,131 @@ def _stat_cell(values: list[float], censored: bool, solved: int) -> str:
     return f"{mark}{fmt_steps(median(values))} / {fmt_steps(iqm(values))}"
 
 
-def _gain_cells(van: list[dict[str, Any]], sv, recs: list[dict[str, Any]]) -> tuple[str, str, str]:
-    """One variant's steps cell, gain with its interval, and P(improvement) against vanilla."""
-    ss = summarize(recs, "steps_to_solve")
+def _gain_cells(van: list[dict[str, Any]], recs: list[dict[str, Any]],
+                protocol: Protocol) -> tuple[str, str, str, str]:
+    """One variant's steps cell, gain with its stratified interval, the paired interval on
+    the seeds both ran, and P(improvement), against vanilla under ``protocol``."""
+    sv, ss = summarize(van, "steps_to_solve", protocol), summarize(recs, "steps_to_solve", protocol)
     # A gain needs at least one solved seed on each side; between two all-censored
     # variants it would only compare budgets.
     comparable = bool(sv and ss and (sv.solved or ss.solved))
-    vb, nb = steps_values(van), steps_values(recs)
+    vb, nb = steps_values(van, protocol), steps_values(recs, protocol)
     g = gain_pct(sv.median, ss.median) if comparable else math.nan
     lo, hi = bootstrap_gain(vb, nb) if comparable else (math.nan, math.nan)
     ci = f" [{_pct(lo)}, {_pct(hi)}]" if math.isfinite(lo) else ""
+    pb, pn = paired_values(van, recs, protocol)
+    plo, phi = bootstrap_gain(pb, pn, paired=True) if comparable else (math.nan, math.nan)
+    paired = "–"
+    if math.isfinite(plo):
+        part = f" (n={len(pb)})" if len(pb) < max(len(vb), len(nb)) else ""
+        paired = f"[{_pct(plo)}, {_pct(phi)}]{part}"
     p = probability_of_improvement(vb, nb) if comparable else math.nan
     return (_stat_cell(nb, bool(ss and ss.censored), ss.solved if ss else 0),
-            f"{_pct(g)}{ci}", "–" if not math.isfinite(p) else f"{p:.2f}")
+            f"{_pct(g)}{ci}", paired, "–" if not math.isfinite(p) else f"{p:.2f}")
+
+
+def _held_cell(van: list[dict[str, Any]], recs: list[dict[str, Any]]) -> str:
+    hv, hs = median_held(van), median_held(recs)
+    if not (math.isfinite(hv) or math.isfinite(hs)):
+        return "–"
+    return " · ".join("–" if not math.isfinite(h) else f"{h:.2f}" for h in (hv, hs))
+
+
+def _trigger_cell(van: list[dict[str, Any]], recs: list[dict[str, Any]],
+                  protocol: Protocol) -> str:
+    """The trigger's steps beside a greedy row: vanilla → variant medians (gain %)."""
+    if protocol is TRIGGER or not van or not recs:
+        return "–"
+    mv, ms = median(steps_values(van)), median(steps_values(recs))
+    comparable = n_solved(van) or n_solved(recs)
+    gain = f" ({_pct(gain_pct(mv, ms))})" if comparable else ""
+    return f"{fmt_steps(mv)} → {fmt_steps(ms)}{gain}"
+
+
+def _marked(cell: str, protocol: Protocol, row_protocol: Protocol) -> str:
+    """A cell read under another protocol than its row's says which."""
+    return cell if protocol is row_protocol or cell == "–" else f"{cell} ({protocol.name})"
+
+
+_HEAD = (
+    "| Environment | SSR/BBR | protocol | PPO steps median / IQM | SHIRE steps median / IQM "
+    "| Gain (%) [95% CI] | paired 95% CI | P(improvement) | held (PPO · SHIRE) "
+    "| trigger steps PPO → SHIRE (gain %) | no-trust steps median / IQM "
+    "| no-trust gain (%) [95% CI] | detached steps | PPO → SHIRE minutes "
+    "| solved (van · shire · no-trust · det) | paper steps (PPO → SHIRE) |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+)
 
 
 def table1(records: list[dict[str, Any]], rows: Sequence[Row]) -> str:
-    """Markdown Table I: steps and minutes to solve, vanilla against each SHIRE variant."""
-    head = (
-        "| Environment | SSR/BBR | PPO steps median / IQM | SHIRE steps median / IQM | Gain (%) "
-        "[95% CI] | P(improvement) | no-trust steps median / IQM | no-trust gain (%) [95% CI] | "
-        "detached steps | PPO → SHIRE minutes | solved (van · shire · no-trust · det) "
-        "| paper steps (PPO → SHIRE) |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|\n"
-    )
+    """Markdown Table I: steps and minutes to solve, vanilla against each SHIRE variant,
+    one line per row and ``--guide`` arm of its ``shire`` runs."""
     lines = []
     for row in rows:
         van = records_for(records, row, "vanilla")
-        groups = {v: records_for(records, row, v)
-                  for v in ("shire", "shire-notrust", "shire-detached")}
-        if not any(groups.values()):  # vanilla alone compares with nothing
-            continue
-        sv = summarize(van, "steps_to_solve")
-        ssr = next((r.get("solved_reward") for recs in (van, *groups.values()) for r in recs
-                    if r.get("solved_reward")), None)
-        cells = [_gain_cells(van, sv, groups[v]) for v in ("shire", "shire-notrust")]
-        sd = summarize(groups["shire-detached"], "steps_to_solve")
-        mv = summarize(van, "seconds_to_solve")
-        ms = summarize(groups["shire"], "seconds_to_solve")
-        minutes = (f"{mv.median / 60:.3g} → {ms.median / 60:.3g}" if mv and ms else "–")
-        solved = " · ".join(f"{s.solved}/{s.n}" if s else "–" for s in (
-            sv, *(summarize(groups[v], "steps_to_solve") for v in groups)))
-        paper = (f"{fmt_steps(row.paper_vanilla_steps)} → {fmt_steps(row.paper_shire_steps)}"
-                 if not row.control else "(control)")
-        lines.append(
-            f"| {row.label} | {ssr if ssr is not None else '–'} | "
-            f"{_stat_cell(steps_values(van), bool(sv and sv.censored), sv.solved if sv else 0)} | "
-            f"{cells[0][0]} | {cells[0][1]} | {cells[0][2]} | {cells[1][0]} | {cells[1][1]} | "
-            f"{_cell(sd)} | {minutes} | {solved} | {paper} |"
-        )
+        others = {v: records_for(records, row, v) for v in ("shire-notrust", "shire-detached")}
+        arms = guide_arms(records, row) or [None]
+        if not any(others.values()) and not any(records_for(records, row, "shire", a)
+                                                 for a in arms):
+            continue  # vanilla alone compares with nothing
+        for i, arm in enumerate(arms):
+            lines.append(_table1_line(row, arm, van, records_for(records, row, "shire", arm),
+                                      others if i == 0 else {v: [] for v in others}))
     note = (
         "\nSteps to solve over seeds: median / interquartile mean (IQM); a seed that did not "
-        "solve counts as its step budget (`≥` marks a median that such seeds decide). Gain: "
-        "of the medians, vanilla → variant; its 95 % interval is a stratified bootstrap "
-        "(seeds resampled within each variant, 5000 resamples, BCa; scipy.stats.bootstrap). "
-        "P(improvement): the probability that a seed of the variant needs fewer steps than a "
-        "vanilla seed (ties count one half). `SHIRE` uses each intuition file's loss settings "
-        "(trust on by default); `no-trust` is the same with a constant pull (`trust off`); "
-        "`detached` adds the same loss value with its gradient cut, as the authors' released "
-        "code does. Control rows run deliberately wrong intuitions (benchmarks/controls/). "
-        "Minutes are wall-clock minutes to the confirmed solve, medians, on a shared 2-core "
-        "machine.\n"
+        "solve counts as its step budget (`≥` marks a median that such seeds decide). "
+        "Protocol: `greedy` where every record of the comparison carries the periodic greedy "
+        "check (the paper's solved: the greedy policy averages the solved return over 100 "
+        "evaluation episodes; its evaluation steps are not counted), else `trigger` (the "
+        "training episodes' mean first, then the 100 greedy episodes: the only protocol of "
+        "records from before the greedy check); a cell read under another protocol than its "
+        "line names it. The trigger column gives a greedy line's medians under the trigger. "
+        "Gain: of the medians, vanilla → variant; its 95 % interval is a stratified bootstrap "
+        "(seeds resampled within each variant, 5000 resamples, BCa; scipy.stats.bootstrap); "
+        "the paired interval resamples the seeds both ran together (`n=` where that is not "
+        "every seed). P(improvement): the probability that a seed of the variant needs fewer "
+        "steps than a vanilla seed (ties count one half). Held: the median over seeds of the "
+        "share of greedy checks after the greedy solve that still reached the solved return "
+        "(competence that training erodes shows below 1). `SHIRE` uses each intuition file's "
+        "own guide and loss settings; a line `· guide TEXT` runs the grid's `--guide TEXT` "
+        "instead, and the no-trust and detached columns sit on a row's first line. "
+        "`no-trust` is the same with a constant pull (`trust off`); `detached` adds the same "
+        "loss value with its gradient cut, as the authors' released code does. Control rows "
+        "run deliberately wrong intuitions (benchmarks/controls/). Minutes are wall-clock "
+        "minutes to the solve, medians, on a shared 2-core machine.\n"
     )
-    return head + "\n".join(lines) + "\n" + note
+    return _HEAD + "\n".join(lines) + "\n" + note
+
+
+def _table1_line(row: Row, arm: str | None, van: list[dict[str, Any]],
+                 shire: list[dict[str, Any]], others: dict[str, list[dict[str, Any]]]) -> str:
+    proto = protocol_of(van, shire) if shire else protocol_of(van)
+    notrust, detached = others["shire-notrust"], others["shire-detached"]
+    pn, pd = protocol_of(van, notrust), protocol_of(van, detached)
+    sv = summarize(van, "steps_to_solve", proto)
+    ssr = next((r.get("solved_reward") for recs in (van, shire, *others.values()) for r in recs
+                if r.get("solved_reward")), None)
+    main = _gain_cells(van, shire, proto)
+    nt = _gain_cells(van, notrust, pn)
+    sd = summarize(detached, "steps_to_solve", pd)
+    mv = summarize(van, "seconds_to_solve", proto)
+    ms = summarize(shire, "seconds_to_solve", proto)
+    minutes = (f"{mv.median / 60:.3g} → {ms.median / 60:.3g}" if mv and ms else "–")
+    solved = " · ".join(
+        "–" if not recs else _marked(f"{n_solved(recs, p)}/{len(recs)}", p, proto)
+        for recs, p in ((van, proto), (shire, proto), (notrust, pn), (detached, pd)))
+    paper = (f"{fmt_steps(row.paper_vanilla_steps)} → {fmt_steps(row.paper_shire_steps)}"
+             if not row.control else "(control)")
+    label = row.label if arm is None else f"{row.label} · guide {arm}"
+    van_cell = _stat_cell(steps_values(van, proto), bool(sv and sv.censored),
+                          sv.solved if sv else 0)
+    return (
+        f"| {label} | {ssr if ssr is not None else '–'} | {proto.name} | {van_cell} | "
+        f"{main[0]} | {main[1]} | {main[2]} | {main[3]} | {_held_cell(van, shire)} | "
+        f"{_trigger_cell(van, shire, proto)} | {_marked(nt[0], pn, proto)} | "
+        f"{_marked(nt[1], pn, proto)} | {_marked(_cell(sd), pd, proto)} | {minutes} | "
+        f"{solved} | {paper} |"
+    )
 
 
 def table2(overhead: dict[str, float], rows: Sequence[Row]) -> str:

@@ -41,6 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="train config override for one env's runs (repeatable), e.g. "
                         "CartPole-v1:n_epochs=10: `shire train --set KEY=VALUE` with the env "
                         "named first, since a grid trains several (docs/cli.md)")
+    b.add_argument("--guide", dest="guides", action="append", default=[], metavar="TEXT",
+                   help="run the shire variant under `--set guide=TEXT` instead of each file's "
+                        "own guide (repeatable: one arm each), e.g. --guide 'prior beta 1'; "
+                        "the guide is part of each run's name, so arms never share a run")
     b.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="runs at once (default: the number of CPUs)")
     b.add_argument("--executor", choices=["local", "ray"], default="local",
@@ -86,6 +90,9 @@ def _parse_overrides(items: list[str], rows: list | None = None) -> dict[str, tu
         env, sep, kv = item.partition(":")
         if not sep or "=" not in kv or not env:
             raise UsageError(f"--set {item!r}: expected ENV:KEY=VALUE, e.g. CartPole-v1:n_epochs=10")
+        if kv.partition("=")[0].strip() == "guide":
+            raise UsageError(f"--set {item!r}: give the guide as --guide TEXT, which names "
+                             "the runs by it (a --set would resume or skip other guides' runs)")
         try:
             parse_override(kv)
         except ConfigError as exc:
@@ -127,10 +134,32 @@ def _plan(args: argparse.Namespace):
             raise UsageError(f"--steps/--set: {env!r} is not an env of the chosen rows "
                              f"({', '.join(sorted({r.env_id for r in rows}))})")
     plan = plan_grid(Path(args.out), rows, args.variants, seeds, steps, Path(str(intuitions_dir())),
-                     _parse_overrides(args.overrides, rows), controls_dir)
+                     _parse_overrides(args.overrides, rows), controls_dir, _guides(args, rows))
     if args.wandb:
         plan.runs = [replace(spec, tracking=_tracking(args, spec)) for spec in plan.runs]
     return plan
+
+
+def _guides(args: argparse.Namespace, rows: list) -> list[str]:
+    """--guide TEXT arms in canonical form, each checked as `shire train --set guide=TEXT`
+    checks it on every chosen row's env, before any run starts."""
+    from shire_dsl.bench.grid import GUIDED_VARIANT, canonical_guide
+    from shire_dsl.ppo.config import ConfigError, resolve_config
+
+    if args.guides and GUIDED_VARIANT not in args.variants:
+        raise UsageError(f"--guide: applies to the {GUIDED_VARIANT} variant's runs; add "
+                         f"{GUIDED_VARIANT} to --variants")
+    out: list[str] = []
+    for text in args.guides:
+        try:
+            guide = canonical_guide(text)
+            for env_id in {r.env_id for r in rows}:
+                resolve_config(env_id, overrides={"guide": guide})
+        except (ValueError, ConfigError) as exc:
+            raise UsageError(f"--guide {text!r}: {exc}") from None
+        if guide not in out:
+            out.append(guide)
+    return out
 
 
 def _tracking(args: argparse.Namespace, spec) -> tuple[str, ...]:

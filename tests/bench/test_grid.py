@@ -67,7 +67,7 @@ def test_table1_medians_gain_and_censoring():
     recs += [_rec("shire", s, v, intuition="/x/cartpole.intuit") for s, v in enumerate([4000, 5000, 6000])]
     recs += [_rec("shire-detached", 0, 0, solved=False, intuition="/x/cartpole.intuit")]
     text = table1(recs, [PAPER_ROWS[0]])
-    assert "| CartPole | 500.0 | 9000 / 9000 |" in text
+    assert "| CartPole | 500.0 | trigger | 9000 / 9000 |" in text  # records of the trigger only
     assert "| 5000 / 5000 | +44.4 [" in text
     assert "| 1.00 |" in text  # every SHIRE seed beats every vanilla seed
     assert "≥10k" in text  # the detached seed never solved: its budget
@@ -123,6 +123,7 @@ def test_a_one_seed_grid_runs_records_writes_its_tables_and_skips(tmp_path: Path
     recs = read_records(out / "runs.jsonl")
     assert list(recs) == ["CartPole-v1__vanilla__s0"]
     assert recs["CartPole-v1__vanilla__s0"]["total_steps"] == 256
+    assert "greedy_steps_to_solve" in recs["CartPole-v1__vanilla__s0"]  # the greedy check's
     assert (out / "runs" / "CartPole-v1__vanilla__s0" / "result.json").exists()
     assert (out / "table1.md").exists() and (out / "learning_curves.png").exists()
     capsys.readouterr()

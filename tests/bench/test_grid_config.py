@@ -100,6 +100,10 @@ def _recorded() -> dict[tuple[str, str, str | None], dict]:
     return out
 
 
+# Config keys that came after the recorded grids and change none of their steps.
+LATER_KEYS = {"fused_update", "greedy_every", "greedy_episodes", "solve_stop"}
+
+
 def test_the_recorded_grid_configs_are_what_the_grid_plans_today(tmp_path):
     recorded = _recorded()
     assert len(recorded) >= 15
@@ -116,8 +120,10 @@ def test_the_recorded_grid_configs_are_what_the_grid_plans_today(tmp_path):
         # The intuition's own settings (coef, schedule, trust) come from its file, which may
         # have been tuned since; everything PPO runs with must be as recorded.
         for key, value in now.items():
-            # fused_update came after these grids; it computes the same update (bit for bit)
-            if key.startswith("intuition") or key == "fused_update":
+            # fused_update came after these grids; it computes the same update (bit for bit).
+            # So did the greedy check, whose steps are not counted: the trigger's steps
+            # reproduce to the step beside it
+            if key.startswith("intuition") or key in LATER_KEYS:
                 continue
             assert then.get(key) == value, (rec["key"], key)  # None: a commented-out line
     assert compared >= 15
