@@ -82,7 +82,7 @@ def test_every_seed_flag_is_checked_by_the_one_rule():
 
 # -- env kwargs the env rejects --------------------------------------------------------------
 @pytest.mark.parametrize("command", ["train", "train --set", "train --config", "eval", "explain",
-                                     "export"])
+                                     "export", "new"])
 def test_env_kwargs_the_env_rejects_are_one_diagnostic(command, run_dir, tmp_path, capsys):
     config = tmp_path / "c.toml"
     config.write_text('env_id = "CartPole-v1"\n[env_kwargs]\nfoo = 1\n')
@@ -93,6 +93,7 @@ def test_env_kwargs_the_env_rejects_are_one_diagnostic(command, run_dir, tmp_pat
         "eval": ["eval", str(run_dir), "--episodes", "1", "--env-kwargs", "foo=1"],
         "explain": ["explain", str(run_dir), "--episodes", "1", "--env-kwargs", "foo=1"],
         "export": ["export", str(run_dir), "-o", str(tmp_path / "p.pt"), "--env-kwargs", "foo=1"],
+        "new": ["new", "--env", "CartPole-v1", "--env-kwargs", "foo=1"],
     }[command]
     assert main(argv) == 2
     _one_line_usage_error(capsys, "CartPole-v1", "'foo'", "cannot be made with env kwargs")

@@ -69,6 +69,7 @@ def run_new(args: argparse.Namespace) -> int:
     from shire_dsl.fit.skeleton import SkeletonError, env_shape, skeleton_text, with_clause
 
     kwargs = env_kwargs.parse(args.env_kwargs)
+    env_kwargs.check_env(args.env, kwargs)
     out = None if args.out is None else writable(args.out, args.force)
     try:
         text = skeleton_text(env_shape(args.env, kwargs), kwargs)
