@@ -36,6 +36,12 @@ from shire_dsl.guide import preference
 from shire_dsl.guide.mechanism import Mechanism, StartContext
 
 
+# The row gate's fewest episodes per measurement: with 2, a paired difference on two lucky
+# seeds decided (a wrong CartPole row's removal read as no change on returns 13, 500 against
+# 9, 500).
+GATE_EPISODES = 5
+
+
 class LogitPrior(Mechanism):
     kind = "prior"
 
@@ -88,7 +94,8 @@ class LogitPrior(Mechanism):
         ir = self.intuition.ir
         labels = tuple(ir.evidence_label(e) for e in range(ir.n_evidence))
         p = probe(self.intuition, probe_seed(context.seed),
-                  ProbeSettings(ablate=True, ablate_always=True), context.env_kwargs, labels)
+                  ProbeSettings(ablate=True, ablate_always=True, min_episodes=GATE_EPISODES),
+                  context.env_kwargs, labels)
         self.drop_rows(p.rows_dropped)
         self.probe_report = p.as_dict()
         return p.steps
