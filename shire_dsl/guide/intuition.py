@@ -59,7 +59,7 @@ class IntuitionLoss:
         self._constants: dict[tuple[torch.device, torch.dtype], LossConstants] = {}
         self._output_type = output_type(self.spec)
         self._loss = loss_function(self.spec, self.constants)
-        self._value_and_grad = None  # loss_grad's, made on first use
+        self._term: loss_mod.DiscreteTerm | None = None  # head_term's, made on first use
 
     # ------------------------------------------------------------ what it is
     @property
@@ -192,11 +192,19 @@ class IntuitionLoss:
         (``probs`` their exponentials), and the gradient of ``scale`` (a 0-dim tensor) times it
         with respect to ``probs`` and to ``log_probs`` (one of them None), without a graph: for
         a trainer that writes its own backward (our PPO's fused head)."""
-        if self._value_and_grad is None:
+        term = self.head_term()
+        return term(rows, log_probs, probs, term.factor(scale, rows.shape[0]))
+
+    def head_term(self) -> loss_mod.DiscreteTerm:
+        """Discrete actions: :meth:`loss_grad` with what does not read the policy paid
+        once (:class:`~shire_dsl.guide.loss.DiscreteTerm`): ``factor(scale, n)`` once per
+        update and minibatch size, then ``term(rows, log_probs, probs, factor)`` per
+        minibatch."""
+        if self._term is None:
             if not self.spec.discrete_actions:
                 raise TypeError(f"{self.env_id} has Box actions: loss_grad is for Discrete ones")
-            self._value_and_grad = loss_mod.discrete_value_and_grad(self.spec, self.constants)
-        return self._value_and_grad(rows, log_probs, probs, scale)
+            self._term = loss_mod.DiscreteTerm(self.spec, self.constants)
+        return self._term
 
     def agreement(self, rows: torch.Tensor, output: PolicyOutput) -> torch.Tensor:
         """Share of confident rows where the policy's most likely action is one the

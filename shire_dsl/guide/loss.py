@@ -262,42 +262,88 @@ def discrete_value_and_grad(spec: LossSpec, constants: Constants):
     """(rows, log_probs, probs, scale) -> (loss, d/d probs, d/d log_probs) of ``scale`` (a 0-dim
     tensor) times a Discrete form's loss, without a graph; one of the two gradients is None
     (hinge and cross-entropy over configurations read probs, cross-entropy over actions
-    log_probs). For a caller that writes its own backward (FusedDiscreteLoss, our PPO's fused
-    head), which multiplies d/d probs by probs (probs = exp(log_probs)). The operations are the
-    ones autograd runs for :func:`autograd_loss_function`, in its order and dtype, so that the
-    gradient is the same to the last bit (a bit's difference grows into another training)."""
-    kind, n = spec.row_kind, spec.loss_columns
-    if kind == "affine":  # mean(R p)
-        def affine(rows, logp, p, scale):
-            r = rows[:, :n]
-            return (r * p).mean(), r * (scale / r.numel()), None
-        return affine
-    if kind == "hinge":  # mean(relu(C - G z)), z = p @ S
-        j = n // 2
+    log_probs). For a caller that writes its own backward (FusedDiscreteLoss), which multiplies
+    d/d probs by probs (probs = exp(log_probs)). :class:`DiscreteTerm` in one call; the
+    operations are the ones autograd runs for :func:`autograd_loss_function`, in its order
+    and dtype, so that the gradient is the same to the last bit (a bit's difference grows
+    into another training)."""
+    term = DiscreteTerm(spec, constants)
 
-        def hinge(rows, logp, p, scale):
-            score = constants(rows.device, p.dtype).score_cols
+    def value_and_grad(rows, logp, p, scale):
+        return term(rows, logp, p, term.factor(scale, rows.shape[0]))
+    return value_and_grad
+
+
+class DiscreteTerm:
+    """A Discrete form's loss and its gradient, without a graph, for a trainer that writes its
+    own backward (our PPO's closed-form head, ``ppo/head.py``).
+
+    What does not depend on the policy is paid once: the constants of the form on the
+    coefficient's device and dtype, and the coefficient ``scale`` divided out over a
+    minibatch of ``n`` rows (the mean's factor), in ``factor(scale, n)``, once per update and
+    minibatch size. Per minibatch, ``term(rows, logp, p, factor)`` runs only what reads the
+    policy: the value and the gradient of ``scale`` times the loss with respect to ``p``
+    and to ``logp`` (one of them None), in closed form, by the operations autograd runs for
+    :func:`autograd_loss_function`, to the last bit.
+    """
+
+    def __init__(self, spec: LossSpec, constants: Constants):
+        self.kind, self.n = spec.row_kind, spec.loss_columns
+        self.constants = constants
+
+    def factor(self, scale: torch.Tensor, n: int) -> tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]:
+        """(the per-element factor of ``scale``, the form's constant matrix or its transpose's
+        pair, 0 and the element count as 0-dim tensors: a mean is torch.mean's sum / count)."""
+        k = self.constants(scale.device, scale.dtype)
+        zero = torch.zeros((), dtype=scale.dtype, device=scale.device)
+        if self.kind == "hinge":  # d relu(h) / d h = 1 where h > 0: times -scale / h.numel()
+            numel = n * (self.n // 2)
+            return ((scale / numel).neg(), (k.score_cols, k.score_cols.T), zero,
+                    torch.tensor(float(numel), dtype=scale.dtype, device=scale.device))
+        m = k.action_to_config if self.kind == "ce_configs" else None
+        return (scale / (n * self.n), None if m is None else (m, m.T), zero,
+                torch.tensor(float(n * self.n), dtype=scale.dtype, device=scale.device))
+
+    def __call__(self, rows: torch.Tensor, logp: torch.Tensor, p: torch.Tensor, factor: Any
+                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """(the loss, d/d p, d/d logp) of one minibatch."""
+        source, d_probs, d_logp = self.grad(rows, logp, p, factor)
+        return self.value(source, factor), d_probs, d_logp
+
+    def grad(self, rows: torch.Tensor, logp: torch.Tensor, p: torch.Tensor,
+             factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
+             ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """(what the loss is the mean of, d/d p, d/d logp): the value's mean is left to
+        :meth:`value`, which a trainer may take for a whole update's minibatches at once."""
+        f, mats, zero, _ = factor
+        kind, n = self.kind, self.n
+        if kind == "hinge":  # mean(relu(C - G z)), z = p @ S; the source is C - G z
+            m, m_t = mats
+            j = n // 2
             g = rows[:, j:n]
-            h = rows[:, :j] - g * (p @ score)
-            dz = torch.where(h > 0, (scale / h.numel()).neg(), 0.0).mul_(g)
-            return h.clamp_min(0.0).mean(), dz @ score.T, None
-        return hinge
-    if kind == "ce_actions":  # mean(R max(logp, log floor))
-        def ce_actions(rows, logp, p, scale):
-            r = rows[:, :n]
-            value = (r * logp.clamp_min(_LOG_LOG_FLOOR)).mean()
-            return value, None, torch.where(logp >= _LOG_LOG_FLOOR, r * (scale / r.numel()), 0.0)
-        return ce_actions
-
-    def ce_configs(rows, logp, p, scale):  # mean(R log max(p A, floor))
-        to_config = constants(rows.device, p.dtype).action_to_config
-        pc = p @ to_config
+            h = rows[:, :j] - g * (p @ m)
+            dz = torch.where(h > zero, f, zero).mul_(g)
+            return h, dz @ m_t, None
         r = rows[:, :n]
+        if kind == "affine":  # mean(R p)
+            return r * p, r * f, None
+        if kind == "ce_actions":  # mean(R max(logp, log floor))
+            return (r * logp.clamp_min(_LOG_LOG_FLOOR), None,
+                    torch.where(logp >= _LOG_LOG_FLOOR, r * f, zero))
+        m, m_t = mats  # ce_configs: mean(R log max(p A, floor))
+        pc = p @ m
         floored = pc.clamp_min(LOG_FLOOR)
-        value = (r * torch.log(floored)).mean()
-        dpc = torch.where(pc >= LOG_FLOOR, (r * (scale / r.numel())) / floored, 0.0)
-        return value, dpc @ to_config.T, None
-    return ce_configs
+        dpc = torch.where(pc >= LOG_FLOOR, (r * f) / floored, zero)
+        return r * torch.log(floored), dpc @ m_t, None
+
+    def value(self, source: torch.Tensor, factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor],
+              stacked: bool = False) -> torch.Tensor:
+        """The loss of :meth:`grad`'s ``source``: its mean (torch.mean's sum / count), of the
+        hinge's positive part; ``stacked``: of each row of a stack of sources [M, ...]."""
+        _, _, zero, numel = factor
+        if self.kind == "hinge":
+            source = source.clamp_min(zero)
+        return (source.flatten(1).sum(1) if stacked else source.sum()) / numel
 
 
 LossFn = Callable[[torch.Tensor, Any], torch.Tensor]
@@ -371,6 +417,6 @@ def output_type(spec: LossSpec) -> type:
     return CategoricalOutput if spec.discrete_actions else GaussianOutput
 
 
-__all__ = ["CONFIDENCE_MARGIN", "LOG_FLOOR", "FusedDiscreteLoss", "LossConstants", "LossSpec",
-           "agreement", "autograd_loss_function", "discrete_value_and_grad", "loss_function",
+__all__ = ["CONFIDENCE_MARGIN", "LOG_FLOOR", "DiscreteTerm", "FusedDiscreteLoss", "LossConstants",
+           "LossSpec", "agreement", "autograd_loss_function", "discrete_value_and_grad", "loss_function",
            "output_type"]

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -123,6 +124,12 @@ class Preference:
     def discrete(self) -> bool:
         return self.preferred is not None
 
+    @cached_property
+    def table(self) -> np.ndarray:
+        """``preferred`` (Discrete) or ``signs`` (Box) as float64 numpy [E, n], made once:
+        :func:`follows` reads it every rollout."""
+        return as_numpy(self.preferred if self.discrete else self.signs, np.float64)
+
 
 def discrete_preference(table: torch.Tensor, action_configs: Sequence[int]) -> Preference:
     """Per row of q(c | e), for ``Discrete(n)`` actions (env action a -> configuration)."""
@@ -167,7 +174,7 @@ def follows(pref: Preference, evidence: torch.Tensor | np.ndarray, actions: torc
         if not isinstance(policy, CategoricalOutput):
             raise TypeError("trust on Discrete actions needs the policy's CategoricalOutput")
         probs = as_numpy(policy.probs, np.float64)  # [N, n]
-        P = as_numpy(pref.preferred, np.float64)  # [E, n]
+        P = pref.table  # [E, n]
         a = as_numpy(actions).reshape(-1).astype(np.int64, copy=False)
         if soft:
             return P.T[a], probs @ P.T  # [N, E] each
@@ -177,7 +184,7 @@ def follows(pref: Preference, evidence: torch.Tensor | np.ndarray, actions: torc
         raise TypeError("trust on Box actions needs the policy's GaussianOutput")
     z = as_numpy(policy.loc, np.float64) / as_numpy(policy.scale, np.float64)  # a [D] scale broadcasts
     act_sign = np.sign(as_numpy(actions, np.float64))  # [N, D]
-    S = as_numpy(pref.signs, np.float64)  # [E, D]
+    S = pref.table  # [E, D]
     if soft:
         lean = S[None]  # [1, E, D]
         match = (lean == 0) | (act_sign[:, None] == lean)  # [N, E, D]

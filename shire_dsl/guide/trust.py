@@ -187,8 +187,9 @@ class RowTrust:
             sums = sums * np.where(info > memory, memory / np.maximum(info, 1e-300), 1.0)
         self._sums = sums
         self.updates += 1
-        self._opened = np.maximum(self._opened, gate(self.z()))
-        self._set(self._compute())
+        stats = self.row_stats()  # once: the gate and the verdict read the same numbers
+        self._opened = np.maximum(self._opened, gate(self._z(stats)))
+        self._set(self._compute(stats))
 
     def _set(self, t: np.ndarray) -> None:
         self._t = t
@@ -209,7 +210,10 @@ class RowTrust:
 
     def z(self) -> np.ndarray:
         """Per row, rate * D_e / se_e: the evidence in standard errors (0 without any)."""
-        gap, se, has, _ = self.row_stats()
+        return self._z(self.row_stats())
+
+    def _z(self, stats: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        gap, se, has, _ = stats
         return np.where(has, self.settings.rate * gap / se, 0.0)
 
     @property
@@ -223,10 +227,11 @@ class RowTrust:
         """Per row, the widest significance gate reached so far (``gated``; it never closes)."""
         return self._opened
 
-    def _compute(self) -> np.ndarray:
+    def _compute(self, stats: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+                 ) -> np.ndarray:
         s = self.settings
-        _, _, _, w = self.row_stats()
-        z = self.z()
+        stats = self.row_stats() if stats is None else stats
+        w, z = stats[3], self._z(stats)
         if s.kind == "gated":  # leave the prior only as far as the evidence was significant
             w = w * self._opened
         return np.clip((1.0 - w) * s.prior + w * ndtr(z), 0.0, 1.0)

@@ -278,7 +278,7 @@ class PPO:
         # whole sum (each autograd node costs µs here), on the stack the metrics log anyway.
         coefs = torch.tensor([1.0, c.vf_coef, -ent_coef if ent_coef > 0.0 else 0.0]
                              + ([coef] if use_aux else []))
-        losses: list[torch.Tensor] = []  # per minibatch: [policy, value, entropy(, intuition)]
+        losses: list = []  # per minibatch: [policy, value, entropy(, intuition)], for loss.terms
         logratios: list[torch.Tensor] = []
         for mb in minibatches(batch, rows if use_aux else None, c, self.rng):
             step = self._minibatch_step(mb, clip, coefs, ent_coef > 0.0)
@@ -298,12 +298,12 @@ class PPO:
         self.optimizer.step()
         return step
 
-    def _update_metrics(self, batch: dict[str, torch.Tensor], losses: list[torch.Tensor],
+    def _update_metrics(self, batch: dict[str, torch.Tensor], losses: list,
                         logratios: list[torch.Tensor], clip: float, lr: float) -> dict[str, float]:
         row: dict[str, float] = {}
         if losses:
             # one contiguous row per term: the same sums with or without the intuition term
-            pg, vl, en, *al = torch.stack(losses, dim=1).mean(1).tolist()
+            pg, vl, en, *al = self.loss.terms(losses).mean(1).tolist()
             lr_all = torch.cat(logratios)
             ratio_all = lr_all.exp()
             row.update(policy_loss=pg, value_loss=vl, entropy=en,

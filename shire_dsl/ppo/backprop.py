@@ -18,6 +18,7 @@ on Discrete observations (a lookup; its weight's gradient is ``EmbeddingBackward
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from shire_dsl.ppo.policy import OneHotLinear
@@ -40,6 +41,51 @@ def closed_form_layers(net: nn.Sequential) -> list[nn.Linear] | None:
     if not all(type(m) is nn.Tanh for m in mods[1::2]):
         return None
     return linears  # type: ignore[return-value]
+
+
+class ClosedFormNet:
+    """:func:`forward` and :func:`backward` of one network, its parameters and their
+    gradients' views looked up once (a module attribute costs a dictionary walk, and a step
+    reads some thirty of them). The parameters must stay the same tensors: the flat buffer's
+    views, which ``load_state_dict`` copies into."""
+
+    def __init__(self, layers: list[nn.Linear]) -> None:
+        self.layers = layers
+        # (the layer's forward, weight, weight grad, bias grad, one-hot input width or 0)
+        self.params = [(_forward_of(m), m.weight, m.weight.grad, m.bias.grad,
+                        m.in_features if type(m) is OneHotLinear else 0) for m in layers]
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """:func:`forward`'s output and activations (the same operations)."""
+        acts = [x]
+        params = self.params
+        for i in range(len(params) - 1):
+            x = torch.tanh(params[i][0](x))
+            acts.append(x)
+        return params[-1][0](x), acts
+
+    def backward(self, acts: list[torch.Tensor], grad: torch.Tensor) -> None:
+        """:func:`backward` (the same operations)."""
+        params = self.params
+        for i in range(len(params) - 1, -1, -1):
+            _, weight, w_grad, b_grad, one_hot = params[i]
+            inp = acts[i]
+            if one_hot:
+                w_grad.copy_(_embedding_backward(grad, inp, one_hot, -1, False).t())
+            else:
+                w_grad.copy_(grad.t().mm(inp))
+            b_grad.copy_(grad.sum(0))
+            if i:
+                grad = _tanh_backward(grad.mm(weight), inp)
+
+
+def _forward_of(layer: nn.Linear):
+    """The layer's own forward: ``F.linear`` on its parameters for an ``nn.Linear`` (what
+    ``Linear.forward`` calls), the module's method otherwise (the one-hot lookup)."""
+    if type(layer) is nn.Linear:
+        weight, bias = layer.weight, layer.bias
+        return lambda x: F.linear(x, weight, bias)
+    return layer.forward
 
 
 def forward(layers: list[nn.Linear], x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
@@ -72,4 +118,4 @@ def backward(layers: list[nn.Linear], acts: list[torch.Tensor], grad: torch.Tens
             grad = _tanh_backward(grad.mm(layer.weight), inp)
 
 
-__all__ = ["backward", "closed_form_layers", "forward"]
+__all__ = ["ClosedFormNet", "backward", "closed_form_layers", "forward"]

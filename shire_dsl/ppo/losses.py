@@ -32,7 +32,17 @@ from torch import nn
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput
 from shire_dsl.ppo import backprop
 from shire_dsl.ppo.config import PPOConfig
-from shire_dsl.ppo.head import DiscreteHead, HeadInputs, head_and_grad
+from shire_dsl.ppo.head import (
+    DiscreteHead,
+    GradTerm,
+    HeadInputs,
+    HeadScalars,
+    HeadTerms,
+    IntuitionTerm,
+    head_grad,
+    head_scalars,
+    reduce_terms,
+)
 from shire_dsl.ppo.policy import ActorCritic
 
 
@@ -71,20 +81,27 @@ def minibatches(batch: dict[str, torch.Tensor], rows: torch.Tensor | None, c: PP
         for _epoch in range(c.n_epochs):
             yield whole
         return
-    keys = ("obs", "actions", "logprobs", "advantages", "returns") + (
+    keys = ("obs", "actions", "logprobs", "returns") + (
         ("values",) if value_clip else ()) + (("bias",) if "bias" in batch else ())
+    size = c.batch_size
     for _epoch in range(c.n_epochs):
         perm = torch.from_numpy(rng.permutation(B))
-        # one gather per tensor and epoch; each minibatch is then a slice (a view)
-        s = {k: batch[k].index_select(0, perm) for k in keys}
-        s_rows = None if rows is None else rows.index_select(0, perm)
-        for start in range(0, B, c.batch_size):
-            mb = slice(start, start + c.batch_size)
-            yield Minibatch(s["obs"][mb], s["actions"][mb], s["logprobs"][mb],
-                            neg_normalized(s["advantages"][mb]), s["returns"][mb],
-                            s["values"][mb] if value_clip else None,
-                            None if s_rows is None else s_rows[mb],
-                            s["bias"][mb] if "bias" in s else None)
+        # one gather per tensor and epoch; the minibatches are then its views (one split)
+        s = {k: batch[k].index_select(0, perm).split(size) for k in keys}
+        adv = b_adv.index_select(0, perm)
+        if B % size == 0 and c.norm_adv and size > 1:
+            # every minibatch's normalisation as one op on [B / size, size]: each row's mean
+            # and std are the slice's own, to the bit (tests/ppo/test_losses.py)
+            a = adv.view(-1, size)
+            neg = (-((a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8))).unbind(0)
+        else:
+            neg = [neg_normalized(x) for x in adv.split(size)]
+        s_rows = None if rows is None else rows.index_select(0, perm).split(size)
+        for i in range(len(neg)):
+            yield Minibatch(s["obs"][i], s["actions"][i], s["logprobs"][i], neg[i],
+                            s["returns"][i], s["values"][i] if value_clip else None,
+                            None if s_rows is None else s_rows[i],
+                            s["bias"][i] if "bias" in s else None)
 
 
 def closed_form_layers(policy: ActorCritic) -> tuple[list[nn.Linear], list[nn.Linear]] | None:
@@ -106,27 +123,59 @@ def stop_at_kl(logratio: torch.Tensor, target_kl: float | None) -> bool:
     return approx_kl > 1.5 * target_kl
 
 
+def intuition_term(aux: Any) -> IntuitionTerm | None:
+    """The intuition's term in the closed-form head: its ``head_term()`` (the compiled
+    intuition's, prepared once per run), else its ``loss_grad`` as one, else None (the
+    autograd path)."""
+    if hasattr(aux, "head_term"):
+        return aux.head_term()
+    return GradTerm(aux.loss_grad) if hasattr(aux, "loss_grad") else None
+
+
 class MinibatchLoss:
     """The loss of one minibatch and its gradient for ``policy`` (whose flat gradient is
-    ``flat_grad``); ``aux``: the intuition loss (``loss``, and ``loss_grad`` for the closed
-    form), or None."""
+    ``flat_grad``); ``aux``: the intuition loss (``loss``, and ``head_term`` or ``loss_grad``
+    for the closed form), or None.
+
+    What a minibatch shares with the others of its update is computed once: the
+    coefficients per sample (:class:`~shire_dsl.ppo.head.HeadScalars`, per minibatch size),
+    and, for a minibatch stepped on again (the Zoo's one minibatch per epoch), its whole
+    :class:`~shire_dsl.ppo.head.HeadInputs`.
+    """
 
     def __init__(self, config: PPOConfig, policy: ActorCritic, flat_grad: torch.Tensor,
                  discrete_actions: bool, aux: Any | None = None) -> None:
         self.config, self.policy, self.flat_grad = config, policy, flat_grad
         self.discrete_actions = discrete_actions
         self.aux = aux
+        self.term = intuition_term(aux) if aux is not None and discrete_actions else None
         self.fused = config.fused_update and discrete_actions  # the head is Categorical's
         # ... and the networks' backward too (tanh MLPs): no autograd in a step
         self.layers = closed_form_layers(policy) if self.fused else None
+        # the update's coefficients (held, so that the key is not a freed tensor's id), and
+        # their per-sample forms by minibatch size
+        self._coefs: tuple[torch.Tensor, float, bool] | None = None
+        self._scalars: dict[tuple[int, bool], HeadScalars] = {}
+        self._last: tuple[Minibatch, HeadInputs] | None = None
+
+    @property
+    def layers(self) -> tuple[list[nn.Linear], list[nn.Linear]] | None:
+        """The actor's and critic's layers where the step runs without autograd, else None;
+        set it to None to send the networks' backward through autograd."""
+        return None if self._nets is None else (self._nets[0].layers, self._nets[1].layers)
+
+    @layers.setter
+    def layers(self, layers: tuple[list[nn.Linear], list[nn.Linear]] | None) -> None:
+        self._nets = None if layers is None else tuple(backprop.ClosedFormNet(n) for n in layers)
 
     def gradient(self, mb: Minibatch, clip: float, coefs: torch.Tensor, entropy_grad: bool
-                 ) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """Write d (terms @ coefs) / d θ into the flat gradient; the loss terms and the
-        log-ratios (None: the minibatch passes target KL, and nothing is written)."""
+                 ) -> tuple[torch.Tensor | HeadTerms, torch.Tensor] | None:
+        """Write d (terms @ coefs) / d θ into the flat gradient; the loss terms (as
+        :meth:`terms` reads them) and the log-ratios (None: the minibatch passes target KL,
+        and nothing is written)."""
         # an auxiliary loss without a closed-form gradient takes the autograd path
-        fused = self.fused and (mb.rows is None or hasattr(self.aux, "loss_grad"))
-        if fused and self.layers is not None:
+        fused = self.fused and (mb.rows is None or self.term is not None)
+        if fused and self._nets is not None:
             return self.closed_form(mb, clip, coefs, entropy_grad)
         out, value = self.policy.actor_out(mb.obs, mb.bias), self.policy.value(mb.obs)
         loss = self.fused_loss if fused else self.autograd_loss
@@ -138,32 +187,57 @@ class MinibatchLoss:
         return stacked, logratio
 
     def closed_form(self, mb: Minibatch, clip: float, coefs: torch.Tensor, entropy_grad: bool
-                    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+                    ) -> tuple[HeadTerms, torch.Tensor] | None:
         """:meth:`gradient` without autograd: the networks' forward keeps what their
         backward needs, the head gives the gradient at the logits and the value, and
         :func:`~shire_dsl.ppo.backprop.backward` writes every parameter's gradient (all of
         them: no zeroing). Autograd's numbers to the last bit."""
-        actor, critic = self.layers
+        actor, critic = self._nets
+        inputs = self.head_inputs(mb, clip, coefs, entropy_grad)
         with torch.no_grad():
-            out, actor_acts = backprop.forward(actor, mb.obs)
+            out, actor_acts = actor.forward(mb.obs)
             if mb.bias is not None:  # a constant on the logits: the same gradient at them
                 out = out + mb.bias
-            value, critic_acts = backprop.forward(critic, mb.obs)
-            _, stacked, logratio, d_logits, d_value = head_and_grad(
-                out, value.squeeze(-1), self.head_inputs(mb, clip, coefs, entropy_grad))
+            value, critic_acts = critic.forward(mb.obs)
+            parts, logratio, d_logits, d_value = head_grad(out, value.squeeze(-1), inputs)
             if stop_at_kl(logratio, self.config.target_kl):
                 return None
-            backprop.backward(actor, actor_acts, d_logits)
-            backprop.backward(critic, critic_acts, d_value.unsqueeze(-1))
-        return stacked, logratio
+            actor.backward(actor_acts, d_logits)
+            critic.backward(critic_acts, d_value.unsqueeze(-1))
+        return parts, logratio
+
+    @staticmethod
+    def terms(losses: list[torch.Tensor | HeadTerms]) -> torch.Tensor:
+        """The loss terms ``[pg, V, H(, I)]`` of an update's minibatches as columns [K, M]
+        (the closed form's means taken here, on their stack)."""
+        if isinstance(losses[0], HeadTerms):
+            with torch.no_grad():
+                return reduce_terms(losses)
+        return torch.stack(losses, dim=1)
 
     def head_inputs(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
                     entropy_grad: bool) -> HeadInputs:
-        c = self.config
-        return HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values,
-                          c.value_clip, clip, coefs, entropy_grad, mb.rows,
-                          None if mb.rows is None else self.aux.loss_grad,
-                          not c.intuition_detach)
+        """What the head reads of ``mb`` besides the policy's output; the same object again
+        for the minibatch of the previous call under the same coefficients."""
+        key = self._coefs
+        if key is None or key[0] is not coefs or key[1] != clip or key[2] != entropy_grad:
+            self._coefs, self._scalars, self._last = (coefs, clip, entropy_grad), {}, None
+        elif self._last is not None and self._last[0] is mb:
+            return self._last[1]
+        n = mb.actions.shape[0]
+        with torch.no_grad():
+            scalars = self._scalars.get((n, mb.rows is not None))
+            if scalars is None:
+                term = self.term if mb.rows is not None else None
+                scalars = self._scalars[n, term is not None] = head_scalars(
+                    coefs, n, entropy_grad, term, clip, self.config.value_clip)
+            c = self.config
+            inputs = HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values,
+                                c.value_clip, clip, coefs, entropy_grad, mb.rows,
+                                None if mb.rows is None else self.term, not c.intuition_detach,
+                                scalars, mb.neg_adv * scalars.pg)
+        self._last = (mb, inputs)
+        return inputs
 
     def fused_loss(self, mb: Minibatch, out: torch.Tensor, value: torch.Tensor, clip: float,
                    coefs: torch.Tensor, entropy_grad: bool):

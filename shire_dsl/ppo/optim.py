@@ -3,8 +3,11 @@
 ``torch.optim.Adam.step`` spends ~100 µs per call in Python bookkeeping (hooks, grouping
 tensors by device, step tensors), more than the arithmetic for a 64-64 MLP; PPO calls it
 once per minibatch. With every parameter in one flat tensor (see
-``ActorCritic.flatten_parameters``) the whole update is six in-place ops, computed with
-torch's own single-tensor Adam formula (``torch.optim.adam._single_tensor_adam``).
+``ActorCritic.flatten_parameters``) the whole update is seven in-place ops, computed with
+torch's own single-tensor Adam formula (``torch.optim.adam._single_tensor_adam``), into
+buffers allocated once. The flat parameter and gradient are plain tensors (the modules'
+parameters are views of them), so nothing here is recorded by autograd and no
+``torch.no_grad()`` is entered per step.
 """
 
 from __future__ import annotations
@@ -24,10 +27,12 @@ class FlatAdam:
         self.beta1, self.beta2 = betas
         self.eps = eps
         self.steps = 0
+        if param.requires_grad or grad.requires_grad:
+            raise ValueError("FlatAdam: the flat parameter and gradient are plain tensors")
         self.exp_avg = torch.zeros_like(param)
         self.exp_avg_sq = torch.zeros_like(param)
+        self._denom = torch.empty_like(param)
 
-    @torch.no_grad()
     def step(self) -> None:
         self.steps += 1
         b1, b2, g = self.beta1, self.beta2, self.grad
@@ -35,8 +40,9 @@ class FlatAdam:
         self.exp_avg_sq.mul_(b2).addcmul_(g, g, value=1.0 - b2)
         step_size = self.lr / (1.0 - b1**self.steps)
         bias_correction2_sqrt = math.sqrt(1.0 - b2**self.steps)
-        denom = (self.exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(self.eps)
-        self.param.addcdiv_(self.exp_avg, denom, value=-step_size)
+        # (sqrt(v) / bc2) + eps, as torch's formula, written into one buffer
+        denom = torch.sqrt(self.exp_avg_sq, out=self._denom).div_(bias_correction2_sqrt)
+        self.param.addcdiv_(self.exp_avg, denom.add_(self.eps), value=-step_size)
 
     def state_dict(self) -> dict:
         return {
@@ -55,10 +61,10 @@ class FlatAdam:
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
 
 
-@torch.no_grad()
 def clip_grad_norm_(grad: torch.Tensor, max_norm: float) -> float:
-    """Scale ``grad`` in place to norm <= max_norm (``torch.nn.utils.clip_grad_norm_``'s
-    rule: factor ``max_norm / (norm + 1e-6)`` when below 1). Returns the norm before."""
+    """Scale ``grad`` (a plain tensor, as FlatAdam's) in place to norm <= max_norm
+    (``torch.nn.utils.clip_grad_norm_``'s rule: factor ``max_norm / (norm + 1e-6)`` when
+    below 1). Returns the norm before."""
     norm = float(torch.linalg.vector_norm(grad))
     scale = max_norm / (norm + 1e-6)
     if scale < 1.0:
