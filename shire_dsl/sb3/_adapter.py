@@ -11,6 +11,7 @@ from typing import Any
 
 import torch
 
+from shire_dsl.guide.mechanism import Guide, Mechanism
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput
 
 
@@ -22,6 +23,53 @@ def policy_output(dist: torch.distributions.Distribution) -> PolicyOutput:
         return GaussianOutput(dist.loc, dist.scale)
     raise TypeError(f"IntuitionPolicy supports Discrete and Box actions; SB3 gave a "
                     f"{type(dist).__name__} distribution")
+
+
+def guide_output(dist: torch.distributions.Distribution) -> torch.Tensor:
+    """What a guide's ``observe`` reads of the policy: the logits (Categorical) or the mean."""
+    return dist.logits if isinstance(dist, torch.distributions.Categorical) else dist.loc
+
+
+# The hooks of the Guide interface that SB3's own collect_rollouts and train() leave no room
+# for (who acts, the reward, the discount, a second loss term).
+_NOT_IN_SB3 = ("take_over", "reward", "discount")
+
+
+@dataclass(frozen=True)
+class PolicyGuide:
+    """A policy's guide (``guide/mechanisms.py``) as SB3 runs it: its canonical ``text``,
+    whether the hinge pulls (``hinge``: the intuition loss, ``IntuitionTerm``), and the
+    :class:`~shire_dsl.guide.mechanism.Guide` of its other mechanisms (None if none), whose
+    ``logit_bias`` the policy adds wherever it acts and which the callback starts, observes
+    and logs."""
+
+    text: str
+    hinge: bool
+    guide: Guide | None
+
+    @property
+    def biases(self) -> bool:
+        return self.guide is not None and self.guide.biases
+
+
+def policy_guide(text: str | None, intuition: Any) -> PolicyGuide:
+    """The guide of ``text`` (None: the intuition file's guide clause, else the default), as
+    our trainer resolves it; ValueError for a mechanism SB3 cannot run, naming it."""
+    from shire_dsl.guide.mechanisms import build_guide, guide_text, resolve_parts
+
+    canonical = guide_text(text, intuition)
+    parts = resolve_parts(canonical)
+    hinge = any(kind == "hinge" for kind, _ in parts)
+    guide = build_guide([p for p in parts if p[0] != "hinge"], intuition)
+    for m in guide.mechanisms if guide is not None else ():
+        hooks = [h for h in _NOT_IN_SB3 if getattr(type(m), h) is not getattr(Mechanism, h)]
+        hooks += ["a loss term"] if m.loss_step is not None else []
+        if hooks:
+            raise ValueError(
+                f"guide {canonical!r}: {m.kind!r} needs {', '.join(hooks)}, which the SB3 "
+                f"adapter does not run (its collect_rollouts and train() are SB3's own); in "
+                f"SB3 a guide may use the hinge and the mechanisms that bias the logits")
+    return PolicyGuide(canonical, hinge, guide)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""A rollout buffer that keeps the raw observations and hands each minibatch its intuition rows.
+"""A rollout buffer that keeps the raw observations and hands each minibatch its intuition rows
+(and, under a logit prior, the prior's bias of its raw observations).
 
 Under ``VecNormalize`` the buffer's observations are normalised, but an intuition reads raw
 units. ``VecNormalize.get_original_obs()`` returns the raw version of the observation the
@@ -19,12 +20,14 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 
 class IntuitionRolloutBuffer(RolloutBuffer):
-    """SB3's ``RolloutBuffer`` plus raw observations and per-sample intuition rows."""
+    """SB3's ``RolloutBuffer`` plus raw observations, per-sample intuition rows and the
+    prior's bias of each sample's raw observation (``prior_bias`` [N, n], or None)."""
 
     def __init__(self, *args: Any, **kwargs: Any):
         self.venv: VecNormalize | None = None
         self.policy: Any = None
         self.intuition_rows: torch.Tensor | None = None
+        self.prior_bias: torch.Tensor | None = None
         self._next_raw: np.ndarray | None = None
         super().__init__(*args, **kwargs)
 
@@ -43,6 +46,7 @@ class IntuitionRolloutBuffer(RolloutBuffer):
         self.raw_observations = (np.zeros_like(self.observations)
                                  if getattr(self, "venv", None) is not None else None)
         self.intuition_rows = None
+        self.prior_bias = None
         if getattr(self, "venv", None) is not None:
             self._next_raw = self._original_obs()
 
@@ -72,4 +76,7 @@ class IntuitionRolloutBuffer(RolloutBuffer):
         if self.intuition_rows is not None and self.policy is not None:
             idx = torch.as_tensor(batch_inds, device=self.intuition_rows.device)
             self.policy.bind_rows(samples.observations, self.intuition_rows.index_select(0, idx))
+        if self.prior_bias is not None and self.policy is not None:
+            idx = torch.as_tensor(batch_inds, device=self.prior_bias.device)
+            self.policy.bind_bias(samples.observations, self.prior_bias.index_select(0, idx))
         return samples

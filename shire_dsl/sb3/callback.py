@@ -8,6 +8,12 @@ the intuition step our PPO takes too (:mod:`shire_dsl.guide.step`): λ(t) from t
 the rows of the intuition loss from the rollout's raw observations, per-evidence-row trust
 (or one's own hook), the agreement; then ``train/intuition_loss``, ``train/intuition_coef``,
 ``train/trust_mean`` and ``train/agreement`` through SB3's logger.
+
+A policy whose guide has mechanisms beside the hinge (the logit prior): the callback starts
+them before the first rollout (their env steps counted), and after every rollout gives the
+buffer the bias of its raw observations (each minibatch's ``evaluate_actions`` adds it),
+lets them observe the rollout and logs what they log (``train/prior_overruled``). Without
+the hinge there is no pull and no trust.
 """
 
 from __future__ import annotations
@@ -21,9 +27,10 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
 from shire_dsl.guide.auxiliary import UNTIL_REWARD_WINDOW, CoefSchedule, parse_schedule
+from shire_dsl.guide.mechanism import StartContext
 from shire_dsl.guide.probe import probe_seed
 from shire_dsl.guide.step import IntuitionStep, Rollout
-from shire_dsl.sb3._adapter import RETURNS_API, TrustTerm
+from shire_dsl.sb3._adapter import RETURNS_API, TrustTerm, guide_output
 from shire_dsl.sb3.buffer import IntuitionRolloutBuffer
 from shire_dsl.sb3.policy import IntuitionPolicy
 
@@ -71,9 +78,18 @@ class IntuitionCallback(BaseCallback):
             raise TypeError(
                 f"IntuitionCallback needs an IntuitionPolicy; the model's policy is "
                 f"{type(policy).__name__} (use policy=IntuitionPolicy or 'IntuitionPolicy')")
-        # model.save() writes the model's policy_kwargs: make them hold the text, not a path.
+        venv = self.model.get_vec_normalize_env()
+        policy.read_raw_from(venv)  # the prior's raw observations
+        # model.save() writes the model's policy_kwargs: make them hold the text, not a path
+        # (and that the policy is given normalised observations, for a prior after loading).
         if isinstance(self.model.policy_kwargs, dict):
             self.model.policy_kwargs["intuition"] = policy.intuition_source
+            if policy.normalized_obs:
+                self.model.policy_kwargs["normalized_obs"] = True
+        if not policy.policy_guide.hinge and (self.trust_hook is not None
+                                             or self.trust_kind not in (None, "off")):
+            raise ValueError(f"trust weighs the hinge's pull, and the policy's guide "
+                             f"{policy.policy_guide.text!r} has none")
         buffer = self.model.rollout_buffer
         if not isinstance(buffer, IntuitionRolloutBuffer):
             buffer = IntuitionRolloutBuffer(
@@ -82,7 +98,7 @@ class IntuitionCallback(BaseCallback):
                 n_envs=buffer.n_envs)
             self.model.rollout_buffer = buffer
             self.model.rollout_buffer_class = IntuitionRolloutBuffer
-        buffer.link(policy, self.model.get_vec_normalize_env())
+        buffer.link(policy, venv)
         if self.schedule_text is not None:
             kind, value, window = parse_schedule(self.schedule_text)
         else:
@@ -93,12 +109,13 @@ class IntuitionCallback(BaseCallback):
         if kind == "until_reward" and kept is not None and kept < self.schedule.window:
             raise ValueError(f"until_reward over {self.schedule.window} episodes needs the "
                              f"model's stats_window_size >= {self.schedule.window} (it is {kept})")
-        if self.trust_hook is None and self.trust is None:
+        if self.trust_hook is None and self.trust is None and policy.policy_guide.hinge:
             self.trust = policy.term.new_trust(self.trust_kind)
             saved = policy.trust_state()  # a loaded model's: continue from its evidence
             if self.trust is not None and saved is not None:
                 self.trust.load_state_dict(saved)
-        custom = type(self).update_trust is not IntuitionCallback.update_trust
+        custom = (type(self).update_trust is not IntuitionCallback.update_trust
+                  and policy.policy_guide.hinge)
         trusted = self.trust_hook is not None or self.trust is not None or custom
         self.intuition_step = IntuitionStep(_PolicyIntuition(policy), self.schedule,
                                             _CallbackTrust(self) if trusted else None,
@@ -117,8 +134,12 @@ class IntuitionCallback(BaseCallback):
             from shire_dsl.ppo.config import solved_reward_of
 
             solved = solved_reward_of(policy.intuition.env_id)
-        steps = self.intuition_step.measure(probe_seed(seed), budget,
-                                            getattr(policy, "env_kwargs", None), solved)
+        env_kwargs = getattr(policy, "env_kwargs", None)
+        steps = self.intuition_step.measure(probe_seed(seed), budget, env_kwargs, solved)
+        if policy.guide is not None:  # e.g. a prior's row gate: its probe's steps count too
+            steps += policy.guide.start(StartContext(
+                seed, budget, policy.intuition.env_id, dict(env_kwargs or {}),
+                float(self.model.gamma), solved))
         self.model.num_timesteps += steps
         if steps and self.verbose:
             print(f"IntuitionCallback: measured the intuition in {steps} env steps (counted)")
@@ -159,10 +180,24 @@ class IntuitionCallback(BaseCallback):
             actions = actions.reshape(-1).long()
         advantages = torch.as_tensor(
             buffer.swap_and_flatten(buffer.advantages), device=device).reshape(-1)
+        raw = buffer.raw_obs()
+        # the prior's bias of the raw observations, for every minibatch's evaluate_actions
+        bias = buffer.prior_bias = policy.prior_bias(raw)
         # The rollout policy's output (before this rollout's update): trust and agreement.
-        rollout = Rollout(buffer.raw_obs().to(device), actions, advantages,
-                          lambda: policy.rollout_distribution(buffer.obs()))
+        dist: list[torch.distributions.Distribution] = []
+
+        def output() -> torch.distributions.Distribution:
+            if not dist:
+                dist.append(policy.rollout_distribution(buffer.obs(), bias))
+            return dist[0]
+
+        rollout = Rollout(raw.to(device), actions, advantages, output)
         out = self.intuition_step(rollout, self.num_timesteps, self._recent_return)
+        if policy.guide is not None:
+            policy.guide.observe(raw, guide_output(output()).detach().cpu(), None)
+            for key, value in policy.guide.log().items():
+                if value is not None:
+                    self.logger.record(f"train/{key}", value)
         policy.intuition_coef = out.coef
         buffer.intuition_rows = out.rows if out.coef > 0 else None
         if self.trust is not None:
