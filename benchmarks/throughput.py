@@ -27,7 +27,6 @@ so and measures ours and the overhead only.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -44,8 +43,9 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from shire_dsl.ppo import PPO, Run, resolve_config  # noqa: E402
-from shire_dsl.ppo.head import head_and_grad  # noqa: E402
+from shire_dsl.ppo.head import head_grad  # noqa: E402
 from shire_dsl.ppo.losses import minibatches as make_minibatches  # noqa: E402
+from shire_dsl.ppo.optim import clip_grad_norm_  # noqa: E402
 from shire_dsl.ppo.run import intuition_step  # noqa: E402
 
 ENV = "CartPole-v1"
@@ -127,7 +127,7 @@ NO_SOLVE_CHECK = 1e12
 def our_config(setting: str, steps: int, seed: int, **extra):
     return resolve_config(ENV, overrides=dict(
         SETTINGS[setting][0], total_steps=steps, seed=seed, final_eval_episodes=0,
-        solved_reward=NO_SOLVE_CHECK, **extra))
+        solved_reward=NO_SOLVE_CHECK, greedy_every=0, **extra))
 
 
 # The intuition's runs use `trust advantage` (cartpole.intuit itself says `trust off`): the
@@ -174,11 +174,13 @@ def _cpu_us_interleaved(fns, reps: int, rounds: int = 7) -> list[float]:
 
 
 def breakdown(setting: str, aux) -> dict:
-    """The intuition's cost, piece by piece, on one real rollout of the setting: the PPO
-    update with and without the intuition term (same batch, same starting weights), and the
-    once-per-rollout work (rows, trust, agreement). In-process thread CPU time, so far less
-    noisy than the wall-clock pairs; it leaves out what the intuition changes about the
-    episodes themselves (how often envs reset)."""
+    """Where an iteration's time goes, on one real rollout of the setting: the rollout, the
+    advantages, the update and its minibatch step piece by piece (forward, head, backward,
+    optimiser), and the intuition's cost: the PPO update with and without the intuition term
+    (same batch, same starting weights), the loss heads of one update with and without it,
+    and the once-per-rollout work (rows, trust, agreement). In-process thread CPU time, so
+    far less noisy than the wall-clock pairs; it leaves out what the intuition changes about
+    the episodes themselves (how often envs reset)."""
     torch.set_num_threads(1)
     ppo = PPO(*intuition_step(our_config(setting, 10 * 2048, 0, intuition_trust=TRUST), aux))
     c = ppo.config
@@ -213,32 +215,85 @@ def breakdown(setting: str, aux) -> dict:
     def agreement() -> None:
         float(aux.agreement(rows, output))
 
-    # The loss head alone on one fixed minibatch (the policy's outputs as leaves, no step):
-    # what the intuition term itself adds to a minibatch step, forward and backward (the
-    # head's closed-form value and gradient where the update runs without autograd, else
-    # the head as an autograd node and its backward). The
-    # whole update's difference also holds how the MLP's own ops cost on the weights the
-    # intuition leads to (tanh's backward costs up to 1.6x on some values), which moves
-    # either way and is not the intuition's work.
-    mb = next(make_minibatches(batch, rows, c, ppo.rng))
-    mb_off = dataclasses.replace(mb, rows=None)
-    with torch.no_grad():
-        out0, value0 = ppo.policy.actor_out(mb.obs), ppo.policy.value(mb.obs)
+    # The loss heads of one update alone (the policy's outputs fixed, no step), as the update
+    # runs them: the rows prepared for the update, its minibatches, each one's head (the
+    # closed-form value and gradient where the update runs without autograd, else the head
+    # as an autograd node and its backward) and the terms' means at the end. Their
+    # difference is what the intuition term itself adds to an update. The whole update's
+    # difference also holds how the MLP's own ops cost on the weights the intuition leads to
+    # (tanh's backward costs up to 1.6x on some values), which moves either way and is not
+    # the intuition's work.
     ent = c.ent_coef > 0.0
     base = [1.0, c.vf_coef, -c.ent_coef if ent else 0.0]
+    n = min(c.batch_size, c.rollout_size)
+    with torch.no_grad():
+        out0, value0 = ppo.policy.actor_out(batch["obs"][:n]), ppo.policy.value(batch["obs"][:n])
+    loss = ppo.loss
 
-    def head(m, coefs: torch.Tensor):
-        if ppo.loss.layers is not None:  # the update's path: the head's gradient, no autograd
-            def closed() -> None:
-                with torch.no_grad():
-                    head_and_grad(out0, value0, ppo.loss.head_inputs(m, c.clip_coef, coefs, ent))
-            return closed
+    def heads(with_rows: bool):
+        rng = np.random.default_rng(0)
+        closed = loss.layers is not None  # the update's path: the head's gradient, no autograd
 
         def run() -> None:
-            out, value = out0.detach().requires_grad_(), value0.detach().requires_grad_()
-            total = ppo.loss.fused_loss(m, out, value, c.clip_coef, coefs, ent)[0]
-            total.backward()
+            coefs = torch.tensor([*base, 0.1] if with_rows else base)  # an update's own
+            r = loss.prepare_rows(rows, coefs, c.clip_coef, ent) if with_rows else None
+            parts = []
+            for m in make_minibatches(batch, r, c, rng):
+                k = m.actions.shape[0]
+                if closed:
+                    with torch.no_grad():
+                        parts.append(head_grad(out0[:k], value0[:k],
+                                               loss.head_inputs(m, c.clip_coef, coefs, ent))[0])
+                    continue
+                out, value = out0[:k].detach().requires_grad_(), value0[:k].detach().requires_grad_()
+                total, terms, _ = loss.fused_loss(m, out, value, c.clip_coef, coefs, ent)
+                total.backward()
+                parts.append(terms)
+            loss.terms(parts)
         return run
+
+    # One minibatch step of the plain update, piece by piece (its first minibatch)
+    mb = next(make_minibatches(batch, None, c, np.random.default_rng(0)))
+    coefs = torch.tensor(base)
+    pieces: dict[str, float] = {}
+    nets = loss.nets
+    if nets is not None:
+        actor, critic = nets
+        with torch.no_grad():
+            acts_out = actor.forward(mb.obs)
+            crit_out = critic.forward(mb.obs)
+            _, _, d_logits, d_value = head_grad(acts_out[0], crit_out[0].squeeze(-1),
+                                                loss.head_inputs(mb, c.clip_coef, coefs, ent))
+
+        def forward() -> None:
+            with torch.no_grad():
+                actor.forward(mb.obs)
+                critic.forward(mb.obs)
+
+        def head() -> None:
+            with torch.no_grad():
+                head_grad(acts_out[0], crit_out[0].squeeze(-1),
+                          loss.head_inputs(mb, c.clip_coef, coefs, ent))
+
+        def backward() -> None:
+            with torch.no_grad():
+                actor.backward(acts_out[1], d_logits)
+                critic.backward(crit_out[1], d_value.unsqueeze(-1))
+
+        def optimizer() -> None:
+            clip_grad_norm_(ppo.flat_grad, c.max_grad_norm)
+            ppo.optimizer.step()
+
+        # the pieces one after another, as a step runs them: each one's median over steps
+        fns = {"forward": forward, "head": head, "backward": backward, "optimizer": optimizer}
+        laps: dict[str, list[float]] = {k: [] for k in fns}
+        for _ in range(300):
+            for name, fn in fns.items():
+                t = time.thread_time_ns()
+                fn()
+                laps[name].append((time.thread_time_ns() - t) / 1e3)
+        pieces = {k: statistics.median(v) for k, v in laps.items()}
+        load()
 
     minibatches = c.n_epochs * math.ceil(c.rollout_size / c.batch_size)
     reps = 5 if setting == "sb3-defaults" else 20
@@ -246,9 +301,10 @@ def breakdown(setting: str, aux) -> dict:
     on = update(rows, 0.1)
     t_load, t_off, t_on = _cpu_us_interleaved([load, off, on], reps, rounds=15)
     t_off, t_on = t_off - t_load, t_on - t_load
-    h_off, h_on = _cpu_us_interleaved(
-        [head(mb_off, torch.tensor(base)), head(mb, torch.tensor([*base, 0.1]))], 500, rounds=15)
+    u_off, u_on = _cpu_us_interleaved([heads(False), heads(True)], max(3, 2 * reps), rounds=15)
+    h_off, h_on = u_off / minibatches, u_on / minibatches
     t_rollout = _cpu_us(ppo.collect_rollout, max(2, reps // 4))
+    t_advantages = _cpu_us(lambda: ppo.compute_advantages([]), reps)
     per_rollout = {"prepare": _cpu_us(prepare, 200), "trust": _cpu_us(trust_step, 200),
                    "agreement": _cpu_us(agreement, 200)}
     iteration = t_rollout + t_off
@@ -259,24 +315,32 @@ def breakdown(setting: str, aux) -> dict:
         "update_diff_pct_of_iteration": 100.0 * (t_on - t_off) / iteration,
         "head_us": h_off, "head_with_intuition_us": h_on,
         "per_minibatch_us": h_on - h_off,
-        "per_rollout_us": per_rollout, "rollout_us": t_rollout,
+        "per_rollout_us": per_rollout, "rollout_us": t_rollout, "advantages_us": t_advantages,
+        "step_us": t_off / minibatches, "step_pieces_us": pieces,
         "intuition_cpu_pct_of_iteration": 100.0 * extra / iteration,
     }
 
 
 def print_breakdown(results: dict[str, dict]) -> None:
-    print("\nwhere the intuition's time goes (thread CPU time, one real rollout, "
-          "best of 15 interleaved rounds):")
+    print("\nwhere the time goes (thread CPU time, one real rollout, best of interleaved rounds):")
     for setting, b in results.items():
-        r = b["per_rollout_us"]
+        r, sp = b["per_rollout_us"], b["step_pieces_us"]
+        step = b["step_us"]
+        pieces = "".join(f" {k} {v:.0f} +" for k, v in sp.items())
+        rest = step - sum(sp.values())
+        print(f"  {setting}: iteration {(b['rollout_us'] + b['update_us']) / 1e3:.2f} ms = rollout "
+              f"{b['rollout_us'] / 1e3:.2f} ms + update {b['update_us'] / 1e3:.2f} ms "
+              f"(advantages {b['advantages_us'] / 1e3:.2f} ms besides); a minibatch step "
+              f"{step:.0f} us =" + (f"{pieces} rest {rest:.0f}" if sp else " (autograd)")
+              + f" ({b['minibatches_per_update']} steps an update)")
         print(f"  {setting}: loss head {b['head_us']:.0f} -> {b['head_with_intuition_us']:.0f} us "
-              f"per minibatch with the intuition term ({b['per_minibatch_us']:+.0f} us x "
+              f"per minibatch with the intuition term ({b['per_minibatch_us']:+.1f} us x "
               f"{b['minibatches_per_update']}); whole update {b['update_us'] / 1e3:.2f} -> "
               f"{b['update_with_intuition_us'] / 1e3:.2f} ms "
               f"({b['update_diff_pct_of_iteration']:+.1f} % of an iteration); "
               f"per rollout: rows {r['prepare']:.0f} us, trust {r['trust']:.0f} us, agreement "
-              f"{r['agreement']:.0f} us; rollout {b['rollout_us'] / 1e3:.2f} ms; "
-              f"intuition = {b['intuition_cpu_pct_of_iteration']:.1f} % of an iteration")
+              f"{r['agreement']:.0f} us; intuition = "
+              f"{b['intuition_cpu_pct_of_iteration']:.1f} % of an iteration")
 
 
 # -- throughput ----------------------------------------------------------------------------

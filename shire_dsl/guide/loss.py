@@ -278,22 +278,35 @@ class DiscreteTerm:
     """A Discrete form's loss and its gradient, without a graph, for a trainer that writes its
     own backward (our PPO's closed-form head, ``ppo/head.py``).
 
-    What does not depend on the policy is paid once: the constants of the form on the
-    coefficient's device and dtype, and the coefficient ``scale`` divided out over a
-    minibatch of ``n`` rows (the mean's factor), in ``factor(scale, n)``, once per update and
-    minibatch size. Per minibatch, ``term(rows, logp, p, factor)`` runs only what reads the
-    policy: the value and the gradient of ``scale`` times the loss with respect to ``p``
-    and to ``logp`` (one of them None), in closed form, by the operations autograd runs for
-    :func:`autograd_loss_function`, to the last bit.
+    What does not depend on the policy is paid once:
+
+    - ``factor(scale, n)``, once per update and minibatch size: the form's constants on the
+      coefficient's device and dtype and the coefficient ``scale`` divided out over a
+      minibatch of ``n`` rows (the mean's factor);
+    - ``prepare(rows, factor)``, once per update: the rollout's rows with the hinge's two
+      possible gradients per sample made (the active side's and the clipped side's), so that
+      a minibatch only chooses between them.
+
+    Per minibatch, ``grad`` (or ``grad_prepared`` on prepared rows) runs only what reads the
+    policy: the gradient of ``scale`` times the loss with respect to ``p`` or to ``logp`` (the
+    other None) and the loss's source; ``values`` takes the losses of a list of minibatches'
+    sources at once (the metrics read them, per update). Every number is the one autograd
+    computes for :func:`autograd_loss_function`, to the last bit.
+
+    The hinge: ``h = C - G z`` with ``z = p @ S``; it pulls where ``h > 0``, which is
+    ``C > G z`` (the sign of a rounded difference is the exact one's), so ``h`` itself is
+    made only for the value.
     """
 
     def __init__(self, spec: LossSpec, constants: Constants):
         self.kind, self.n = spec.row_kind, spec.loss_columns
+        self.n_actions = spec.n_actions
         self.constants = constants
 
     def factor(self, scale: torch.Tensor, n: int) -> tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]:
-        """(the per-element factor of ``scale``, the form's constant matrix or its transpose's
-        pair, 0 and the element count as 0-dim tensors: a mean is torch.mean's sum / count)."""
+        """(the per-element factor of ``scale``, the form's constant matrix and its
+        transpose, 0 and the element count as 0-dim tensors: a mean is torch.mean's sum /
+        count)."""
         k = self.constants(scale.device, scale.dtype)
         zero = torch.zeros((), dtype=scale.dtype, device=scale.device)
         if self.kind == "hinge":  # d relu(h) / d h = 1 where h > 0: times -scale / h.numel()
@@ -308,22 +321,21 @@ class DiscreteTerm:
                  ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         """(the loss, d/d p, d/d logp) of one minibatch."""
         source, d_probs, d_logp = self.grad(rows, logp, p, factor)
-        return self.value(source, factor), d_probs, d_logp
+        return self.values([source], factor)[0], d_probs, d_logp
 
     def grad(self, rows: torch.Tensor, logp: torch.Tensor, p: torch.Tensor,
              factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
-             ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-        """(what the loss is the mean of, d/d p, d/d logp): the value's mean is left to
-        :meth:`value`, which a trainer may take for a whole update's minibatches at once."""
+             ) -> tuple[Any, torch.Tensor | None, torch.Tensor | None]:
+        """(the loss's source, d/d p, d/d logp) of one minibatch of the rollout's rows."""
         f, mats, zero, _ = factor
         kind, n = self.kind, self.n
-        if kind == "hinge":  # mean(relu(C - G z)), z = p @ S; the source is C - G z
+        if kind == "hinge":  # mean(relu(C - G z)), z = p @ S
             m, m_t = mats
             j = n // 2
-            g = rows[:, j:n]
-            h = rows[:, :j] - g * (p @ m)
-            dz = torch.where(h > zero, f, zero).mul_(g)
-            return h, dz @ m_t, None
+            c, g = rows[:, :j], rows[:, j:n]
+            gz = g * (p @ m)
+            dz = torch.where(c > gz, f, zero).mul_(g)
+            return (c, gz), dz @ m_t, None
         r = rows[:, :n]
         if kind == "affine":  # mean(R p)
             return r * p, r * f, None
@@ -336,14 +348,52 @@ class DiscreteTerm:
         dpc = torch.where(pc >= LOG_FLOOR, (r * f) / floored, zero)
         return r * torch.log(floored), dpc @ m_t, None
 
-    def value(self, source: torch.Tensor, factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor],
-              stacked: bool = False) -> torch.Tensor:
-        """The loss of :meth:`grad`'s ``source``: its mean (torch.mean's sum / count), of the
-        hinge's positive part; ``stacked``: of each row of a stack of sources [M, ...]."""
+    def prepare(self, rows: torch.Tensor, factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
+                ) -> torch.Tensor | None:
+        """Once per update, the rollout's rows [N, ...] for minibatches of the factor's size
+        (None: this form prepares nothing). The hinge's gradient at z is ``f G`` where the
+        hinge pulls and ``0 G`` elsewhere (:meth:`grad`'s ``where(C > G z, f, 0) G``); with one
+        column (a two-state node) its gradient at p is that times ``S^T``, one product each
+        (the matrix product of a column and a row, to the bit). Columns ``[C | G | f G S^T |
+        0 G S^T]``, or ``[C | G | f G | 0 G]`` with several."""
+        if self.kind != "hinge":
+            return None
+        f, (_, m_t), zero, _ = factor
+        j = self.n // 2
+        g = rows[:, j:self.n]
+        active, idle = g * f, g * zero
+        if j == 1:
+            active, idle = active * m_t, idle * m_t
+        return torch.cat([rows[:, :j], g, active, idle], 1)
+
+    def grad_prepared(self, rows: torch.Tensor, logp: torch.Tensor, p: torch.Tensor,
+                      factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
+                      ) -> tuple[Any, torch.Tensor | None, torch.Tensor | None]:
+        """:meth:`grad` on a minibatch of :meth:`prepare`'s rows: per minibatch only z, which
+        side of the hinge each sample is on, and its gradient."""
+        _, (m, m_t), _, _ = factor
+        j = self.n // 2
+        if j == 1:
+            k = self.n_actions
+            c, g, active, idle = rows.split_with_sizes([1, 1, k, k], 1)
+            gz = g * (p @ m)
+            return (c, gz), torch.where(c > gz, active, idle), None
+        c, g, active, idle = rows.split_with_sizes([j, j, j, j], 1)
+        gz = g * (p @ m)
+        return (c, gz), torch.where(c > gz, active, idle) @ m_t, None
+
+    def values(self, sources: list[Any], factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
+               ) -> torch.Tensor:
+        """The loss [M] of each of ``sources`` (:meth:`grad`'s, one per minibatch of one size):
+        the mean of the source (the hinge's: of ``relu(C - G z)``), each row of their stack
+        summed as its own minibatch's sum, divided by the count."""
         _, _, zero, numel = factor
         if self.kind == "hinge":
-            source = source.clamp_min(zero)
-        return (source.flatten(1).sum(1) if stacked else source.sum()) / numel
+            c = torch.stack([s[0] for s in sources])
+            stacked = (c - torch.stack([s[1] for s in sources])).clamp_min(zero)
+        else:
+            stacked = torch.stack(sources)
+        return stacked.flatten(1).sum(1) / numel
 
 
 LossFn = Callable[[torch.Tensor, Any], torch.Tensor]

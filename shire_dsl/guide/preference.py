@@ -178,8 +178,7 @@ def follows(pref: Preference, evidence: torch.Tensor | np.ndarray, actions: torc
         a = as_numpy(actions).reshape(-1).astype(np.int64, copy=False)
         if soft:
             return P.T[a], probs @ P.T  # [N, E] each
-        Pi = P[ev]  # [N, n]
-        return Pi[np.arange(a.shape[0]), a], np.einsum("ij,ij->i", probs, Pi)
+        return P[ev, a], np.einsum("ij,ij->i", probs, P[ev])  # Pi = P[ev]: [N, n]
     if not isinstance(policy, GaussianOutput):
         raise TypeError("trust on Box actions needs the policy's GaussianOutput")
     z = as_numpy(policy.loc, np.float64) / as_numpy(policy.scale, np.float64)  # a [D] scale broadcasts

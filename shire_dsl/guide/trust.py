@@ -71,6 +71,15 @@ INFORMATION_PRIOR = 10.0
 GATE_LOW, GATE_HIGH = 1.0, 2.0
 
 
+def _standardized(adv: np.ndarray) -> np.ndarray:
+    """``(adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)`` by numpy's own steps (its mean and
+    variance are these sums, in this order), without their Python layers and without taking
+    ``adv - mean`` twice."""
+    n = adv.shape[0]
+    d = adv - np.add.reduce(adv) / n
+    return d / (np.sqrt(np.add.reduce(d * d) / (n - 1)) + 1e-8)
+
+
 def gate(z: np.ndarray) -> np.ndarray:
     """How far a row with evidence z (in standard errors) may leave its prior, in [0, 1]."""
     return np.clip((np.abs(z) - GATE_LOW) / (GATE_HIGH - GATE_LOW), 0.0, 1.0)
@@ -163,7 +172,7 @@ class RowTrust:
         self.last_contrast = None
         if adv.size < 2:
             return
-        adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
+        adv = _standardized(adv)
         ev = as_numpy(evidence, np.float64) if soft else as_numpy(evidence).reshape(-1).astype(np.int64)
         f, pi = preference.follows(self.preference, ev, actions, policy)
         x = f - pi
@@ -177,8 +186,9 @@ class RowTrust:
         else:
             w = self._opinion[ev]
             wx = w * x
-            new = np.stack([np.bincount(ev, w, E), np.bincount(ev, wx * x, E),
-                            np.bincount(ev, wx * adv, E), np.bincount(ev, w * np.square(adv), E)])
+            new = np.empty((4, E))
+            new[0], new[1] = np.bincount(ev, w, E), np.bincount(ev, wx * x, E)
+            new[2], new[3] = np.bincount(ev, wx * adv, E), np.bincount(ev, w * np.square(adv), E)
         self._seen = self._seen + new[1]  # all the information ever seen (never forgotten)
         sums = self._sums + new
         info = sums[1]

@@ -280,7 +280,9 @@ class PPO:
                              + ([coef] if use_aux else []))
         losses: list = []  # per minibatch: [policy, value, entropy(, intuition)], for loss.terms
         logratios: list[torch.Tensor] = []
-        for mb in minibatches(batch, rows if use_aux else None, c, self.rng):
+        # the intuition's rows with what no minibatch changes computed (once per update)
+        rows = self.loss.prepare_rows(rows, coefs, clip, ent_coef > 0.0) if use_aux else None
+        for mb in minibatches(batch, rows, c, self.rng):
             step = self._minibatch_step(mb, clip, coefs, ent_coef > 0.0)
             if step is None:  # target KL reached: stop this update
                 break

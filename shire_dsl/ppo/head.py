@@ -42,18 +42,20 @@ class IntuitionTerm(Protocol):
     - ``factor(scale, n)``, once per update and minibatch size: the coefficient ``scale``
       (0-dim) folded into what every minibatch of ``n`` rows shares;
     - ``grad(rows, logp, p, factor) -> (source, d/d p, d/d logp)`` per minibatch: the
-      gradient of ``scale`` times the loss (one of the two None) and what its value is the
-      mean of;
-    - ``value(source, factor)``: that value, for one minibatch's source or (``stacked``) for
-      the stack of several (one per row).
+      gradient of ``scale`` times the loss (one of the two None) and what its value is
+      made from;
+    - ``values(sources, factor)``: the values [M] of a list of minibatches' sources;
+    - optionally ``prepare(rows, factor)``, once per update: the rollout's rows with what the
+      minibatches of that factor's size share computed (None: nothing to prepare), and
+      ``grad_prepared(prepared_rows, logp, p, factor)``, ``grad`` on a minibatch of them.
     """
 
     def factor(self, scale: torch.Tensor, n: int) -> Any: ...
 
     def grad(self, rows: torch.Tensor, logp: torch.Tensor, p: torch.Tensor, factor: Any
-             ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]: ...
+             ) -> tuple[Any, torch.Tensor | None, torch.Tensor | None]: ...
 
-    def value(self, source: torch.Tensor, factor: Any, stacked: bool = False) -> torch.Tensor: ...
+    def values(self, sources: list[Any], factor: Any) -> torch.Tensor: ...
 
 
 class GradTerm:
@@ -69,8 +71,8 @@ class GradTerm:
     def grad(self, rows, logp, p, factor):
         return self.loss_grad(rows, logp, p, factor)
 
-    def value(self, source: torch.Tensor, factor: Any, stacked: bool = False) -> torch.Tensor:
-        return source
+    def values(self, sources: list[torch.Tensor], factor: Any) -> torch.Tensor:
+        return torch.stack(sources)
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,8 @@ class HeadInputs:
     # neg_adv * scalars.pg, where the caller keeps it for a minibatch it steps on again
     # (one minibatch per epoch, the Zoo's setting); None: computed here
     pg_weight: torch.Tensor | None = None
+    # rows are the term's prepare()d rows for this minibatch size (grad_prepared reads them)
+    rows_prepared: bool = False
 
 
 class DiscreteHead(torch.autograd.Function):
@@ -160,7 +164,7 @@ class HeadTerms:
     diff: torch.Tensor | None  # without value clipping
     sq: torch.Tensor | None  # with value clipping
     sq_clipped: torch.Tensor | None
-    intuition: torch.Tensor | None
+    intuition: Any  # the intuition term's source (IntuitionTerm.values reads it)
     x: HeadInputs
     s: HeadScalars
 
@@ -192,21 +196,24 @@ def head_grad(logits: torch.Tensor, value: torch.Tensor, x: HeadInputs):
     # two are equal (inside the clip range) each passes half, which sums to the whole.
     pg_weight = x.pg_weight if x.pg_weight is not None else x.neg_adv * s.pg
     d_act = torch.where(a >= b, pg_weight, s.zero).mul_(ratio)
-    d_gather = torch.zeros_like(logp).scatter_(-1, where, d_act.unsqueeze(-1))
     d_probs = d_direct = source = None
     if x.entropy_grad:  # H = -sum p logp: -g logp into p, -g p into logp
         g = s.ent
         d_probs, d_direct = g * logp, g * p
     if x.intuition is not None:
-        source, i_probs, i_logp = x.intuition.grad(x.rows, logp, p, s.intuition)
+        grad = x.intuition.grad_prepared if x.rows_prepared else x.intuition.grad
+        source, i_probs, i_logp = grad(x.rows, logp, p, s.intuition)
         if x.intuition_grad:
             d_probs = i_probs if d_probs is None else (d_probs if i_probs is None else i_probs + d_probs)
             d_direct = i_logp if d_direct is None else (d_direct if i_logp is None else i_logp + d_direct)
-    # into logp, as autograd sums them: (direct + through p) + through the gather
+    # into logp, as autograd sums them: (direct + through p) + through the gather, the
+    # gather's one entry per row added in place (x + 0 elsewhere is x, but for the sign of
+    # a zero, which no later operation turns into a number)
     through_p = None if d_probs is None else d_probs * p
     d_logp = (d_direct if through_p is None else through_p if d_direct is None
               else d_direct + through_p)
-    d_logp = d_gather if d_logp is None else d_logp + d_gather
+    d_logp = (torch.zeros_like(logp).scatter_(-1, where, d_act.unsqueeze(-1)) if d_logp is None
+              else d_logp.scatter_add_(-1, where, d_act.unsqueeze(-1)))
     # d logits = d - p sum(d) by the kernel LogSoftmaxBackward calls (its exp is not
     # torch.exp's to the last bit)
     d_logits = torch._log_softmax_backward_data(d_logp, logp, -1, logits.dtype)
@@ -234,7 +241,7 @@ def reduce_terms(parts: list[HeadTerms]) -> torch.Tensor:
         v = torch.maximum(stack("sq"), stack("sq_clipped")).sum(1) / s.n
     terms = [pg, v, entropy]
     if first.intuition is not None:
-        terms.append(first.x.intuition.value(stack("intuition"), s.intuition, stacked=True))
+        terms.append(first.x.intuition.values([t.intuition for t in parts], s.intuition))
     return torch.stack(terms)
 
 

@@ -139,8 +139,9 @@ class MinibatchLoss:
 
     What a minibatch shares with the others of its update is computed once: the
     coefficients per sample (:class:`~shire_dsl.ppo.head.HeadScalars`, per minibatch size),
-    and, for a minibatch stepped on again (the Zoo's one minibatch per epoch), its whole
-    :class:`~shire_dsl.ppo.head.HeadInputs`.
+    the intuition term's rows with what does not read the policy (:meth:`prepare_rows`,
+    once per update), and, for a minibatch stepped on again (the Zoo's one minibatch per
+    epoch), its whole :class:`~shire_dsl.ppo.head.HeadInputs`.
     """
 
     def __init__(self, config: PPOConfig, policy: ActorCritic, flat_grad: torch.Tensor,
@@ -157,6 +158,7 @@ class MinibatchLoss:
         self._coefs: tuple[torch.Tensor, float, bool] | None = None
         self._scalars: dict[tuple[int, bool], HeadScalars] = {}
         self._last: tuple[Minibatch, HeadInputs] | None = None
+        self._prepared_n: int | None = None  # the minibatch size the update's rows are prepared for
 
     @property
     def layers(self) -> tuple[list[nn.Linear], list[nn.Linear]] | None:
@@ -167,6 +169,11 @@ class MinibatchLoss:
     @layers.setter
     def layers(self, layers: tuple[list[nn.Linear], list[nn.Linear]] | None) -> None:
         self._nets = None if layers is None else tuple(backprop.ClosedFormNet(n) for n in layers)
+
+    @property
+    def nets(self) -> tuple[backprop.ClosedFormNet, backprop.ClosedFormNet] | None:
+        """The actor's and critic's :class:`~shire_dsl.ppo.backprop.ClosedFormNet`, or None."""
+        return self._nets
 
     def gradient(self, mb: Minibatch, clip: float, coefs: torch.Tensor, entropy_grad: bool
                  ) -> tuple[torch.Tensor | HeadTerms, torch.Tensor] | None:
@@ -215,27 +222,59 @@ class MinibatchLoss:
                 return reduce_terms(losses)
         return torch.stack(losses, dim=1)
 
+    def _begin(self, coefs: torch.Tensor, clip: float, entropy_grad: bool) -> bool:
+        """Start a new update's caches if these are not its coefficients; whether it did."""
+        key = self._coefs
+        if key is not None and key[0] is coefs and key[1] == clip and key[2] == entropy_grad:
+            return False
+        self._coefs, self._scalars, self._last = (coefs, clip, entropy_grad), {}, None
+        self._prepared_n = None
+        return True
+
+    def _head_scalars(self, n: int, intuition: bool) -> HeadScalars:
+        scalars = self._scalars.get((n, intuition))
+        if scalars is None:
+            coefs, clip, entropy_grad = self._coefs
+            scalars = self._scalars[n, intuition] = head_scalars(
+                coefs, n, entropy_grad, self.term if intuition else None, clip,
+                self.config.value_clip)
+        return scalars
+
+    def prepare_rows(self, rows: torch.Tensor, coefs: torch.Tensor, clip: float,
+                     entropy_grad: bool) -> torch.Tensor:
+        """Once per update, before its minibatches: the rollout's intuition rows as this
+        update's head reads them (the term's ``prepare`` for ``batch_size`` minibatches,
+        where the head runs in closed form and the term prepares something), else
+        ``rows``."""
+        self._begin(coefs, clip, entropy_grad)
+        prepare = getattr(self.term, "prepare", None)
+        if not self.fused or prepare is None:
+            return rows
+        n = min(self.config.batch_size, rows.shape[0])
+        with torch.no_grad():
+            prepared = prepare(rows, self._head_scalars(n, True).intuition)
+        if prepared is None:
+            return rows
+        self._prepared_n = n
+        return prepared
+
     def head_inputs(self, mb: Minibatch, clip: float, coefs: torch.Tensor,
                     entropy_grad: bool) -> HeadInputs:
         """What the head reads of ``mb`` besides the policy's output; the same object again
         for the minibatch of the previous call under the same coefficients."""
-        key = self._coefs
-        if key is None or key[0] is not coefs or key[1] != clip or key[2] != entropy_grad:
-            self._coefs, self._scalars, self._last = (coefs, clip, entropy_grad), {}, None
-        elif self._last is not None and self._last[0] is mb:
+        if not self._begin(coefs, clip, entropy_grad) and self._last is not None \
+                and self._last[0] is mb:
             return self._last[1]
         n = mb.actions.shape[0]
+        intuition = mb.rows is not None
         with torch.no_grad():
-            scalars = self._scalars.get((n, mb.rows is not None))
-            if scalars is None:
-                term = self.term if mb.rows is not None else None
-                scalars = self._scalars[n, term is not None] = head_scalars(
-                    coefs, n, entropy_grad, term, clip, self.config.value_clip)
+            scalars = self._head_scalars(n, intuition)
             c = self.config
             inputs = HeadInputs(mb.actions, mb.old_logp, mb.neg_adv, mb.returns, mb.old_values,
                                 c.value_clip, clip, coefs, entropy_grad, mb.rows,
-                                None if mb.rows is None else self.term, not c.intuition_detach,
-                                scalars, mb.neg_adv * scalars.pg)
+                                self.term if intuition else None, not c.intuition_detach,
+                                scalars, mb.neg_adv * scalars.pg,
+                                rows_prepared=intuition and n == self._prepared_n)
         self._last = (mb, inputs)
         return inputs
 

@@ -55,8 +55,10 @@ def test_an_updates_terms_reduced_together_are_each_minibatchs_own(value_clip):
     batch = ppo.compute_advantages(ppo.collect_rollout())
     rows = ppo.intuition_step(batch).rows
     coefs = torch.tensor([1.0, 0.5, 0.0, 0.1])
+    prepared = ppo.loss.prepare_rows(rows, coefs, 0.2, False)  # as the update does
+    assert prepared.shape[1] != rows.shape[1]
     parts = [ppo.loss.closed_form(mb, 0.2, coefs, False)[0]
-             for mb in minibatches(batch, rows, cfg, ppo.rng)]
+             for mb in minibatches(batch, prepared, cfg, ppo.rng)]
     together = reduce_terms(parts)
     alone = torch.cat([reduce_terms([t]) for t in parts], 1)
     assert together.shape == (4, len(parts))
@@ -67,5 +69,6 @@ def test_an_updates_terms_reduced_together_are_each_minibatchs_own(value_clip):
         v = (t.diff.square().mean() if value_clip is None
              else torch.maximum(t.sq, t.sq_clipped).mean())
         ent = (t.p * t.logp).sum(-1).mean().neg()
-        hinge = t.intuition.clamp_min(0.0).mean()
+        c, gz = t.intuition  # the hinge's C and G z
+        hinge = (c - gz).clamp_min(0.0).mean()
         assert torch.equal(together[:, k], torch.stack([pg, v, ent, hinge]))
