@@ -211,6 +211,24 @@ def _kwargs_source(args: argparse.Namespace) -> str:
     return f"--config {args.config}: env_kwargs" if args.config else "env_kwargs"
 
 
+def _finished(run_dir: Path, config: Any, state: dict) -> bool:
+    """Whether a resumed run would train no further: it wrote its result and its checkpoint
+    is at the saved config's last update, or it stopped at a solve it still stops at (a
+    config.toml given a larger budget resumes)."""
+    from shire_dsl.io.runlog import read_json
+
+    result = read_json(run_dir / rundir.RESULT_FILE)
+    if result is None:
+        return False
+    if int(state.get("update", 0)) >= config.num_updates:
+        return True
+    greedy = result.get("greedy_solved")
+    both = bool(result.get("solved")) and greedy in (True, None)
+    stopped = {"both": both, "greedy": bool(greedy) if greedy is not None else
+               bool(result.get("solved")), "trigger": bool(result.get("solved"))}
+    return bool(config.stop_on_solve and stopped[config.solve_stop])
+
+
 def _resume(args: argparse.Namespace) -> int:
     from shire_dsl.io.runlog import load_checkpoint
 
@@ -220,14 +238,16 @@ def _resume(args: argparse.Namespace) -> int:
         raise UsageError(f"--resume continues with the run's saved config; drop {', '.join(given)}")
     run_dir = Path(args.resume)
     config = read_run(run_dir, flag="--resume", checkpoint=False)
-    if (run_dir / rundir.RESULT_FILE).is_file():
-        raise UsageError(f"--resume {run_dir}: the run is finished ({rundir.RESULT_FILE} is "
-                         "written), so there is nothing to resume; to train longer, start a new "
-                         f"run from its config: shire train --config {run_dir / rundir.CONFIG_FILE} "
-                         "--steps N --out NEW")
+    state = None
     if (run_dir / rundir.CHECKPOINT_FILE).is_file():
-        load_checkpoint(run_dir / rundir.CHECKPOINT_FILE)  # whole, before the envs are made
-    else:
+        state = load_checkpoint(run_dir / rundir.CHECKPOINT_FILE)  # whole, before the envs
+    if state is not None and _finished(run_dir, config, state):
+        raise UsageError(f"--resume {run_dir}: the run is finished ({rundir.RESULT_FILE} is "
+                         "written and its budget or solve reached), so there is nothing to "
+                         f"resume; to train longer, raise total_steps in {rundir.CONFIG_FILE} "
+                         f"and resume, or start a new run: shire train --config "
+                         f"{run_dir / rundir.CONFIG_FILE} --steps N --out NEW")
+    if state is None:
         note(args, f"--resume {run_dir}: no checkpoint yet (the run stopped before its first), "
                    "so it starts from step 0 with its saved config")
     from shire_dsl.ppo.plan import PlanError, load_intuition

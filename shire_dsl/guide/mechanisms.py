@@ -75,13 +75,15 @@ def build_guide(parts: Sequence[tuple[str, dict[str, float]]], intuition: Any,
     return Guide(mechanisms) if mechanisms else None
 
 
-def policy_bias(text: str | None, intuition: Any):
+def policy_bias(text: str | None, intuition: Any, state: dict[str, Any] | None = None):
     """The logit bias a saved run's policy acts with (its guide's mechanisms that bias the
-    logits, as at training), or None: what a loaded policy needs to act as it was trained
-    (``shire eval``, export, explain)."""
+    logits, as at training, with their checkpointed ``state``), or None: what a loaded policy
+    needs to act as it was trained (``shire eval``, export, explain)."""
     if text is None or intuition is None:
         return None
     guide = build_guide([p for p in resolve_parts(text) if p[0] != "hinge"], intuition)
+    if guide is not None and state:
+        guide.load_state_dict(state)
     return guide.logit_bias if guide is not None and guide.biases else None
 
 

@@ -35,7 +35,6 @@ import torch
 from shire_dsl.guide import preference
 from shire_dsl.guide.mechanism import Mechanism, StartContext
 
-
 # The row gate's fewest episodes per measurement: with 2, a paired difference on two lucky
 # seeds decided (a wrong CartPole row's removal read as no change on returns 13, 500 against
 # 9, 500).

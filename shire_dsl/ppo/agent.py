@@ -69,15 +69,16 @@ class Agent:
                         deterministic=e.deterministic, env_kwargs=c.env_kwargs, record=record)
 
 
-def guide_bias(config: PPOConfig):
-    """The logit bias the run's policy was trained with (its guide's prior), or None: a run
-    guided by a prior acts on its network's output plus the prior, here as in training."""
+def guide_bias(config: PPOConfig, state: dict | None = None):
+    """The logit bias the run's policy was trained with (its guide's prior, with the guide's
+    checkpointed ``state``: the rows a gate dropped), or None: a run guided by a prior acts
+    on its network's output plus the prior, here as in training."""
     if config.guide is None or config.intuition is None or "prior" not in config.guide:
         return None
     from shire_dsl.guide import load
     from shire_dsl.guide.mechanisms import policy_bias
 
-    return policy_bias(config.guide, load(config.intuition, config.env_kwargs or None))
+    return policy_bias(config.guide, load(config.intuition, config.env_kwargs or None), state)
 
 
 def load_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None) -> Agent:
@@ -99,7 +100,7 @@ def load_agent(run_dir: str | Path, env_kwargs: dict[str, Any] | None = None) ->
         raise ValueError(f"{run_dir}: the policy does not fit {config.env_id} made with env kwargs "
                          f"{config.env_kwargs} (its spaces differ from the ones it was trained on)") from None
     policy.eval()
-    policy.prior = guide_bias(config)
+    policy.prior = guide_bias(config, state.get("guide"))
     obs_norm = ObsNormalizer(space.obs_shape, config.normalize_obs, config.obs_clip)
     obs_norm.load_state_dict(state["obs_norm"])
     return Agent(config, policy, obs_norm, space, int(state["global_step"]))

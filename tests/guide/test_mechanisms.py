@@ -17,6 +17,7 @@ from shire_dsl.ppo.algorithm import PPO
 from shire_dsl.ppo.config import ConfigError, resolve_config
 from shire_dsl.ppo.run import run_guide, train
 
+
 @pytest.fixture(scope="module")
 def angvel():
     from pathlib import Path

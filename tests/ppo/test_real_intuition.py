@@ -156,8 +156,9 @@ def test_cli_default_intuition_with_overrides_and_resume(tmp_path, capsys):
     code = main(["train", "--env", "MountainCar-v0", "--intuition",
                  str(intuition_path("cartpole.intuit")), "-q"])
     assert code == 2 and "is for 'CartPole-v1'" in capsys.readouterr().err
-    # resuming a finished run reloads the intuition and changes nothing
-    assert main(["train", "--resume", str(run), "-q"]) == 0
+    # resuming a finished run says there is nothing to resume, and changes nothing
+    assert main(["train", "--resume", str(run), "-q"]) == 2
+    assert "nothing to resume" in capsys.readouterr().err
     assert read_metrics(run / "metrics.csv") == rows
 
 
