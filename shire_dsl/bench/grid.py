@@ -59,7 +59,8 @@ GRID_OVERRIDES: dict[str, tuple[str, ...]] = {}
 
 def preset_steps(env_id: str) -> int:
     """The preset's step budget for ``env_id`` (SB3's default where there is no preset)."""
-    from shire_dsl.ppo.config import PRESETS, PPOConfig
+    from shire_dsl.ppo.config import PPOConfig
+    from shire_dsl.ppo.config_sources import PRESETS
 
     return int(PRESETS.get(env_id, {}).get("total_steps", PPOConfig.model_fields["total_steps"].default))
 

@@ -83,7 +83,8 @@ def _parse_overrides(items: list[str], rows: list | None = None) -> dict[str, tu
     """--set ENV:KEY=VALUE items per env, checked here as `shire train --set` checks them (a
     known key, a value the key takes: the env's preset config with all of the env's items
     validates, as train's does), so a bad one stops the grid before any run starts."""
-    from shire_dsl.ppo.config import ConfigError, parse_override, resolve_config
+    from shire_dsl.ppo.config import ConfigError
+    from shire_dsl.ppo.config_sources import parse_override, resolve_config
 
     out: dict[str, tuple[str, ...]] = {}
     for item in items:
@@ -144,7 +145,8 @@ def _guides(args: argparse.Namespace, rows: list) -> list[str]:
     """--guide TEXT arms in canonical form, each checked as `shire train --set guide=TEXT`
     checks it on every chosen row's env, before any run starts."""
     from shire_dsl.bench.grid import GUIDED_VARIANT, canonical_guide
-    from shire_dsl.ppo.config import ConfigError, resolve_config
+    from shire_dsl.ppo.config import ConfigError
+    from shire_dsl.ppo.config_sources import resolve_config
 
     if args.guides and GUIDED_VARIANT not in args.variants:
         raise UsageError(f"--guide: applies to the {GUIDED_VARIANT} variant's runs; add "

@@ -19,7 +19,8 @@ def read_run(run_dir: str | Path, extra_kwargs: dict[str, Any] | None = None, fl
     laid over its env kwargs; ``flag`` prefixes the messages (``--run``). With
     ``checkpoint``, the run must have a whole checkpoint (read once here)."""
     from shire_dsl.io.runlog import load_checkpoint
-    from shire_dsl.ppo.config import ConfigError, load_saved_config
+    from shire_dsl.ppo.config import ConfigError
+    from shire_dsl.ppo.config_sources import load_saved_config
 
     where = f"{flag} {run_dir}".strip()
     path = Path(run_dir)

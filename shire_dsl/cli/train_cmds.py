@@ -148,7 +148,8 @@ def resolve_intuition_path(value: str, env_id: str | None) -> Path:
 
 def _gather_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """--set and the named flags, by the config key each sets."""
-    from shire_dsl.ppo.config import ConfigError, parse_override
+    from shire_dsl.ppo.config import ConfigError
+    from shire_dsl.ppo.config_sources import parse_override
 
     overrides: dict[str, Any] = {}
     for item in args.overrides:
@@ -177,7 +178,7 @@ def _gather_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from shire_dsl.ppo.config import config_to_toml
+    from shire_dsl.ppo.config_sources import config_to_toml
     from shire_dsl.ppo.plan import default_run_dir
 
     wandb_flags(args)

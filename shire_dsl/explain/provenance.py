@@ -61,7 +61,7 @@ def scoring_intuitions(run_dirs: list[str | Path], override: str | Path | None =
     """For each run, the intuition to score it against and why (see the module docstring).
     Two SHIRE runs trained on different intuitions, without ``override``, have no common
     table: ValueError naming both."""
-    from shire_dsl.ppo.config import load_saved_config
+    from shire_dsl.ppo.config_sources import load_saved_config
     from shire_dsl.registry import default_intuition
 
     configs = [load_saved_config(Path(d) / runlog.CONFIG_FILE) for d in run_dirs]
@@ -94,7 +94,7 @@ def row_verdicts(run_dir: str | Path) -> bool:
     """Whether the run's trust judged rows (a kind in :data:`ROW_VERDICT_KINDS`, with the
     hinge pull it gates)."""
     from shire_dsl.guide.mechanisms import resolve_parts
-    from shire_dsl.ppo.config import load_saved_config
+    from shire_dsl.ppo.config_sources import load_saved_config
 
     config = load_saved_config(Path(run_dir) / runlog.CONFIG_FILE)
     if config.intuition_trust not in ROW_VERDICT_KINDS:

@@ -17,14 +17,8 @@ protocol, ``plan`` run planning (config layering, the intuition, eval defaults).
 from shire_dsl.guide.auxiliary import AuxiliaryLoss, CoefSchedule, parse_schedule
 from shire_dsl.ppo.agent import Agent, load_agent
 from shire_dsl.ppo.algorithm import PPO
-from shire_dsl.ppo.config import (
-    PRESETS,
-    SOLVED_REWARD,
-    ConfigError,
-    PPOConfig,
-    load_saved_config,
-    resolve_config,
-)
+from shire_dsl.ppo.config import SOLVED_REWARD, ConfigError, PPOConfig
+from shire_dsl.ppo.config_sources import PRESETS, load_saved_config, resolve_config
 from shire_dsl.ppo.run import Run, TrainOutput, train
 
 __all__ = [

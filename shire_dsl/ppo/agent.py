@@ -11,7 +11,8 @@ import torch
 from torch.distributions import Distribution
 
 from shire_dsl.io import runlog
-from shire_dsl.ppo.config import PPOConfig, load_saved_config
+from shire_dsl.ppo.config import PPOConfig
+from shire_dsl.ppo.config_sources import load_saved_config
 from shire_dsl.ppo.envs import SpaceInfo, env_space_info
 from shire_dsl.ppo.evaluate import EvalResult, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer

@@ -5,7 +5,7 @@ argv or trains.
 
 The layers of a config, lowest first: built-in defaults, the env's preset (or the
 ``--hyperparams`` entry in its place), the config file, then ``--set`` and the named flags
-(``ppo.config.resolve_config``). Env kwargs add up across the layers. The intuition is the
+(``ppo.config_sources.resolve_config``). Env kwargs add up across the layers. The intuition is the
 first of ``--intuition``, ``--set intuition=``, the file's and the entry's; where no env
 is given, the one it declares. The env kwargs an intuition declares (``for "ENV" with
 KEY = VALUE``) lie under every layer's, for the env it declares.
@@ -20,13 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from shire_dsl import registry
-from shire_dsl.ppo.config import (
-    ConfigError,
-    PPOConfig,
-    read_config_file,
-    read_hyperparams,
-    resolve_config,
-)
+from shire_dsl.ppo.config import ConfigError, PPOConfig
+from shire_dsl.ppo.config_sources import read_config_file, read_hyperparams, resolve_config
 from shire_dsl.ppo.evaluate import default_rollout_seed
 
 

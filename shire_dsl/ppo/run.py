@@ -28,7 +28,8 @@ from shire_dsl.guide.step import IntuitionStep
 from shire_dsl.io import runlog
 from shire_dsl.io.rundir import BEST_FILE, GUIDE_FILE
 from shire_dsl.ppo.algorithm import PPO
-from shire_dsl.ppo.config import PPOConfig, config_to_toml
+from shire_dsl.ppo.config import PPOConfig
+from shire_dsl.ppo.config_sources import config_to_toml
 from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic

@@ -131,6 +131,6 @@ def test_the_recorded_grid_configs_are_what_the_grid_plans_today(tmp_path):
 
 @pytest.mark.parametrize("env_id", sorted({row.env_id for row in ALL_ROWS}))
 def test_every_grid_env_has_a_preset(env_id):
-    from shire_dsl.ppo.config import PRESETS
+    from shire_dsl.ppo.config_sources import PRESETS
 
     assert env_id in PRESETS

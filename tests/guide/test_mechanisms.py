@@ -14,7 +14,8 @@ from shire_dsl.guide.mechanism import Guide, Mechanism
 from shire_dsl.guide.mechanisms import build_guide, guide_text, resolve_parts
 from shire_dsl.guide.prior import LogitPrior
 from shire_dsl.ppo.algorithm import PPO
-from shire_dsl.ppo.config import ConfigError, resolve_config
+from shire_dsl.ppo.config import ConfigError
+from shire_dsl.ppo.config_sources import resolve_config
 from shire_dsl.ppo.run import run_guide, train
 
 

@@ -11,14 +11,8 @@ from hypothesis import strategies as st
 
 from shire_dsl.cli import main
 from shire_dsl.ppo import CoefSchedule, ConfigError, PPOConfig, parse_schedule, resolve_config
-from shire_dsl.ppo.config import (
-    FIELDS,
-    config_to_toml,
-    load_saved_config,
-    make_config,
-    parse_override,
-    read_config_file,
-)
+from shire_dsl.ppo.config import FIELDS, make_config
+from shire_dsl.ppo.config_sources import config_to_toml, load_saved_config, parse_override, read_config_file
 from tests.profiles import examples
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -262,7 +256,7 @@ def test_example_run_configs_are_valid(monkeypatch, tmp_path):
     from pathlib import Path
 
     from shire_dsl.cli.train_cmds import resolve_intuition_path
-    from shire_dsl.ppo.config import read_config_file
+    from shire_dsl.ppo.config_sources import read_config_file
 
     monkeypatch.chdir(tmp_path)  # relative intuition paths fall back to the repo root
     examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))

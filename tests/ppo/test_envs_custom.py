@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from shire_dsl.cli import main
 from shire_dsl.ppo import resolve_config
-from shire_dsl.ppo.config import config_to_toml, load_saved_config
+from shire_dsl.ppo.config_sources import config_to_toml, load_saved_config
 from shire_dsl.ppo.envs import env_space_info, make_vec_env, reward_threshold
 
 MADE_WITH: list[dict] = []  # the kwargs of every LineEnv this process made

@@ -176,3 +176,39 @@ def test_a_training_with_the_fused_head_is_the_autograd_training_bit_for_bit(ext
     assert torch.equal(*(torch.nn.utils.parameters_to_vector(r.policy.parameters()) for r in runs))
     for key in ("policy_loss", "value_loss", "entropy", "intuition_loss", "approx_kl", "clip_frac"):
         assert [r[key] for r in runs[0].metrics] == [r[key] for r in runs[1].metrics], key
+
+
+INTUITIONS = Path(__file__).resolve().parents[2] / "intuitions"
+
+
+@pytest.mark.parametrize(("env_id", "file"), [
+    ("CartPole-v1", "cartpole.intuit"),  # one two-state node: the prepared rows' one-column form
+    ("LunarLander-v3", "lunarlander.intuit"),  # three nodes, weighted
+    ("Taxi-v4", "taxi.intuit"),  # one-hot observations
+    ("Swimmer-v5", "swimmer.intuit"),  # Box actions: the Gaussian head, autograd either way
+])
+def test_an_update_with_the_intuition_is_the_autograd_update(env_id, file):
+    """One rollout's update with the intuition's pull (its rows prepared once for the update,
+    the hinge's value and gradient in the closed-form head) against the same update as plain
+    autograd ops: the weights and the logged terms agree to 1e-6 in float32."""
+    from shire_dsl.ppo.run import intuition_step
+
+    aux = shire_dsl.load(INTUITIONS / file)
+    out = []
+    for fused in (True, False):
+        cfg = resolve_config(env_id, overrides=dict(
+            num_envs=2, num_steps=96, batch_size=64, n_epochs=3, intuition_trust="off",
+            intuition_coef=0.5, intuition_schedule="constant", final_eval_episodes=0,
+            fused_update=fused, normalize_obs=False, normalize_reward=False))
+        ppo = PPO(*intuition_step(cfg, aux))
+        batch = ppo.compute_advantages(ppo.collect_rollout())
+        pull = ppo.intuition_step(batch)
+        assert pull.coef == 0.5
+        row = ppo.update(batch, pull.rows, pull.coef)
+        out.append((ppo.flat_param.clone(), row, ppo.loss.nets is not None))
+    (closed, row_c, no_autograd), (eager, row_e, _) = out
+    assert no_autograd == (env_id != "Swimmer-v5")
+    torch.testing.assert_close(closed, eager, rtol=0, atol=1e-6)
+    for key in ("policy_loss", "value_loss", "entropy", "intuition_loss", "approx_kl"):
+        assert row_c[key] == pytest.approx(row_e[key], rel=1e-6, abs=1e-6), key
+    assert row_c["intuition_loss"] > 0  # the term pulled

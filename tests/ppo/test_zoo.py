@@ -10,14 +10,8 @@ import pytest
 from shire_dsl.cli import build_parser, main
 from shire_dsl.cli.train_cmds import plan_train
 from shire_dsl.ppo import zoo
-from shire_dsl.ppo.config import (
-    FIELDS,
-    PRESETS,
-    ConfigError,
-    read_hyperparams,
-    resolve_config,
-    shipped_hyperparams,
-)
+from shire_dsl.ppo.config import FIELDS, ConfigError
+from shire_dsl.ppo.config_sources import PRESETS, read_hyperparams, resolve_config, shipped_hyperparams
 
 ZOO_FILE = Path(__file__).parent / "data" / "zoo_ppo.yml"
 
