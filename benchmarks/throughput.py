@@ -284,7 +284,8 @@ def breakdown(setting: str, aux) -> dict:
             clip_grad_norm_(ppo.flat_grad, c.max_grad_norm)
             ppo.optimizer.step()
 
-        # the pieces one after another, as a step runs them: each one's median over steps
+        # the pieces one after another, as a step runs them: each one's fastest of 300 (the
+        # least disturbed by the machine's other work, as the other timings here)
         fns = {"forward": forward, "head": head, "backward": backward, "optimizer": optimizer}
         laps: dict[str, list[float]] = {k: [] for k in fns}
         for _ in range(300):
@@ -292,7 +293,7 @@ def breakdown(setting: str, aux) -> dict:
                 t = time.thread_time_ns()
                 fn()
                 laps[name].append((time.thread_time_ns() - t) / 1e3)
-        pieces = {k: statistics.median(v) for k, v in laps.items()}
+        pieces = {k: min(v) for k, v in laps.items()}
         load()
 
     minibatches = c.n_epochs * math.ceil(c.rollout_size / c.batch_size)

@@ -300,7 +300,6 @@ class DiscreteTerm:
 
     def __init__(self, spec: LossSpec, constants: Constants):
         self.kind, self.n = spec.row_kind, spec.loss_columns
-        self.n_actions = spec.n_actions
         self.constants = constants
 
     def factor(self, scale: torch.Tensor, n: int) -> tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]:
@@ -332,7 +331,7 @@ class DiscreteTerm:
         if kind == "hinge":  # mean(relu(C - G z)), z = p @ S
             m, m_t = mats
             j = n // 2
-            c, g = rows[:, :j], rows[:, j:n]
+            c, g = rows[:2] if isinstance(rows, tuple) else (rows[:, :j], rows[:, j:n])
             gz = g * (p @ m)
             dz = torch.where(c > gz, f, zero).mul_(g)
             return (c, gz), dz @ m_t, None
@@ -349,22 +348,23 @@ class DiscreteTerm:
         return r * torch.log(floored), dpc @ m_t, None
 
     def prepare(self, rows: torch.Tensor, factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
-                ) -> torch.Tensor | None:
+                ) -> tuple[torch.Tensor, ...] | None:
         """Once per update, the rollout's rows [N, ...] for minibatches of the factor's size
-        (None: this form prepares nothing). The hinge's gradient at z is ``f G`` where the
-        hinge pulls and ``0 G`` elsewhere (:meth:`grad`'s ``where(C > G z, f, 0) G``); with one
-        column (a two-state node) its gradient at p is that times ``S^T``, one product each
-        (the matrix product of a column and a row, to the bit). Columns ``[C | G | f G S^T |
-        0 G S^T]``, or ``[C | G | f G | 0 G]`` with several."""
+        (None: this form prepares nothing), as separate tensors (a minibatch then slices
+        nothing). The hinge's gradient at z is ``f G`` where the hinge pulls and ``0 G``
+        elsewhere (:meth:`grad`'s ``where(C > G z, f, 0) G``); with one column (a two-state
+        node) its gradient at p is that times ``S^T``, one product each (the matrix product
+        of a column and a row, to the bit). ``(C, G, f G S^T, 0 G S^T)``, or ``(C, G, f G,
+        0 G)`` with several columns; :meth:`grad` reads ``C`` and ``G`` of them too."""
         if self.kind != "hinge":
             return None
         f, (_, m_t), zero, _ = factor
         j = self.n // 2
-        g = rows[:, j:self.n]
+        c, g = rows[:, :j].contiguous(), rows[:, j:self.n].contiguous()
         active, idle = g * f, g * zero
         if j == 1:
             active, idle = active * m_t, idle * m_t
-        return torch.cat([rows[:, :j], g, active, idle], 1)
+        return c, g, active, idle
 
     def grad_prepared(self, rows: torch.Tensor, logp: torch.Tensor, p: torch.Tensor,
                       factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
@@ -372,15 +372,10 @@ class DiscreteTerm:
         """:meth:`grad` on a minibatch of :meth:`prepare`'s rows: per minibatch only z, which
         side of the hinge each sample is on, and its gradient."""
         _, (m, m_t), _, _ = factor
-        j = self.n // 2
-        if j == 1:
-            k = self.n_actions
-            c, g, active, idle = rows.split_with_sizes([1, 1, k, k], 1)
-            gz = g * (p @ m)
-            return (c, gz), torch.where(c > gz, active, idle), None
-        c, g, active, idle = rows.split_with_sizes([j, j, j, j], 1)
+        c, g, active, idle = rows
         gz = g * (p @ m)
-        return (c, gz), torch.where(c > gz, active, idle) @ m_t, None
+        dz = torch.where(c > gz, active, idle)
+        return (c, gz), (dz if self.n == 2 else dz @ m_t), None
 
     def values(self, sources: list[Any], factor: tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor]
                ) -> torch.Tensor:

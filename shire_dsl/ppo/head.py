@@ -122,7 +122,7 @@ class HeadInputs:
     clip: float
     coefs: torch.Tensor  # [1, vf, -ent or 0(, lambda)], as the eager update's
     entropy_grad: bool  # False: the entropy is logged, not differentiated
-    rows: torch.Tensor | None = None  # the intuition's rows of the minibatch
+    rows: Any = None  # the intuition's rows of the minibatch (a tuple: prepared)
     intuition: IntuitionTerm | None = None
     intuition_grad: bool = True  # False: its value is added, its gradient is not (detach)
     scalars: HeadScalars | None = None  # None: made here from coefs, clip and value_clip

@@ -57,14 +57,15 @@ class Minibatch:
     neg_adv: torch.Tensor  # minus the (normalised) advantages: the surrogate is a loss
     returns: torch.Tensor
     old_values: torch.Tensor | None  # only with value clipping
-    rows: torch.Tensor | None
+    rows: torch.Tensor | tuple[torch.Tensor, ...] | None  # a tuple: the term's prepared rows
     bias: torch.Tensor | None = None
 
 
-def minibatches(batch: dict[str, torch.Tensor], rows: torch.Tensor | None, c: PPOConfig,
-                rng: np.random.Generator) -> Iterator[Minibatch]:
+def minibatches(batch: dict[str, torch.Tensor], rows: torch.Tensor | tuple[torch.Tensor, ...] | None,
+                c: PPOConfig, rng: np.random.Generator) -> Iterator[Minibatch]:
     """``n_epochs`` passes over the batch in ``batch_size`` minibatches, each epoch in a new
-    order drawn from ``rng``; the advantages normalised per minibatch (``norm_adv``)."""
+    order drawn from ``rng``; the advantages normalised per minibatch (``norm_adv``).
+    ``rows``: the intuition's, one tensor or several (each sliced alike)."""
     b_adv = batch["advantages"]
     B = b_adv.shape[0]
     value_clip = c.value_clip is not None
@@ -96,7 +97,9 @@ def minibatches(batch: dict[str, torch.Tensor], rows: torch.Tensor | None, c: PP
             neg = (-((a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8))).unbind(0)
         else:
             neg = [neg_normalized(x) for x in adv.split(size)]
-        s_rows = None if rows is None else rows.index_select(0, perm).split(size)
+        s_rows = None if rows is None else (
+            rows.index_select(0, perm).split(size) if isinstance(rows, torch.Tensor)
+            else list(zip(*(r.index_select(0, perm).split(size) for r in rows), strict=True)))
         for i in range(len(neg)):
             yield Minibatch(s["obs"][i], s["actions"][i], s["logprobs"][i], neg[i],
                             s["returns"][i], s["values"][i] if value_clip else None,
@@ -201,7 +204,10 @@ class MinibatchLoss:
         them: no zeroing). Autograd's numbers to the last bit."""
         actor, critic = self._nets
         inputs = self.head_inputs(mb, clip, coefs, entropy_grad)
-        with torch.no_grad():
+        # inference mode: no autograd bookkeeping at all (a few per cent of a small op); what
+        # it makes is read only by plain operations (the metrics), and the gradient is
+        # copied into the flat gradient, an ordinary tensor
+        with torch.inference_mode():
             out, actor_acts = actor.forward(mb.obs)
             if mb.bias is not None:  # a constant on the logits: the same gradient at them
                 out = out + mb.bias

@@ -56,7 +56,7 @@ def test_an_updates_terms_reduced_together_are_each_minibatchs_own(value_clip):
     rows = ppo.intuition_step(batch).rows
     coefs = torch.tensor([1.0, 0.5, 0.0, 0.1])
     prepared = ppo.loss.prepare_rows(rows, coefs, 0.2, False)  # as the update does
-    assert prepared.shape[1] != rows.shape[1]
+    assert isinstance(prepared, tuple)  # the hinge prepared: C, G and its two gradients
     parts = [ppo.loss.closed_form(mb, 0.2, coefs, False)[0]
              for mb in minibatches(batch, prepared, cfg, ppo.rng)]
     together = reduce_terms(parts)
