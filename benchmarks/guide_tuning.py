@@ -55,14 +55,14 @@ def _done(path: Path) -> set[str]:
     return {json.loads(line)["key"] for line in path.read_text().splitlines() if line.strip()}
 
 
-def _one(out: Path, env: str, file: str | None, arm: str, seed: int) -> dict:
+def _one(out: Path, env: str, file: str | None, arm: str, seed: int, full: bool = False) -> dict:
     name = VANILLA if file is None else Path(file).stem
-    key = key_of(env, name, arm, seed)
+    key = key_of(env, name, arm, seed) + ("|full" if full else "")
     run_dir = out / "runs" / (key.replace("|", "__").replace(" ", "_").replace("+", "p"))
     if run_dir.exists():  # a killed run: start again (a resume would not replay the episodes)
         shutil.rmtree(run_dir)
     cmd = [sys.executable, "-m", "shire_dsl", "train", "--env", env, "--seed", str(seed),
-           "--stop-on-solve", "--out", str(run_dir), "-q"]
+           "--out", str(run_dir), "-q", *(() if full else ("--stop-on-solve",))]
     for o in FIXED:
         cmd += ["--set", o]
     if file is not None:
@@ -74,7 +74,8 @@ def _one(out: Path, env: str, file: str | None, arm: str, seed: int) -> dict:
             "trigger_solved": res["solved"], "trigger_steps": res["steps_to_solve"],
             "total_steps": res["total_steps"], "budget": _budget(run_dir),
             "greedy_eval_steps": res["greedy_eval_steps"], "guide": res.get("guide"),
-            "probe_steps": _probe_steps(res)}
+            "probe_steps": _probe_steps(res), "greedy_held": res.get("greedy_held"),
+            "full_budget": full}
 
 
 def _budget(run_dir: Path) -> int:
@@ -96,20 +97,21 @@ def run(args: argparse.Namespace) -> None:
     (out / "runs").mkdir(parents=True, exist_ok=True)
     log = out / "runs.jsonl"
     done = _done(log)
+    tail = "|full" if args.full_budget else ""
     jobs = []
     for seed in args.seeds:  # seed-major: a partial queue still covers every setting
         if args.vanilla:
-            if key_of(args.env, VANILLA, "-", seed) not in done:
+            if key_of(args.env, VANILLA, "-", seed) + tail not in done:
                 jobs.append((None, "-", seed))
             continue
         for file in args.files:
             for arm in args.arms:
-                if key_of(args.env, Path(file).stem, arm, seed) not in done:
+                if key_of(args.env, Path(file).stem, arm, seed) + tail not in done:
                     jobs.append((file, arm, seed))
     print(f"{len(jobs)} runs to go", flush=True)
 
     def go(job):
-        rec = _one(out, args.env, *job)
+        rec = _one(out, args.env, *job, full=args.full_budget)
         with log.open("a") as f:  # one line per run, appended whole
             f.write(json.dumps(rec) + "\n")
         print(f"{rec['key']}: greedy {rec['greedy_steps']} trigger {rec['trigger_steps']}",
@@ -155,12 +157,19 @@ def table(args: argparse.Namespace) -> None:
     recs = [json.loads(line) for line in (Path(args.dir) / "runs.jsonl").read_text().splitlines()
             if line.strip()]
     by: dict[tuple, dict[int, dict]] = {}
+    held: dict[tuple, list[float]] = {}
     for r in recs:
+        if r.get("full_budget"):  # the held-competence runs: their own summary below
+            if r.get("greedy_held") is not None:
+                held.setdefault((r["env"], r["file"], r["arm"]), []).append(r["greedy_held"])
+            continue
         by.setdefault((r["env"], r["file"], r["arm"]), {})[r["seed"]] = r
     verdict: dict[str, dict] = {}
-    print("| env | teacher | arm | seeds | median greedy steps | solved (vanilla) | gain [95 % CI] "
-          "| median trigger steps | trigger solved |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    # the runs stop at the greedy solve, so the trigger rarely fires: its columns only where it did
+    trigger = any(r["trigger_solved"] for r in recs)
+    print("| env | teacher | arm | seeds | median greedy steps | solved (vanilla) | gain [95 % CI] |"
+          + (" median trigger steps | trigger solved |" if trigger else ""))
+    print("|---|---|---|---|---|---|---|" + ("---|---|" if trigger else ""))
     for (env, file, arm), runs in sorted(by.items()):
         if file == VANILLA:
             continue
@@ -174,12 +183,17 @@ def table(args: argparse.Namespace) -> None:
         solved = sum(runs[s]["greedy_solved"] for s in seeds)
         v_solved = sum(van[s]["greedy_solved"] for s in seeds)
         trig = [runs[s]["trigger_steps"] for s in seeds if runs[s]["trigger_solved"]]
+        cells = (f" {np.median(trig) / 1e3 if trig else math.nan:.1f}k | {len(trig)}/{len(seeds)} |"
+                 if trigger else "")
         print(f"| {env} | {file} | {arm} | {len(seeds)} | {np.median(n) / 1e3:.1f}k | "
-              f"{solved}/{len(seeds)} ({v_solved}) | {gain:+.1f} % [{lo:+.1f}, {hi:+.1f}] | "
-              f"{np.median(trig) / 1e3 if trig else math.nan:.1f}k | {len(trig)}/{len(seeds)} |")
+              f"{solved}/{len(seeds)} ({v_solved}) | {gain:+.1f} % [{lo:+.1f}, {hi:+.1f}] |" + cells)
         v = verdict.setdefault(arm, {"gains": [], "allwrong": [], "fewer": 0})
         (v["allwrong"] if file in CONTROLS else v["gains"]).append(gain)
         v["fewer"] += int(solved < v_solved)
+    for (env, file, arm), hs in sorted(held.items()):
+        print(f"held: {env} {file} {arm!r}: after the first greedy solve, later checks at the "
+              f"solved return: median {np.median(hs):.0%}, worst {min(hs):.0%} "
+              f"({len(hs)} full-budget runs)")
     for arm, v in verdict.items():
         print(f"arm={arm!r} min_gain_pct={min(v['gains'], default=math.nan):.1f} "
               f"mean_gain_pct={np.mean(v['gains']) if v['gains'] else math.nan:.1f} "
@@ -198,6 +212,9 @@ def main() -> None:
     r.add_argument("--vanilla", action="store_true")
     r.add_argument("--seeds", type=parse_seeds, required=True, help="e.g. 100-119")
     r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--full-budget", action="store_true",
+                   help="train the whole budget (no --stop-on-solve): how the greedy competence "
+                        "holds after the first solve (greedy_held)")
     t = sub.add_parser("table")
     t.add_argument("dir")
     args = p.parse_args()
