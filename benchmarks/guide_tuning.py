@@ -75,7 +75,9 @@ def _one(out: Path, env: str, file: str | None, arm: str, seed: int, full: bool 
             "total_steps": res["total_steps"], "budget": _budget(run_dir),
             "greedy_eval_steps": res["greedy_eval_steps"], "guide": res.get("guide"),
             "probe_steps": _probe_steps(res), "greedy_held": res.get("greedy_held"),
-            "full_budget": full}
+            "full_budget": full,
+            # the greedy curve, for the plot (full-budget runs only: [steps, mean, confirmed])
+            **({"greedy_history": res["greedy_history"]} if full else {})}
 
 
 def _budget(run_dir: Path) -> int:
@@ -201,6 +203,43 @@ def table(args: argparse.Namespace) -> None:
               f"fewer_solved={v['fewer']}")
 
 
+def curves(args: argparse.Namespace) -> None:
+    """The greedy check's return against training steps, median and IQR over the seeds of
+    the full-budget runs, one panel per teacher: what the greedy policy does, beside the
+    steps to solve (the first confirmed check)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    recs = [json.loads(line) for line in (Path(args.dir) / "runs.jsonl").read_text().splitlines()
+            if line.strip()]
+    full = [r for r in recs if r.get("full_budget") and r.get("greedy_history")]
+    van = [r for r in full if r["file"] == VANILLA]
+    files = sorted({r["file"] for r in full} - {VANILLA})
+    fig, axes = plt.subplots(1, len(files), figsize=(4 * len(files), 3.2), sharey=True,
+                             squeeze=False)
+    for ax, file in zip(axes[0], files, strict=True):
+        for label, group in (("vanilla", van),
+                             *((arm, [r for r in full if r["file"] == file and r["arm"] == arm])
+                               for arm in sorted({r["arm"] for r in full if r["file"] == file}))):
+            if not group:
+                continue
+            steps = np.asarray([h[0] for h in group[0]["greedy_history"]], float)
+            vals = np.asarray([[h[1] for h in r["greedy_history"]][:len(steps)] for r in group
+                               if len(r["greedy_history"]) >= len(steps)], float)
+            q1, med, q3 = np.percentile(vals, [25, 50, 75], axis=0)
+            ax.plot(steps / 1e3, med, label=f"{label} ({len(vals)} seeds)")
+            ax.fill_between(steps / 1e3, q1, q3, alpha=0.2)
+        ax.set_title(file, fontsize=9)
+        ax.set_xlabel("training steps (k)")
+    axes[0][0].set_ylabel("greedy return (5 episodes)")
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=90)
+    print(f"wrote {args.out}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -217,10 +256,13 @@ def main() -> None:
                         "holds after the first solve (greedy_held)")
     t = sub.add_parser("table")
     t.add_argument("dir")
+    c = sub.add_parser("curves")
+    c.add_argument("dir")
+    c.add_argument("--out", required=True, help="a .png file")
     args = p.parse_args()
     if args.cmd == "run" and any(s < 100 for s in args.seeds):
         p.error("--seeds: tuning seeds only (100 and up); 0-19 are the report's")
-    (run if args.cmd == "run" else table)(args)
+    {"run": run, "table": table, "curves": curves}[args.cmd](args)
 
 
 if __name__ == "__main__":
