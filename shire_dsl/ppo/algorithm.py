@@ -186,6 +186,9 @@ class PPO:
                 reward = guide.reward(reward, nxt, done, term, self.global_step)
             self.rewards[t] = self.reward_norm(reward, done)
             self.dones[t] = done
+            self.ep_start = done
+            if not done.any():  # most steps end no episode: skip the masks (µs a step)
+                continue
             for i in np.flatnonzero(done):
                 if not self.ep_guided[i]:  # the training return is the student's own
                     self.ep_returns.append(float(self.ep_ret[i]))
@@ -195,7 +198,6 @@ class PPO:
                     truncations.append((t, int(i), np.asarray(info["final_obs"][i])))
             self.ep_ret[done] = 0.0
             self.ep_len[done] = 0
-            self.ep_start = done
             self.ep_guided[done] = False
         self.next_obs = obs.copy()  # the env may reuse its buffer
         self.global_step += c.rollout_size

@@ -101,7 +101,7 @@ def test_failed_checks_are_spaced_and_unreachable_thresholds_never_check(monkeyp
     monkeypatch.setattr("shire_dsl.ppo.solve.evaluate", failing_eval)
     cfg = resolve_config("CartPole-v1", overrides=dict(
         total_steps=4096, solved_reward=10.0, solve_window=10, solve_recheck_episodes=30,
-        final_eval_episodes=0))
+        final_eval_episodes=0, greedy_every=0))  # the trigger's checks alone
     out = train(cfg)
     assert not out.result["solved"]
     checks = out.result["solve_checks"]
