@@ -216,8 +216,9 @@ def _same_actions(got: np.ndarray, expected: np.ndarray, discrete: bool) -> None
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-5)
 
 
-@pytest.mark.parametrize("which", ["cartpole_prior_run", "lander_prior_run", "taxi_prior_run",
-                                   "pendulum_prior_run"])
+@pytest.mark.parametrize("which", ["cartpole_prior_run",
+                                   pytest.param("lander_prior_run", marks=pytest.mark.slow),
+                                   "taxi_prior_run", "pendulum_prior_run"])
 def test_a_prior_guided_policy_exports_with_its_prior(which, request, tmp_path):
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
@@ -278,7 +279,9 @@ def _onnx_returns(session, agent, episodes: int) -> tuple[float, ...]:
     return tuple(r for env_returns in returns for r in env_returns)
 
 
-@pytest.mark.parametrize("which,episodes", [("cartpole_prior_run", 10), ("lander_prior_run", 4)])
+@pytest.mark.parametrize("which,episodes", [
+    ("cartpole_prior_run", 10),
+    pytest.param("lander_prior_run", 4, marks=pytest.mark.slow)])  # soft states: the slow tier
 def test_the_greedy_onnx_policy_reproduces_shire_eval_s_return(which, episodes, request,
                                                                tmp_path, capsys):
     ort = pytest.importorskip("onnxruntime")
