@@ -128,15 +128,9 @@ def canonical_guide(text: str) -> str:
     """``text`` as ``--set guide=...`` reads it, in ``format_guide``'s canonical form
     (``prior`` -> ``prior beta 1 floor 0.1``), so that two spellings of one guide name the
     same runs; ValueError, with the column, where it does not read."""
-    from shire_dsl.lang.errors import ShireError
-    from shire_dsl.lang.guidance import format_guide, parse_guide_text
+    from shire_dsl.lang.guidance import canonical_guide
 
-    try:
-        return format_guide(parse_guide_text(text, "--guide"))
-    except ShireError as exc:
-        d = exc.diagnostics[0]
-        hint = f" ({d.hint})" if getattr(d, "hint", None) else ""
-        raise ValueError(f"{d.message} at column {d.span.column}{hint}") from None
+    return canonical_guide(text, "--guide")
 
 
 def guide_slug(guide: str) -> str:

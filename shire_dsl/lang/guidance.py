@@ -10,7 +10,7 @@ from shire_dsl.lang.parser import parse_guide
 from shire_dsl.lang.passes import guide
 from shire_dsl.lang.passes.context import Context
 
-__all__ = ["format_guide", "parse_guide_text"]
+__all__ = ["canonical_guide", "format_guide", "parse_guide_text"]
 
 
 def parse_guide_text(text: str, file: str = "<guide>") -> GuideSpec:
@@ -47,3 +47,14 @@ def number_text(value: float) -> str:
     if value.is_integer() and abs(value) < 1e15:
         return str(int(value))
     return repr(value)
+
+
+def canonical_guide(text: str, file: str = "guide") -> str:
+    """The canonical text of a guide given on its own (``--set guide=...``, ``shire bench
+    --guide``), or a one-line ValueError with the message, the column and the hint."""
+    try:
+        return format_guide(parse_guide_text(text, file))
+    except ShireError as exc:
+        d = exc.diagnostics[0]
+        hint = f" ({d.hint})" if d.hint else ""
+        raise ValueError(f"{d.message} at column {d.span.column}{hint}") from None

@@ -154,15 +154,9 @@ class PPOConfig(BaseModel):
     @classmethod
     def _guide(cls, v: str | None) -> str | None:
         if v is not None:
-            from shire_dsl.lang.errors import ShireError
-            from shire_dsl.lang.guidance import format_guide, parse_guide_text
+            from shire_dsl.lang.guidance import canonical_guide
 
-            try:
-                return format_guide(parse_guide_text(v, "guide"))
-            except ShireError as exc:
-                d = exc.diagnostics[0]
-                hint = f" ({d.hint})" if getattr(d, "hint", None) else ""
-                raise ValueError(f"{d.message} at column {d.span.column}{hint}") from None
+            return canonical_guide(v, "guide")
         return v
 
     @field_validator("intuition_schedule")
