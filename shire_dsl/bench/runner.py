@@ -197,10 +197,10 @@ def _round_csv(text: str, digits: int = 7, max_rows: int = PACKED_ROWS) -> str:
 
 def pack_grid(out: Path) -> tuple[int, int]:
     """Make a grid directory fit for committing: each recorded run keeps its config and
-    result, its metrics and trust as metrics.csv.gz and trust.csv.gz (floats at 7
-    significant digits, at most PACKED_ROWS updates; what the plots read; a run packed
-    before, with more rows, is thinned to that), and no
-    checkpoint nor console log (``runs/<key>.log``: what it says of a finished run is in its
+    result, its metrics, trust and guide logs as metrics.csv.gz, trust.csv.gz and
+    guide.csv.gz (floats at 7 significant digits, at most PACKED_ROWS updates; what the plots
+    read; a run packed before, with more rows, is thinned to that), and no checkpoint (nor
+    best.pt) nor console log (``runs/<key>.log``: what it says of a finished run is in its
     result.json and metrics). Paths inside the checkout (the working directory) are written
     relative to it in config.toml and result.json (as runs.jsonl names the intuition), so
     a committed grid names no machine's folders. Returns (runs packed, bytes removed). Runs
@@ -217,7 +217,7 @@ def pack_grid(out: Path) -> tuple[int, int]:
             f = d / name
             if f.exists() and root in (text := f.read_text(encoding="utf-8")):
                 write_atomic(f, text.replace(root, "").encode())
-        for log in (d / rundir.METRICS_FILE, d / rundir.TRUST_FILE):
+        for log in (d / rundir.METRICS_FILE, d / rundir.TRUST_FILE, d / rundir.GUIDE_FILE):
             gz = log.with_name(log.name + rundir.PACKED_SUFFIX)
             if log.exists():
                 text = _round_csv(log.read_text(encoding="utf-8"))
@@ -230,7 +230,7 @@ def pack_grid(out: Path) -> tuple[int, int]:
                     size = gz.stat().st_size
                     write_atomic(gz, gzip.compress(text.encode(), mtime=0))
                     removed += size - gz.stat().st_size
-        for extra in (d / rundir.CHECKPOINT_FILE, rundir.console_log(d)):
+        for extra in (d / rundir.CHECKPOINT_FILE, d / rundir.BEST_FILE, rundir.console_log(d)):
             if extra.exists():
                 removed += extra.stat().st_size
                 extra.unlink()

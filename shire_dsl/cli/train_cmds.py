@@ -314,13 +314,13 @@ def _unmake(run, existed: bool) -> None:
     else the logs that mark the folder as holding a run."""
     import shutil
 
-    for log in (run.writer, run.trust_writer, run.tb):
+    for log in (run.writer, run.trust_writer, run.guide_writer, run.tb):
         if log is not None:
             log.close()
     if not existed:
         shutil.rmtree(run.run_dir, ignore_errors=True)
         return
-    for name in (rundir.METRICS_FILE, rundir.TRUST_FILE):
+    for name in (rundir.METRICS_FILE, rundir.TRUST_FILE, rundir.GUIDE_FILE):
         (run.run_dir / name).unlink(missing_ok=True)
 
 
