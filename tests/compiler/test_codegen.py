@@ -188,3 +188,18 @@ def test_an_error_inside_the_kernel_names_the_intuit_line(monkeypatch):
         it.encode(torch.zeros(3, 4))
     notes = "\n".join(getattr(info.value, "__notes__", []))
     assert "generated from wrapped.intuit:3: let turned = wrap(theta * 3)" in notes, notes
+
+
+def test_user_text_never_becomes_code_in_the_kernel(tmp_path):
+    """The kernel is run with exec: a file name or a comment that holds a line break (\\n,
+    or \\r, which Python also ends a line at) stays inside its comment or repr literal."""
+    text = (ROOT / "intuitions" / "cartpole_angvel.intuit").read_text()
+    lines = text.split("\n")
+    i = next(k for k, line in enumerate(lines) if line.strip().startswith("state"))
+    lines[i] += "  # end\rINJECTED_BY_COMMENT = 1"
+    folder = tmp_path / "d\nINJECTED_BY_FOLDER = 1\n#"
+    folder.mkdir()
+    path = folder / "a\nINJECTED_BY_NAME = 1\n#.intuit"
+    path.write_text("\n".join(lines), newline="")
+    kernel = load(path).kernel
+    assert not [k for k in vars(kernel) if k.startswith("INJECTED")]
