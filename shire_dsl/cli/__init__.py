@@ -19,7 +19,8 @@ from shire_dsl.cli.vocab import HelpFormatter, check_seeds
 COMMAND_MODULES = (
     "shire_dsl.cli.lang_cmds",  # check, fmt
     "shire_dsl.cli.compile_cmds",  # compile, inspect, rollout
-    "shire_dsl.cli.train_cmds",  # train, eval
+    "shire_dsl.cli.train_cmds",  # train
+    "shire_dsl.cli.eval_cmds",  # eval
     "shire_dsl.cli.explain_cmds",  # explain
     "shire_dsl.cli.bench_cmds",  # bench
     "shire_dsl.cli.export_cmds",  # export
