@@ -20,7 +20,8 @@ from shire_dsl.compiler.ir import IntuitionIR
 from shire_dsl.guide import loss as loss_mod
 from shire_dsl.guide import preference
 from shire_dsl.guide.kinds import make_trust, resolve_settings
-from shire_dsl.guide.loss import LossConstants, LossSpec, loss_function, output_type
+from shire_dsl.guide.loss import LossConstants, LossSpec, output_type
+from shire_dsl.guide.loss_grad import DiscreteTerm, loss_function
 from shire_dsl.guide.policy_output import CategoricalOutput, GaussianOutput, PolicyOutput, from_distribution
 from shire_dsl.guide.returns import ReturnsTrust
 from shire_dsl.guide.trust import IntuitionTrust
@@ -59,7 +60,7 @@ class IntuitionLoss:
         self._constants: dict[tuple[torch.device, torch.dtype], LossConstants] = {}
         self._output_type = output_type(self.spec)
         self._loss = loss_function(self.spec, self.constants)
-        self._term: loss_mod.DiscreteTerm | None = None  # head_term's, made on first use
+        self._term: DiscreteTerm | None = None  # head_term's, made on first use
 
     # ------------------------------------------------------------ what it is
     @property
@@ -195,15 +196,15 @@ class IntuitionLoss:
         term = self.head_term()
         return term(rows, log_probs, probs, term.factor(scale, rows.shape[0]))
 
-    def head_term(self) -> loss_mod.DiscreteTerm:
+    def head_term(self) -> DiscreteTerm:
         """Discrete actions: :meth:`loss_grad` with what does not read the policy paid
-        once (:class:`~shire_dsl.guide.loss.DiscreteTerm`): ``factor(scale, n)`` once per
+        once (:class:`~shire_dsl.guide.loss_grad.DiscreteTerm`): ``factor(scale, n)`` once per
         update and minibatch size, then ``term(rows, log_probs, probs, factor)`` per
         minibatch."""
         if self._term is None:
             if not self.spec.discrete_actions:
                 raise TypeError(f"{self.env_id} has Box actions: loss_grad is for Discrete ones")
-            self._term = loss_mod.DiscreteTerm(self.spec, self.constants)
+            self._term = DiscreteTerm(self.spec, self.constants)
         return self._term
 
     def agreement(self, rows: torch.Tensor, output: PolicyOutput) -> torch.Tensor:

@@ -37,7 +37,7 @@ IntuitionGrad = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor
 
 class IntuitionTerm(Protocol):
     """The intuition's term in the head, made once per run (the compiled intuition's
-    :class:`~shire_dsl.guide.loss.DiscreteTerm`):
+    :class:`~shire_dsl.guide.loss_grad.DiscreteTerm`):
 
     - ``factor(scale, n)``, once per update and minibatch size: the coefficient ``scale``
       (0-dim) folded into what every minibatch of ``n`` rows shares;

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from shire_dsl.guide import load
-from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function, loss_function
+from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function
+from shire_dsl.guide.loss_grad import loss_function
 from shire_dsl.guide.policy_output import CategoricalOutput
 
 INTUITIONS = Path(__file__).resolve().parents[2] / "intuitions"

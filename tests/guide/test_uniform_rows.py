@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from shire_dsl.guide import compile_source
-from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function, loss_function
+from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function
+from shire_dsl.guide.loss_grad import loss_function
 from shire_dsl.guide.policy_output import CategoricalOutput
 from shire_dsl.ppo import resolve_config, train
 

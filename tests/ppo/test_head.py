@@ -12,7 +12,8 @@ import pytest
 import torch
 
 import shire_dsl
-from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function, discrete_value_and_grad
+from shire_dsl.guide.loss import LossConstants, LossSpec, autograd_loss_function
+from shire_dsl.guide.loss_grad import discrete_value_and_grad
 from shire_dsl.ppo import PPO, resolve_config, train
 from shire_dsl.ppo.losses import Minibatch, MinibatchLoss
 from shire_dsl.ppo.policy import OneHotLinear
