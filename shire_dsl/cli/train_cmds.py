@@ -196,11 +196,10 @@ def _finished(run_dir: Path, config: Any, state: dict) -> bool:
         return False
     if int(state.get("update", 0)) >= config.num_updates:
         return True
-    greedy = result.get("greedy_solved")
-    both = bool(result.get("solved")) and greedy in (True, None)
-    stopped = {"both": both, "greedy": bool(greedy) if greedy is not None else
-               bool(result.get("solved")), "trigger": bool(result.get("solved"))}
-    return bool(config.stop_on_solve and stopped[config.solve_stop])
+    from shire_dsl.ppo.solve import stops_at_solve
+
+    return bool(config.stop_on_solve and stops_at_solve(
+        config.solve_stop, bool(result.get("solved")), result.get("greedy_solved")))
 
 
 def _resume(args: argparse.Namespace) -> int:

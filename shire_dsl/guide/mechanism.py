@@ -19,13 +19,12 @@ A *mechanism* acts on training through any of five hooks, each a no-op by defaul
 ``start(context)`` runs before the first update and returns the env steps it spent (counted
 in the run's steps and budget). The trainer (``ppo/``) and the SB3 adapter call :class:`Guide`,
 which holds the run's mechanisms and combines their hooks; neither names a mechanism. A new
-mechanism is one module with a class and one line in :data:`MECHANISMS`
+mechanism is one module with a class and one line in ``mechanism_classes()``
 (``guide/mechanisms.py``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,7 +46,7 @@ class StartContext:
 
 
 class Mechanism:
-    """Base class: every hook is a no-op. ``kind`` names the mechanism (``MECHANISMS``'s key),
+    """Base class: every hook is a no-op. ``kind`` names the mechanism (``GUIDE_KINDS``' key),
     ``settings`` its resolved settings (for config.toml and result.json)."""
 
     kind: str = ""
@@ -128,8 +127,13 @@ class Guide:
 
     @property
     def text(self) -> str:
-        """The canonical text of the guide (``prior beta 1 floor 0.1 + rollin ...``)."""
-        return format_parts([(m.kind, m.settings) for m in self.mechanisms])
+        """The canonical text of the guide (``prior beta 1 floor 0.1 + rollin ...``), as the
+        language prints it (``lang.guidance.format_guide``)."""
+        from shire_dsl.lang.guidance import format_guide
+        from shire_dsl.lang.model import GuidePart, GuideSpec
+
+        return format_guide(GuideSpec(tuple(GuidePart(m.kind, tuple(m.settings.items()))
+                                            for m in self.mechanisms)))
 
     @property
     def biases(self) -> bool:
@@ -202,12 +206,4 @@ class Guide:
                 m.load_state_dict(state[m.kind])
 
 
-def format_parts(parts: Sequence[tuple[str, dict[str, float]]]) -> str:
-    """``prior beta 1 floor 0.1 + rollin share 0.3 continue 0.97``; ``off`` for none."""
-    if not parts:
-        return "off"
-    return " + ".join(" ".join([kind, *(f"{k} {v:g}" for k, v in settings.items())])
-                      for kind, settings in parts)
-
-
-__all__ = ["Guide", "Mechanism", "StartContext", "format_parts"]
+__all__ = ["Guide", "Mechanism", "StartContext"]

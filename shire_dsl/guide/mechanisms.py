@@ -2,7 +2,7 @@
 built from the guide's text (``prior beta 1 floor 0.1 + rollin share 0.3``).
 
 Adding a mechanism: one module with a :class:`~shire_dsl.guide.mechanism.Mechanism`
-subclass, and its line in :data:`MECHANISMS` (its settings and defaults are the language's
+subclass, and its line in :func:`mechanism_classes` (its settings and defaults are the language's
 ``GUIDE_KINDS``, so that a file, ``--set guide=...`` and this agree).
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from shire_dsl.guide.mechanism import Guide, Mechanism, format_parts
+from shire_dsl.guide.mechanism import Guide, Mechanism
 
 
 class HingePull(Mechanism):
@@ -29,7 +29,8 @@ class HingePull(Mechanism):
         return self._step
 
 
-def _classes() -> dict[str, type[Mechanism]]:
+def mechanism_classes() -> dict[str, type[Mechanism]]:
+    """Each mechanism kind of the language's ``GUIDE_KINDS`` (but ``off``) and its class."""
     from shire_dsl.guide.prior import LogitPrior
     from shire_dsl.guide.rollin import RollIn
     from shire_dsl.guide.shaping import Shaping
@@ -37,7 +38,6 @@ def _classes() -> dict[str, type[Mechanism]]:
     return {"hinge": HingePull, "prior": LogitPrior, "rollin": RollIn, "shaping": Shaping}
 
 
-MECHANISMS: tuple[str, ...] = ("hinge", "prior", "rollin", "shaping")
 # What a run guides with when neither --set guide=... nor the file's guide clause says.
 DEFAULT_GUIDE = "hinge"
 
@@ -66,7 +66,7 @@ def build_guide(parts: Sequence[tuple[str, dict[str, float]]], intuition: Any,
                 loss_step: Any = None) -> Guide | None:
     """The run's guide: one mechanism per part (the hinge's holds ``loss_step``); None
     when there are none."""
-    classes = _classes()
+    classes = mechanism_classes()
     mechanisms: list[Mechanism] = []
     for kind, settings in parts:
         cls = classes[kind]
@@ -87,5 +87,5 @@ def policy_bias(text: str | None, intuition: Any, state: dict[str, Any] | None =
     return guide.logit_bias if guide is not None and guide.biases else None
 
 
-__all__ = ["MECHANISMS", "HingePull", "build_guide", "format_parts", "policy_bias",
-           "resolve_parts"]
+__all__ = ["DEFAULT_GUIDE", "HingePull", "build_guide", "guide_text", "mechanism_classes",
+           "policy_bias", "resolve_parts"]

@@ -126,7 +126,10 @@ class LogitPrior(Mechanism):
         return out
 
     def logit_bias(self, raw_obs: torch.Tensor) -> torch.Tensor:
-        e = self.intuition.encode(raw_obs, torch.float64)
+        return self._bias_of(self.intuition.encode(raw_obs, torch.float64))
+
+    def _bias_of(self, e: torch.Tensor) -> torch.Tensor:
+        """The bias of encoded evidence ``e`` (indices, or soft memberships)."""
         if e.is_floating_point():  # soft evidence: the memberships mix the table's rows
             return self.bias_of_q(e @ self.table).float()
         return self.row_bias.index_select(0, e.reshape(-1))
@@ -165,7 +168,7 @@ class LogitPrior(Mechanism):
         self._rows = visits, over
         if not self.discrete:
             return
-        bias = self.logit_bias(raw_obs)
+        bias = self._bias_of(e)  # the evidence encoded once for both counts
         clear = (bias.max(-1).values - bias.min(-1).values) > 1e-6
         if student is not None:
             clear = clear & student

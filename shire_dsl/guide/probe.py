@@ -30,10 +30,16 @@ from shire_dsl.guide.episode import run_episode
 PROBE_SEED_TAG = 0x5EED23
 
 
+def tagged_seed(tag: int, run_seed: int) -> int:
+    """An episode seed below 2**31 of its own for what ``tag`` names, in a run seeded
+    ``run_seed``: apart from the run's and from every other tag's."""
+    state = np.random.SeedSequence([int(tag), int(run_seed)]).generate_state(1)[0]
+    return int(state) >> 1
+
+
 def probe_seed(run_seed: int) -> int:
     """The first episode seed of the probe of a run seeded ``run_seed`` (below 2**31)."""
-    state = np.random.SeedSequence([PROBE_SEED_TAG, int(run_seed)]).generate_state(1)[0]
-    return int(state) >> 1
+    return tagged_seed(PROBE_SEED_TAG, run_seed)
 
 
 class Teacher:

@@ -44,7 +44,7 @@ class Shaping(Mechanism):
         import gymnasium as gym
 
         from shire_dsl.guide.episode import run_episode
-        from shire_dsl.guide.probe import Teacher
+        from shire_dsl.guide.probe import Teacher, tagged_seed
 
         self.gamma = context.gamma
         if self.h is not None:  # resumed
@@ -53,8 +53,7 @@ class Shaping(Mechanism):
         E = self.intuition.ir.n_evidence
         total, weight = np.zeros(E), np.zeros(E)
         steps, returns = 0, []
-        seed = int(np.random.SeedSequence([SHAPING_SEED_TAG, context.seed]).generate_state(1)[0]
-                   >> 1)
+        seed = tagged_seed(SHAPING_SEED_TAG, context.seed)
         try:
             teacher = Teacher(self.intuition, env.action_space)
             for i in range(SHAPING_EPISODES):

@@ -33,7 +33,7 @@ from shire_dsl.ppo.config_sources import config_to_toml
 from shire_dsl.ppo.evaluate import FINAL_EVAL, eval_seed, evaluate
 from shire_dsl.ppo.normalize import ObsNormalizer
 from shire_dsl.ppo.policy import ActorCritic
-from shire_dsl.ppo.solve import GreedyCheck, Solve
+from shire_dsl.ppo.solve import GreedyCheck, Solve, stops_at_solve
 
 CHECKPOINT_FORMAT = 1
 
@@ -293,12 +293,8 @@ class Run:
         names have solved (a protocol that cannot run, such as a greedy check turned off,
         is not waited for)."""
         c = self.config
-        if not c.stop_on_solve:
-            return False
-        trigger = self.solve.state.solved
-        greedy = self.greedy.state.solved or not self.greedy.enabled
-        return {"both": trigger and greedy, "greedy": greedy if self.greedy.enabled else trigger,
-                "trigger": trigger}[c.solve_stop]
+        greedy = self.greedy.state.solved if self.greedy.enabled else None
+        return c.stop_on_solve and stops_at_solve(c.solve_stop, self.solve.state.solved, greedy)
 
     def _log(self, row: dict[str, Any]) -> None:
         self.metrics.append(row)

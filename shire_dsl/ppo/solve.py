@@ -104,6 +104,16 @@ class Solve:
         self.state = SolveState(**state)
 
 
+def stops_at_solve(solve_stop: str, trigger_solved: bool, greedy_solved: bool | None) -> bool:
+    """Whether a ``stop_on_solve`` run ends, by ``solve_stop`` ("both", "greedy", "trigger"),
+    given what each protocol has solved; ``greedy_solved`` None: no greedy check runs, and it
+    is not waited for (``greedy`` then falls back to the trigger)."""
+    if greedy_solved is None:
+        return trigger_solved
+    return {"both": trigger_solved and greedy_solved, "greedy": greedy_solved,
+            "trigger": trigger_solved}[solve_stop]
+
+
 def greedy_seed(seed: int, check_index: int, confirm: bool = False) -> int:
     """Seed of greedy check ``check_index``'s envs (its confirmation's with ``confirm``),
     apart from the trigger's (:func:`~shire_dsl.ppo.evaluate.eval_seed`)."""

@@ -179,3 +179,29 @@ def test_the_overrule_share_is_logged_on_a_halfwrong_file(halfwrong):
     out = train(_config(guide="prior beta 1 floor 0.3", total_steps=1024), halfwrong)
     vals = [m["prior_overruled"] for m in out.metrics]
     assert all(v is None or 0.0 <= v <= 1.0 for v in vals) and any(v is not None for v in vals)
+
+
+def test_every_guide_kind_of_the_language_has_its_mechanism():
+    from shire_dsl.guide.mechanisms import mechanism_classes
+    from shire_dsl.lang.model import GUIDE_KINDS, GUIDE_OFF
+
+    classes = mechanism_classes()
+    assert set(classes) == set(GUIDE_KINDS) - {GUIDE_OFF}
+    assert all(cls.kind == kind for kind, cls in classes.items())
+
+
+@pytest.mark.parametrize(("stop", "trigger", "greedy", "ends"), [
+    ("both", True, True, True), ("both", True, False, False), ("both", False, True, False),
+    ("greedy", False, True, True), ("greedy", True, False, False),
+    ("trigger", True, False, True), ("trigger", False, True, False),
+    ("both", True, None, True), ("greedy", True, None, True), ("greedy", False, None, False),
+])
+def test_which_solves_end_a_run(stop, trigger, greedy, ends):
+    from shire_dsl.ppo.solve import stops_at_solve
+
+    assert stops_at_solve(stop, trigger, greedy) is ends
+
+
+def test_the_guide_prints_as_the_language_does(angvel):
+    guide = build_guide(resolve_parts("rollin + prior beta 2"), angvel)
+    assert guide.text == "prior beta 2 floor 0.1 + rollin share 0.3 continue 0.97"
